@@ -1,0 +1,10 @@
+//! `reprise replay` (not built yet).
+
+/// Not built yet.
+#[derive(Debug, clap::Args)]
+pub struct Args {}
+
+/// Not built yet: fails with a clear message.
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("`reprise replay` is not built yet")
+}

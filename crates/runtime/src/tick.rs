@@ -1,0 +1,221 @@
+//! The contract between the loop and whatever decides the commands each tick.
+//!
+//! Order inside one tick (fixed): the loop reads master and slave, builds a [`TickInput`], calls
+//! [`TickHandler::tick`] (the supervisor: it runs the one active controller and the safety layer),
+//! writes the [`TickOutput`] commands to the devices, then hands the frame to the recorder.
+//! `tick` must not allocate, lock a contended mutex, block or do I/O.
+
+use reprise_hal::{MasterCommand, MasterState, SlaveCommand, SlaveState};
+use serde::{Deserialize, Serialize};
+
+/// What a handler sees at one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickInput {
+    /// Tick number since the loop started.
+    pub tick: u64,
+    /// Loop time at this tick, s (from the loop's time source).
+    pub t_s: f64,
+    /// Nominal period of the loop, s.
+    pub dt_s: f64,
+    /// Freshest master state (the last good one if `master_fresh` is false).
+    pub master: MasterState,
+    /// Freshest slave state (the last good one if `slave_fresh` is false).
+    pub slave: SlaveState,
+    /// Whether the master read succeeded this tick.
+    pub master_fresh: bool,
+    /// Whether the slave read succeeded this tick.
+    pub slave_fresh: bool,
+}
+
+/// What a handler commands at one tick. Exactly one controller produced it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutput {
+    /// Command for the slave, after the safety layer.
+    pub slave: SlaveCommand,
+    /// Force for the master, after its limits.
+    pub master: MasterCommand,
+    /// The supervisor mode that produced these commands.
+    pub mode: Mode,
+}
+
+impl TickOutput {
+    /// Slave idle, no master force, `mode`.
+    pub fn idle(mode: Mode) -> Self {
+        Self {
+            slave: SlaveCommand::Idle,
+            master: MasterCommand::zero(),
+            mode,
+        }
+    }
+}
+
+/// Supervisor mode, as recorded in every frame. Compact and `Copy` so the loop can log it
+/// without allocating.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Mode {
+    /// Devices disabled; nothing commanded.
+    Disabled,
+    /// Teleoperation: the master's pose being matched before engaging.
+    TeleopAligning,
+    /// Teleoperation: the slave follows the master.
+    TeleopEngaged,
+    /// Teleoperation: clutch pressed, the slave holds while the master is re-positioned.
+    TeleopClutched,
+    /// Autonomous: the skill executor is starting (start phase inferred, approach).
+    AutoStarting,
+    /// Autonomous: the skill runs.
+    AutoRunning,
+    /// Autonomous: finishing at a rest point.
+    AutoFinishing,
+    /// Replaying a recorded take.
+    Replay,
+    /// Holding position for a reason (see the event log).
+    Hold,
+}
+
+impl Mode {
+    /// A short, stable name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Mode::Disabled => "disabled",
+            Mode::TeleopAligning => "teleop-aligning",
+            Mode::TeleopEngaged => "teleop-engaged",
+            Mode::TeleopClutched => "teleop-clutched",
+            Mode::AutoStarting => "auto-starting",
+            Mode::AutoRunning => "auto-running",
+            Mode::AutoFinishing => "auto-finishing",
+            Mode::Replay => "replay",
+            Mode::Hold => "hold",
+        }
+    }
+}
+
+/// Why the supervisor changed mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Cause {
+    /// The loop started.
+    Startup,
+    /// A stylus button.
+    Button,
+    /// A command from the command socket or the command line.
+    Command,
+    /// The operator moved or pushed the master during autonomous execution.
+    Takeover,
+    /// The aligning phase finished: master and slave agree.
+    Aligned,
+    /// The skill finished its cycles (or the replay its take).
+    Finished,
+    /// The safety layer tripped.
+    Trip(TripReason),
+}
+
+/// What made the safety layer trip.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum TripReason {
+    /// A non-finite value in a state or command.
+    NonFinite,
+    /// The setpoint or the slave left the workspace box by more than the trip margin.
+    Workspace,
+    /// Commanded or measured speed above the trip threshold.
+    Speed,
+    /// Commanded force above the trip threshold.
+    Force,
+    /// A device or the link was silent past the watchdog deadline.
+    Watchdog,
+    /// A device reported a fault.
+    DeviceFault,
+    /// Tracking error between setpoint and measured slave position too large.
+    TrackingError,
+}
+
+/// Something that happened at a tick and must be logged. `Copy` and allocation-free.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum Event {
+    /// The supervisor changed mode.
+    ModeChanged {
+        /// Mode before.
+        from: Mode,
+        /// Mode after.
+        to: Mode,
+        /// Why.
+        cause: Cause,
+    },
+    /// A demonstration take started (stylus button or command).
+    TakeStarted,
+    /// A demonstration take stopped.
+    TakeStopped,
+    /// The safety layer clamped a command (it still went out, limited).
+    Clamped {
+        /// Which limit: 0 workspace, 1 speed, 2 force, 3 master force.
+        limit: u8,
+    },
+    /// The safety layer tripped.
+    Tripped(TripReason),
+    /// A device read or write failed.
+    DeviceError {
+        /// Which device.
+        role: reprise_hal::DeviceRole,
+        /// What kind of error.
+        kind: reprise_hal::ErrorKind,
+    },
+}
+
+/// A fixed-capacity buffer of events for one tick; pushing past capacity counts a drop instead of
+/// allocating.
+#[derive(Debug, Clone)]
+pub struct Events {
+    buf: [Option<Event>; Events::CAPACITY],
+    len: usize,
+    dropped: u64,
+}
+
+impl Default for Events {
+    fn default() -> Self {
+        Self {
+            buf: [None; Events::CAPACITY],
+            len: 0,
+            dropped: 0,
+        }
+    }
+}
+
+impl Events {
+    /// How many events one tick can carry.
+    pub const CAPACITY: usize = 16;
+    /// Record `e`; counts a drop when full.
+    pub fn push(&mut self, e: Event) {
+        if let Some(slot) = self.buf.get_mut(self.len) {
+            *slot = Some(e);
+            self.len += 1;
+        } else {
+            self.dropped += 1;
+        }
+    }
+    /// The events of this tick, in order.
+    pub fn iter(&self) -> impl Iterator<Item = &Event> + '_ {
+        self.buf.iter().take(self.len).flatten()
+    }
+    /// Number of events held.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+    /// Whether no event is held.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+    /// Events dropped for lack of room since creation.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+    /// Forget the held events (not the drop count).
+    pub fn clear(&mut self) {
+        self.len = 0;
+    }
+}
+
+/// Decides the commands of every tick. The supervisor implements it; so can simple test handlers.
+pub trait TickHandler {
+    /// Compute this tick's commands from `input`, pushing whatever happened to `events`.
+    /// Must not allocate, block or do I/O.
+    fn tick(&mut self, input: &TickInput, events: &mut Events) -> TickOutput;
+}

@@ -1,0 +1,2 @@
+//! The conformance suite every backend must pass (simulated, network, OpenHaptics).
+//! Filled in by the HAL/simulator work (issue 3).
