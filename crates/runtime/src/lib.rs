@@ -7,3 +7,9 @@
 pub mod tick;
 
 pub use tick::{Cause, Event, Events, Mode, TickHandler, TickInput, TickOutput, TripReason};
+pub mod config;
+pub mod safety;
+pub mod supervisor;
+pub mod teleop;
+
+pub use config::Config;

@@ -1,0 +1,8 @@
+//! Safety (being built).
+
+use serde::{Deserialize, Serialize};
+
+/// Configuration of the safety module.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SafetyConfig {}

@@ -1,0 +1,8 @@
+//! Teleop (being built).
+
+use serde::{Deserialize, Serialize};
+
+/// Configuration of the teleop module.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeleopConfig {}
