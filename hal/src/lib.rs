@@ -37,10 +37,13 @@
 pub mod conformance;
 mod device;
 mod error;
+pub mod net;
+pub mod frames;
 mod time;
 mod types;
 
 pub use device::{Device, Master, Slave};
 pub use error::{DeviceError, Error, ErrorKind};
+pub use frames::MasterToSlave;
 pub use time::{MonotonicTime, SharedTime, TimeSource, VirtualTime};
 pub use types::*;

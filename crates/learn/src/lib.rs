@@ -1,1 +1,66 @@
-//! placeholder
+//! # reprise-learn
+//!
+//! The learning core of Reprise: Dynamic Movement Primitives whose forcing terms are encoded by a
+//! Gaussian mixture, fitted with an EM that treats the phase of every demonstration but one as
+//! missing, so that demonstrations differing in speed, start point and completeness are aligned
+//! and encoded at once (the paper in `seeds/000_7f84abcddb7e4c3a.txt`, section III; our defaults
+//! and every deviation are in `docs/method.md`).
+//!
+//! ```no_run
+//! use reprise_learn::{learn, read_demonstrations, skill_file, LearnOptions, RolloutLength, SkillKind, SkillStepper};
+//! let demos = read_demonstrations(&["examples/demos/take1.csv", "examples/demos/take2.csv"])?;
+//! let learned = learn(&demos, &LearnOptions::new(SkillKind::Rhythmic), &mut |_| {})?;
+//! learned.skill.save("peg.skill", skill_file::Format::Binary)?;
+//! // Offline: a pure rollout of one cycle at 100 Hz.
+//! let traj = learned.skill.rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
+//! // Online, at 1 kHz: build once, step every tick (no allocation).
+//! let mut stepper = SkillStepper::new(&learned.skill)?;
+//! let x0 = traj.x[0].clone();
+//! let s0 = stepper.infer_start_phase(&x0, None, learned.skill.start_phase_method);
+//! stepper.reset(s0, &x0, &[0.0, 0.0, 0.0])?;
+//! let out = stepper.step(0.001, None);
+//! println!("command {:?}", out.x);
+//! # Ok::<(), reprise_learn::LearnError>(())
+//! ```
+//!
+//! Modules, one concept each: [`demo`] (CSV), [`preprocess`] (resampling, Savitzky–Golay),
+//! [`canonical`] and [`transform`] (the DMP), [`kmeans`], [`gmm`], [`gmr`], [`circular`],
+//! [`phase_path`] and [`phase_em`] (alignment), [`learn`] (the pipeline), [`skill`],
+//! [`skill_file`], [`stepper`] (the 1 kHz executor and start-phase inference).
+
+#![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+
+pub mod canonical;
+pub mod cholesky;
+pub mod circular;
+pub mod demo;
+pub mod dtw;
+pub mod error;
+pub mod gmm;
+pub mod gmr;
+pub mod kmeans;
+pub mod learn;
+pub mod phase_em;
+pub mod phase_path;
+pub mod preprocess;
+pub mod skill;
+pub mod skill_file;
+pub mod stepper;
+pub mod synth;
+pub mod transform;
+
+pub use canonical::{CanonicalSystem, SkillKind};
+pub use demo::{check_consistent, read_demonstrations, Demonstration};
+pub use error::{LearnError, Location, Result};
+pub use gmm::{fit, fit_from, FitOptions, FitReport, Gmm};
+pub use gmr::GmrQuery;
+pub use learn::{learn, Amplitude, LearnOptions, LearnReport, Learned, Method, TakeReport};
+pub use phase_em::{
+    ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm, PhaseEmOptions, PhaseSpan, PhaseUpdate,
+    Stage,
+};
+pub use preprocess::{SmoothOptions, TimeBase};
+pub use skill::{DmpParams, Reproduction, RolloutLength, Skill, SkillModel, Trajectory};
+pub use skill_file::Format;
+pub use stepper::{SkillStepper, StartPhaseMethod, StepOutput};
+pub use transform::Gains;

@@ -1,10 +1,19 @@
 //! The runtime configuration (TOML). Every section has documented defaults, so an empty file is a
-//! valid configuration that runs on the simulator. `reprise config --default` prints it.
+//! valid configuration that runs on the simulator. `reprise config --default` prints it
+//! ([`Config::default_toml`]), with comments.
 //!
 //! Sections are owned by the module they configure: `[teleop]` by [`crate::teleop`], `[safety]` by
-//! [`crate::safety`], `[supervisor]` by [`crate::supervisor`].
+//! [`crate::safety`], `[supervisor]` by [`crate::supervisor`]; `[loop]`, `[master]`, `[slave]`,
+//! `[simulation]` and `[recording]` are defined here.
+//!
+//! ```
+//! let cfg = reprise_runtime::Config::from_toml_str("[loop]\nrate_hz = 500.0\n").unwrap();
+//! assert_eq!(cfg.control_loop.rate_hz, 500.0);
+//! assert_eq!(cfg.recording.flush_interval_ms, 100);
+//! ```
 
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
 
 /// The whole configuration.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -16,4 +25,392 @@ pub struct Config {
     pub safety: crate::safety::SafetyConfig,
     /// Supervisor behaviour.
     pub supervisor: crate::supervisor::SupervisorConfig,
+    /// The loop: rate, pacing, real-time settings (`[loop]`).
+    #[serde(rename = "loop")]
+    pub control_loop: LoopConfig,
+    /// The master device (`[master]`).
+    pub master: DeviceConfig,
+    /// The slave device (`[slave]`).
+    pub slave: DeviceConfig,
+    /// The simulator, when a device backend is `sim` (`[simulation]`).
+    pub simulation: SimulationConfig,
+    /// The recorder (`[recording]`).
+    pub recording: RecordingConfig,
+}
+
+/// Errors loading a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read the configuration {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The text is not a valid configuration (syntax, unknown key, wrong type).
+    #[error("invalid configuration{}: {source}", where_(.path))]
+    Parse {
+        /// The file, when read from one.
+        path: Option<PathBuf>,
+        /// What the TOML parser said (with line and column).
+        source: toml::de::Error,
+    },
+    /// A value is out of range.
+    #[error("invalid configuration: {0}")]
+    Invalid(String),
+}
+
+fn where_(p: &Option<PathBuf>) -> String {
+    p.as_ref()
+        .map(|p| format!(" in {}", p.display()))
+        .unwrap_or_default()
+}
+
+impl Config {
+    /// Parse a configuration from TOML text and check its values.
+    pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
+        let cfg: Config =
+            toml::from_str(text).map_err(|source| ConfigError::Parse { path: None, source })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Read and parse a configuration file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let cfg: Config = toml::from_str(&text).map_err(|source| ConfigError::Parse {
+            path: Some(path.to_owned()),
+            source,
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Check values a type cannot express.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let l = &self.control_loop;
+        if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 100_000.0) {
+            return Err(ConfigError::Invalid(format!(
+                "loop.rate_hz = {} must be in (0, 100000]",
+                l.rate_hz
+            )));
+        }
+        if !(l.device_timeout_ms.is_finite() && l.device_timeout_ms > 0.0) {
+            return Err(ConfigError::Invalid(
+                "loop.device_timeout_ms must be positive".into(),
+            ));
+        }
+        if l.live_every_ticks == 0 {
+            return Err(ConfigError::Invalid(
+                "loop.live_every_ticks must be at least 1".into(),
+            ));
+        }
+        if let Some(p) = l.realtime.fifo_priority {
+            if !(1..=99).contains(&p) {
+                return Err(ConfigError::Invalid(format!(
+                    "loop.realtime.fifo_priority = {p} must be in 1..=99"
+                )));
+            }
+        }
+        if self.recording.queue_capacity < 2 {
+            return Err(ConfigError::Invalid(
+                "recording.queue_capacity must be at least 2".into(),
+            ));
+        }
+        if self.recording.flush_interval_ms == 0 {
+            return Err(ConfigError::Invalid(
+                "recording.flush_interval_ms must be at least 1".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The default configuration as commented TOML (what `reprise config --default` prints).
+    /// Parsing it gives [`Config::default`].
+    pub fn default_toml() -> String {
+        #[derive(Serialize)]
+        struct Others<'a> {
+            teleop: &'a crate::teleop::TeleopConfig,
+            safety: &'a crate::safety::SafetyConfig,
+            supervisor: &'a crate::supervisor::SupervisorConfig,
+        }
+        let d = Config::default();
+        let others = toml::to_string(&Others {
+            teleop: &d.teleop,
+            safety: &d.safety,
+            supervisor: &d.supervisor,
+        })
+        .unwrap_or_else(|e| format!("# (could not render the teleop/safety/supervisor defaults: {e})\n"));
+        format!("{DEFAULT_TOML_HEAD}\n# Teleoperation coupling, safety limits and supervisor (see their documentation).\n{others}")
+    }
+}
+
+/// The commented part of the default file this module owns.
+const DEFAULT_TOML_HEAD: &str = r#"# Reprise runtime configuration. Every key is optional: a missing key takes the value shown here.
+
+[loop]
+# Loop rate, Hz.
+rate_hz = 1000.0
+# What paces the ticks:
+#   "virtual" - simulated time, as fast as the CPU allows, deterministic (simulator only)
+#   "sleep"   - CLOCK_MONOTONIC absolute deadlines with clock_nanosleep
+#   "spin"    - sleep until spin_us before each deadline, then spin
+#   "device"  - each new slave sample (its sequence number changes) starts a tick
+pacing = "virtual"
+# With pacing = "spin": how long before each deadline to stop sleeping and spin, µs.
+spin_us = 200
+# With pacing = "device": how long to wait for a new slave sample before ticking anyway, ms.
+device_timeout_ms = 5.0
+# Live statistics are published every this many ticks.
+live_every_ticks = 100
+
+[loop.realtime]
+# SCHED_FIFO priority of the loop thread (1..99); absent = normal scheduling.
+# fifo_priority = 80
+# Lock all pages in memory (mlockall) before the first tick.
+mlockall = false
+# Pin the loop thread to this CPU; absent = no pinning.
+# cpu = 1
+
+[master]
+# Backend: "sim" (simulated PHANToM Omni), "net" (a device server), "openhaptics".
+backend = "sim"
+# Device name (OpenHaptics device name, or a label); empty = the backend's default.
+name = ""
+# net: the device server's address, e.g. "192.168.1.20:47000".
+# address = "..."
+# net: local address to bind, e.g. "0.0.0.0:0".
+# bind = "..."
+# net: the pre-shared key file (`reprise keygen`).
+# key_file = "..."
+# net: watchdog time, ms (default of the backend: 20).
+# watchdog_ms = 20.0
+
+[slave]
+# Same keys as [master]; "sim" is the simulated PHANToM Premium 1.5A.
+backend = "sim"
+name = ""
+
+[simulation]
+# Seed of every random draw of the simulator; the same seed gives the same run, byte for byte.
+seed = 1
+# Free-form tables read by the simulator (see reprise-sim): world and simulated operator.
+[simulation.world]
+[simulation.operator]
+
+[recording]
+# The writer thread hands buffered frames to the file at least this often, ms.
+flush_interval_ms = 100
+# Frames the loop can queue for the writer before it counts drops.
+queue_capacity = 4096
+# Where `reprise record` writes logs when --out is not given.
+out_dir = "recordings"
+# Free text stored in the log header.
+notes = ""
+"#;
+
+/// How the loop is paced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Pacing {
+    /// Virtual time: one period per tick, as fast as the CPU allows, deterministic.
+    #[default]
+    Virtual,
+    /// Monotonic clock, absolute-deadline sleep.
+    Sleep,
+    /// Monotonic clock, sleep then spin the last `spin_us`.
+    Spin,
+    /// A new slave sample starts each tick (timeout `device_timeout_ms`).
+    Device,
+}
+
+impl Pacing {
+    /// The name used in the file.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Pacing::Virtual => "virtual",
+            Pacing::Sleep => "sleep",
+            Pacing::Spin => "spin",
+            Pacing::Device => "device",
+        }
+    }
+}
+
+/// `[loop]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoopConfig {
+    /// Loop rate, Hz (default 1000).
+    pub rate_hz: f64,
+    /// Pacing (default virtual).
+    pub pacing: Pacing,
+    /// Spin time before each deadline with `pacing = "spin"`, µs (default 200).
+    pub spin_us: u64,
+    /// Wait for a new slave sample with `pacing = "device"`, ms (default 5).
+    pub device_timeout_ms: f64,
+    /// Publish live statistics every this many ticks (default 100).
+    pub live_every_ticks: u64,
+    /// Real-time settings of the loop thread.
+    pub realtime: RealtimeConfig,
+}
+
+impl Default for LoopConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            pacing: Pacing::Virtual,
+            spin_us: 200,
+            device_timeout_ms: 5.0,
+            live_every_ticks: 100,
+            realtime: RealtimeConfig::default(),
+        }
+    }
+}
+
+impl LoopConfig {
+    /// The nominal period, ns.
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.rate_hz).round().max(1.0) as u64
+    }
+}
+
+/// `[loop.realtime]`: applied when set and permitted; the outcome is reported.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RealtimeConfig {
+    /// SCHED_FIFO priority 1..=99 (default: none, normal scheduling).
+    pub fifo_priority: Option<i32>,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` before the first tick (default false).
+    pub mlockall: bool,
+    /// Pin the loop thread to this CPU (default: none).
+    pub cpu: Option<usize>,
+}
+
+/// Which backend serves a device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Backend {
+    /// The simulator (reprise-sim).
+    #[default]
+    Sim,
+    /// A device server over UDP (reprise-hal net backend).
+    Net,
+    /// OpenHaptics on this machine.
+    Openhaptics,
+}
+
+impl Backend {
+    /// The name used in the file.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Backend::Sim => "sim",
+            Backend::Net => "net",
+            Backend::Openhaptics => "openhaptics",
+        }
+    }
+}
+
+/// `[master]` and `[slave]`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DeviceConfig {
+    /// Backend (default sim).
+    pub backend: Backend,
+    /// Device name; empty = the backend's default.
+    pub name: String,
+    /// net: the device server's address.
+    pub address: Option<String>,
+    /// net: the local address to bind.
+    pub bind: Option<String>,
+    /// net: the pre-shared key file.
+    pub key_file: Option<PathBuf>,
+    /// net: the watchdog time, ms.
+    pub watchdog_ms: Option<f64>,
+}
+
+/// `[simulation]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimulationConfig {
+    /// Seed of every random draw (default 1).
+    pub seed: u64,
+    /// The simulated world's parameters, read by reprise-sim (default empty: its defaults).
+    pub world: toml::Table,
+    /// The simulated operator's parameters, read by reprise-sim (default empty: its defaults).
+    pub operator: toml::Table,
+}
+
+impl Default for SimulationConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            world: toml::Table::new(),
+            operator: toml::Table::new(),
+        }
+    }
+}
+
+/// `[recording]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordingConfig {
+    /// The writer hands buffered frames to the file at least this often, ms (default 100).
+    pub flush_interval_ms: u64,
+    /// Frames queued between the loop and the writer (default 4096).
+    pub queue_capacity: usize,
+    /// Default output directory (default "recordings").
+    pub out_dir: PathBuf,
+    /// Free text for the log header.
+    pub notes: String,
+}
+
+impl Default for RecordingConfig {
+    fn default() -> Self {
+        Self {
+            flush_interval_ms: 100,
+            queue_capacity: 4096,
+            out_dir: PathBuf::from("recordings"),
+            notes: String::new(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn the_printed_default_file_parses_back_to_the_defaults() {
+        let text = Config::default_toml();
+        let cfg = Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"));
+        assert_eq!(cfg, Config::default());
+    }
+
+    #[test]
+    fn an_empty_file_is_the_default_configuration() {
+        assert_eq!(Config::from_toml_str("").unwrap(), Config::default());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_errors_that_name_them() {
+        let e = Config::from_toml_str("[loop]\nrate = 3\n").unwrap_err().to_string();
+        assert!(e.contains("rate"), "{e}");
+        let e = Config::from_toml_str("[loop]\nrate_hz = -1.0\n").unwrap_err().to_string();
+        assert!(e.contains("rate_hz"), "{e}");
+        let e = Config::from_toml_str("[loop]\npacing = \"fast\"\n").unwrap_err().to_string();
+        assert!(e.contains("fast"), "{e}");
+    }
+
+    #[test]
+    fn sim_tables_keep_free_form_values() {
+        let cfg = Config::from_toml_str("[simulation]\nseed = 7\n[simulation.operator]\ntakes = 5\n").unwrap();
+        assert_eq!(cfg.simulation.seed, 7);
+        assert_eq!(cfg.simulation.operator.get("takes").and_then(|v| v.as_integer()), Some(5));
+    }
 }

@@ -11,5 +11,29 @@ pub mod config;
 pub mod safety;
 pub mod supervisor;
 pub mod teleop;
+// The controllers and the supervisor that chooses among them (issue 5).
+pub mod controller;
+pub mod executor;
+pub mod hold;
 
 pub use config::Config;
+
+// The loop, its clocks and statistics, the recorder and the log (issue 4).
+pub mod clock;
+pub mod control_loop;
+pub mod export;
+pub mod fake;
+pub mod frame_queue;
+pub mod histogram;
+pub mod log;
+pub mod probe;
+pub mod realtime;
+pub mod recorder;
+pub mod stats;
+pub mod takes;
+
+pub use clock::{Clock, MonotonicClock, VirtualClock};
+pub use control_loop::{ControlLoop, LoopControl, LoopThread, RunLimit};
+pub use probe::{NoProbe, Probe};
+pub use recorder::{Recorder, RecorderConfig, RecorderSink};
+pub use stats::{LoopStats, StatsSummary};

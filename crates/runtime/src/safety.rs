@@ -1,8 +1,754 @@
-//! Safety (being built).
+//! The safety layer: between every controller and the devices.
+//!
+//! Every tick the supervisor asks it two things:
+//!
+//! 1. [`Safety::check_input`] — is the measured state sane? Non-finite values, the slave outside
+//!    the safety box by more than the trip margin, the slave faster than the trip speed, a contact
+//!    force above the trip force, or a device silent past the watchdog deadline **trip**: the
+//!    supervisor goes to Hold at once and refuses to leave Hold while the condition lasts.
+//! 2. [`Safety::filter`] — make the active controller's command safe. A **limit clamps**: the
+//!    command still goes out, limited, and the clamp is counted and reported as
+//!    [`Event::Clamped`]. A **trip threshold** (non-finite command, setpoint further than the trip
+//!    distance from the measured slave) replaces the command by a safe one and reports a trip.
+//!
+//! The clamps, in order, each on the output of the previous one (slave base frame):
+//!
+//! - gains `K`, `D` clamped to the slave's stable maxima (`DeviceInfo`);
+//! - **workspace** (limit 0): setpoint `x_d` clamped into the safety box — the slave's workspace
+//!   box shrunk by `workspace_margin_m`, intersected with the configured box;
+//! - **speed** (limit 1): `|v_d| ≤ v_max`, and the setpoint moves at most `v_max · dt` per tick
+//!   (`|x_d(k) − x_d(k−1)| ≤ v_max · dt`): no controller can make the setpoint jump;
+//! - **force** (limit 2): the force the command asks for at the measured state,
+//!   `F = K (x_d − x) + D (v_d − v) + F_ff`, is limited to `F_max` (the slave's peak force unless a
+//!   lower `max_force_n` is set) by scaling `K`, `D` and `F_ff` by `α = F_max / |F|`, which leaves the
+//!   setpoint (inside the box) unchanged and gives `|F| = F_max` exactly;
+//! - **master force** (limit 3): the master's force limited by a thermal budget between its peak
+//!   and continuous forces ([`ThermalBudget`]).
+//!
+//! The final check is the device's own: the slave command passes [`SlaveCommand::validate`] and
+//! the master command [`MasterCommand::validate`] against their `DeviceInfo`; a command that does
+//! not (which the clamps above make impossible) is replaced by the safe command and counted.
+//!
+//! The **safe command** is a hold at the last setpoint that went out, at rest, or
+//! [`SlaveCommand::Idle`] if none ever did.
+//!
+//! Nothing here allocates. Clamps are logged (tracing, `debug`) when a limit starts clamping,
+//! trips (`warn`) when they happen; the counts are in [`SafetyStats`].
 
+mod thermal;
+mod watchdog;
+
+pub use thermal::ThermalBudget;
+pub use watchdog::Watchdog;
+
+use crate::tick::{Event, Events, TickInput, TripReason};
+use reprise_hal::{DeviceInfo, ImpedanceCommand, MasterCommand, SlaveCommand, Vec3};
 use serde::{Deserialize, Serialize};
 
-/// Configuration of the safety module.
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+/// Index of the workspace limit in [`Event::Clamped`].
+pub const LIMIT_WORKSPACE: u8 = 0;
+/// Index of the speed limit in [`Event::Clamped`].
+pub const LIMIT_SPEED: u8 = 1;
+/// Index of the slave force limit in [`Event::Clamped`].
+pub const LIMIT_FORCE: u8 = 2;
+/// Index of the master force limit in [`Event::Clamped`].
+pub const LIMIT_MASTER_FORCE: u8 = 3;
+
+/// `[safety]`: limits and trip thresholds. Device limits (workspace, peak and continuous force,
+/// gains) come from the devices' `DeviceInfo`; these only tighten them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct SafetyConfig {}
+pub struct SafetyConfig {
+    /// The safety box is the slave's workspace box shrunk by this on every side, m (default 0.005).
+    pub workspace_margin_m: f64,
+    /// Optional lower corner that tightens the safety box further, slave frame, m (default none).
+    pub workspace_min_m: Option<[f64; 3]>,
+    /// Optional upper corner that tightens the safety box further, slave frame, m (default none).
+    pub workspace_max_m: Option<[f64; 3]>,
+    /// Trip when the measured slave is outside the safety box by more than this, m (default 0.02).
+    pub workspace_trip_m: f64,
+    /// Setpoint speed limit (clamp), m/s (default 0.6).
+    pub max_speed_mps: f64,
+    /// Trip when the measured slave speed exceeds this, m/s (default 1.5).
+    pub trip_speed_mps: f64,
+    /// Slave force limit (clamp), N; default none = the slave's peak force. Never above the peak.
+    pub max_force_n: Option<f64>,
+    /// Trip when the measured contact force exceeds this, N (default 15).
+    pub trip_contact_force_n: f64,
+    /// Trip when a controller's setpoint is further than this from the measured slave, m
+    /// (default 0.05).
+    pub trip_tracking_error_m: f64,
+    /// Watchdog deadline: a device silent longer than this trips, ms (default 20).
+    pub watchdog_ms: f64,
+    /// How long the master may render its peak force from cold before it derates to its
+    /// continuous force (thermal budget), s (default 2).
+    pub master_peak_time_s: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            workspace_margin_m: 0.005,
+            workspace_min_m: None,
+            workspace_max_m: None,
+            workspace_trip_m: 0.02,
+            max_speed_mps: 0.6,
+            trip_speed_mps: 1.5,
+            max_force_n: None,
+            trip_contact_force_n: 15.0,
+            trip_tracking_error_m: 0.05,
+            watchdog_ms: 20.0,
+            master_peak_time_s: 2.0,
+        }
+    }
+}
+
+/// A configuration the safety layer cannot work with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SafetyError {
+    /// A value is not finite or not positive.
+    #[error("safety.{field} = {value} must be finite and positive")]
+    NotPositive {
+        /// Which key.
+        field: &'static str,
+        /// Its value.
+        value: f64,
+    },
+    /// The safety box is empty.
+    #[error("the safety box is empty on axis {axis}: [{min_m}, {max_m}] m (check safety.workspace_* and the slave's workspace)")]
+    EmptyBox {
+        /// 0 = x, 1 = y, 2 = z.
+        axis: usize,
+        /// Lower bound, m.
+        min_m: f64,
+        /// Upper bound, m.
+        max_m: f64,
+    },
+}
+
+/// Clamp and trip counters since construction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct SafetyStats {
+    /// Ticks whose setpoint was clamped into the safety box.
+    pub workspace_clamps: u64,
+    /// Ticks whose setpoint speed or step was clamped.
+    pub speed_clamps: u64,
+    /// Ticks whose slave force (or gains) was clamped.
+    pub force_clamps: u64,
+    /// Ticks whose master force was clamped.
+    pub master_force_clamps: u64,
+    /// Trips (each trip condition counted once when it starts).
+    pub trips: u64,
+    /// Commands that failed the device's own validation after the clamps (must stay 0).
+    pub validation_failures: u64,
+    /// Trips by reason: non-finite, workspace, speed, force, watchdog, device fault, tracking error.
+    pub trips_by_reason: [u64; 7],
+}
+
+impl SafetyStats {
+    /// All clamps.
+    pub fn clamps(&self) -> u64 {
+        self.workspace_clamps + self.speed_clamps + self.force_clamps + self.master_force_clamps
+    }
+}
+
+/// What [`Safety::filter`] lets out.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Filtered {
+    /// The slave command, limited; always passes `SlaveCommand::validate`.
+    pub slave: SlaveCommand,
+    /// The master command, limited; always passes `MasterCommand::validate`.
+    pub master: MasterCommand,
+    /// A trip threshold was crossed: the supervisor must go to Hold.
+    pub trip: Option<TripReason>,
+}
+
+fn reason_index(r: TripReason) -> usize {
+    match r {
+        TripReason::NonFinite => 0,
+        TripReason::Workspace => 1,
+        TripReason::Speed => 2,
+        TripReason::Force => 3,
+        TripReason::Watchdog => 4,
+        TripReason::DeviceFault => 5,
+        TripReason::TrackingError => 6,
+    }
+}
+
+fn finite(v: &Vec3) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+fn check_positive(field: &'static str, value: f64) -> Result<(), SafetyError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(SafetyError::NotPositive { field, value })
+    }
+}
+
+/// The safety layer. One per supervisor.
+#[derive(Debug, Clone)]
+pub struct Safety {
+    cfg: SafetyConfig,
+    slave_info: DeviceInfo,
+    master_info: DeviceInfo,
+    box_min_m: Vec3,
+    box_max_m: Vec3,
+    max_force_n: f64,
+    thermal: ThermalBudget,
+    slave_watchdog: Watchdog,
+    master_watchdog: Watchdog,
+    last_setpoint_m: Option<Vec3>,
+    input_trip: Option<TripReason>,
+    command_trip: Option<TripReason>,
+    clamping: [bool; 4],
+    stats: SafetyStats,
+}
+
+impl Safety {
+    /// A safety layer for the slave `slave_info` and master `master_info`.
+    pub fn new(
+        cfg: &SafetyConfig,
+        slave_info: &DeviceInfo,
+        master_info: &DeviceInfo,
+    ) -> Result<Self, SafetyError> {
+        check_positive("max_speed_mps", cfg.max_speed_mps)?;
+        check_positive("trip_speed_mps", cfg.trip_speed_mps)?;
+        check_positive("trip_contact_force_n", cfg.trip_contact_force_n)?;
+        check_positive("trip_tracking_error_m", cfg.trip_tracking_error_m)?;
+        check_positive("watchdog_ms", cfg.watchdog_ms)?;
+        check_positive("workspace_trip_m", cfg.workspace_trip_m)?;
+        check_positive("master_peak_time_s", cfg.master_peak_time_s)?;
+        if !(cfg.workspace_margin_m.is_finite() && cfg.workspace_margin_m >= 0.0) {
+            return Err(SafetyError::NotPositive {
+                field: "workspace_margin_m",
+                value: cfg.workspace_margin_m,
+            });
+        }
+        if let Some(f) = cfg.max_force_n {
+            check_positive("max_force_n", f)?;
+        }
+        let margin = Vec3::repeat(cfg.workspace_margin_m);
+        let mut lo = slave_info.workspace_min_m + margin;
+        let mut hi = slave_info.workspace_max_m - margin;
+        if let Some(m) = cfg.workspace_min_m {
+            lo = lo.sup(&Vec3::from(m));
+        }
+        if let Some(m) = cfg.workspace_max_m {
+            hi = hi.inf(&Vec3::from(m));
+        }
+        for axis in 0..3 {
+            if !(lo[axis].is_finite() && hi[axis].is_finite() && lo[axis] < hi[axis]) {
+                return Err(SafetyError::EmptyBox {
+                    axis,
+                    min_m: lo[axis],
+                    max_m: hi[axis],
+                });
+            }
+        }
+        let peak = slave_info.peak_force_n;
+        let max_force_n = cfg.max_force_n.map_or(peak, |f| f.min(peak));
+        Ok(Self {
+            cfg: cfg.clone(),
+            slave_info: slave_info.clone(),
+            master_info: master_info.clone(),
+            box_min_m: lo,
+            box_max_m: hi,
+            max_force_n,
+            thermal: ThermalBudget::new(
+                master_info.peak_force_n,
+                master_info.continuous_force_n,
+                cfg.master_peak_time_s,
+            ),
+            slave_watchdog: Watchdog::default(),
+            master_watchdog: Watchdog::default(),
+            last_setpoint_m: None,
+            input_trip: None,
+            command_trip: None,
+            clamping: [false; 4],
+            stats: SafetyStats::default(),
+        })
+    }
+
+    /// The safety box, slave base frame, m: (lower corner, upper corner).
+    pub fn safety_box_m(&self) -> (Vec3, Vec3) {
+        (self.box_min_m, self.box_max_m)
+    }
+
+    /// The slave force limit, N.
+    pub fn max_force_n(&self) -> f64 {
+        self.max_force_n
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &SafetyStats {
+        &self.stats
+    }
+
+    /// The master's thermal budget.
+    pub fn master_thermal(&self) -> &ThermalBudget {
+        &self.thermal
+    }
+
+    /// Forget the last setpoint: the next command is not rate-limited against it. Called when the
+    /// supervisor goes to Hold after a trip, so the hold setpoint lands on the measured slave at
+    /// once instead of walking there from a setpoint that may have caused the trip.
+    pub fn reseed(&mut self) {
+        self.last_setpoint_m = None;
+    }
+
+    /// Check the measured state of this tick. `watch_master`: the active controller listens to the
+    /// master (teleoperation, takeover detection), so its silence and its non-finite values trip
+    /// too. Returns the trip condition that holds now, if any; each condition is counted, logged
+    /// and reported ([`Event::Tripped`]) once, when it starts.
+    pub fn check_input(
+        &mut self,
+        input: &TickInput,
+        watch_master: bool,
+        events: &mut Events,
+    ) -> Option<TripReason> {
+        let deadline_s = self.cfg.watchdog_ms * 1e-3;
+        let slave_silent = self
+            .slave_watchdog
+            .observe(input.slave_fresh, input.t_s, deadline_s);
+        let master_silent = self
+            .master_watchdog
+            .observe(input.master_fresh, input.t_s, deadline_s);
+        let s = &input.slave;
+        let m = &input.master;
+        let reason = if slave_silent || (watch_master && master_silent) {
+            Some(TripReason::Watchdog)
+        } else if !(finite(&s.position_m) && finite(&s.velocity_mps) && finite(&s.contact_force_n))
+            || (watch_master && !(finite(&m.position_m) && finite(&m.velocity_mps)))
+        {
+            Some(TripReason::NonFinite)
+        } else if self.distance_outside_box_m(&s.position_m) > self.cfg.workspace_trip_m {
+            Some(TripReason::Workspace)
+        } else if s.velocity_mps.norm() > self.cfg.trip_speed_mps {
+            Some(TripReason::Speed)
+        } else if s.contact_force_n.norm() > self.cfg.trip_contact_force_n {
+            Some(TripReason::Force)
+        } else {
+            None
+        };
+        // Reported once when the condition starts (or changes); a condition that clears re-arms.
+        if let Some(r) = reason {
+            if self.input_trip != Some(r) {
+                self.report_trip(r, events);
+            }
+        }
+        self.input_trip = reason;
+        reason
+    }
+
+    /// Make `slave` and `master` (the active controller's commands) safe for this tick.
+    pub fn filter(
+        &mut self,
+        slave: SlaveCommand,
+        master: MasterCommand,
+        input: &TickInput,
+        events: &mut Events,
+    ) -> Filtered {
+        let mut trip = None;
+        let mut clamped = [false; 4];
+
+        // Master: finite, then the thermal budget (peak → continuous).
+        let master = if finite(&master.force_n) {
+            let (f, c) = self.thermal.apply(master.force_n, input.dt_s);
+            clamped[LIMIT_MASTER_FORCE as usize] = c;
+            MasterCommand { force_n: f }
+        } else {
+            trip = Some(TripReason::NonFinite);
+            self.thermal.apply(Vec3::zeros(), input.dt_s);
+            MasterCommand::zero()
+        };
+        let master = if master.validate(&self.master_info).is_ok() {
+            master
+        } else {
+            self.stats.validation_failures += 1;
+            MasterCommand::zero()
+        };
+
+        let slave = match slave {
+            SlaveCommand::Idle => {
+                self.last_setpoint_m = None;
+                SlaveCommand::Idle
+            }
+            SlaveCommand::Impedance(c) => match self.limit_impedance(c, input, &mut clamped) {
+                Ok(c) => SlaveCommand::Impedance(c),
+                Err(r) => {
+                    trip = trip.or(Some(r));
+                    self.safe_command(input)
+                }
+            },
+        };
+        let slave = if slave.validate(&self.slave_info).is_ok() {
+            slave
+        } else {
+            self.stats.validation_failures += 1;
+            trip = trip.or(Some(TripReason::NonFinite));
+            self.safe_command(input)
+        };
+        if let SlaveCommand::Impedance(c) = &slave {
+            self.last_setpoint_m = Some(c.position_m);
+        }
+
+        for (i, &c) in clamped.iter().enumerate() {
+            if c {
+                let limit = i as u8;
+                match limit {
+                    LIMIT_WORKSPACE => self.stats.workspace_clamps += 1,
+                    LIMIT_SPEED => self.stats.speed_clamps += 1,
+                    LIMIT_FORCE => self.stats.force_clamps += 1,
+                    _ => self.stats.master_force_clamps += 1,
+                }
+                events.push(Event::Clamped { limit });
+                if !self.clamping[i] {
+                    tracing::debug!(limit, "safety: limit started clamping");
+                }
+            }
+        }
+        self.clamping = clamped;
+
+        if let Some(r) = trip {
+            if self.command_trip != Some(r) {
+                self.report_trip(r, events);
+            }
+        }
+        self.command_trip = trip;
+        Filtered {
+            slave,
+            master,
+            trip,
+        }
+    }
+
+    /// The safe command: a hold at rest on the measured slave position (clamped into the safety
+    /// box, force-limited), or at the last setpoint that went out when the measurement is not
+    /// finite, or [`SlaveCommand::Idle`] when neither exists.
+    pub fn safe_command(&self, input: &TickInput) -> SlaveCommand {
+        let x = input.slave.position_m;
+        let p = if finite(&x) {
+            x.sup(&self.box_min_m).inf(&self.box_max_m)
+        } else {
+            match self.last_setpoint_m {
+                Some(p) if finite(&p) => p,
+                _ => return SlaveCommand::Idle,
+            }
+        };
+        let k = Vec3::repeat(self.slave_info.max_stiffness_n_per_m.clamp(0.0, 500.0));
+        let d = Vec3::repeat(self.slave_info.max_damping_ns_per_m.clamp(0.0, 10.0));
+        let mut c = ImpedanceCommand::hold(p, k, d);
+        let mut ignored = [false; 4];
+        self.limit_force(&mut c, input, &mut ignored);
+        SlaveCommand::Impedance(c)
+    }
+
+    /// How far `p` is outside the safety box, m (0 inside).
+    pub fn distance_outside_box_m(&self, p: &Vec3) -> f64 {
+        let below = (self.box_min_m - p).sup(&Vec3::zeros());
+        let above = (p - self.box_max_m).sup(&Vec3::zeros());
+        (below + above).norm()
+    }
+
+    fn report_trip(&mut self, r: TripReason, events: &mut Events) {
+        self.stats.trips += 1;
+        if let Some(n) = self.stats.trips_by_reason.get_mut(reason_index(r)) {
+            *n += 1;
+        }
+        events.push(Event::Tripped(r));
+        tracing::warn!(reason = ?r, "safety: trip");
+    }
+
+    fn limit_impedance(
+        &mut self,
+        mut c: ImpedanceCommand,
+        input: &TickInput,
+        clamped: &mut [bool; 4],
+    ) -> Result<ImpedanceCommand, TripReason> {
+        let all_finite = finite(&c.position_m)
+            && finite(&c.velocity_mps)
+            && finite(&c.stiffness_n_per_m)
+            && finite(&c.damping_ns_per_m)
+            && finite(&c.feedforward_n);
+        if !all_finite {
+            return Err(TripReason::NonFinite);
+        }
+        let x = input.slave.position_m;
+        let v = input.slave.velocity_mps;
+        let measured_ok = finite(&x) && finite(&v);
+        if measured_ok && (c.position_m - x).norm() > self.cfg.trip_tracking_error_m {
+            return Err(TripReason::TrackingError);
+        }
+
+        // Gains within the device's stable range (a configuration error otherwise; counted as
+        // a force clamp).
+        let k_max = self.slave_info.max_stiffness_n_per_m.max(0.0);
+        let d_max = self.slave_info.max_damping_ns_per_m.max(0.0);
+        let k = c.stiffness_n_per_m.map(|g| g.clamp(0.0, k_max));
+        let d = c.damping_ns_per_m.map(|g| g.clamp(0.0, d_max));
+        if k != c.stiffness_n_per_m || d != c.damping_ns_per_m {
+            clamped[LIMIT_FORCE as usize] = true;
+            c.stiffness_n_per_m = k;
+            c.damping_ns_per_m = d;
+        }
+
+        // Workspace.
+        let p = c.position_m.sup(&self.box_min_m).inf(&self.box_max_m);
+        if p != c.position_m {
+            clamped[LIMIT_WORKSPACE as usize] = true;
+            c.position_m = p;
+        }
+
+        // Speed: the setpoint velocity, and the setpoint step per tick.
+        let v_max = self.cfg.max_speed_mps;
+        let speed = c.velocity_mps.norm();
+        if speed > v_max {
+            clamped[LIMIT_SPEED as usize] = true;
+            c.velocity_mps *= v_max / speed;
+        }
+        if let Some(last) = self.last_setpoint_m {
+            let step_max = v_max * input.dt_s.max(0.0);
+            let step = c.position_m - last;
+            let n = step.norm();
+            if n > step_max {
+                clamped[LIMIT_SPEED as usize] = true;
+                // A point on the segment between two points of the (convex) box stays inside it.
+                c.position_m = last + step * (step_max / n);
+            }
+        }
+
+        self.limit_force(&mut c, input, clamped);
+        Ok(c)
+    }
+
+    /// Force at the measured state within the limit, by scaling `K`, `D` and `F_ff` (the
+    /// feed-forward alone within the limit as well).
+    fn limit_force(&self, c: &mut ImpedanceCommand, input: &TickInput, clamped: &mut [bool; 4]) {
+        let x = input.slave.position_m;
+        let v = input.slave.velocity_mps;
+        let measured_ok = finite(&x) && finite(&v);
+        let ff = c.feedforward_n.norm();
+        if ff > self.max_force_n {
+            clamped[LIMIT_FORCE as usize] = true;
+            c.feedforward_n *= self.max_force_n / ff;
+        }
+        if measured_ok {
+            let f = c.force_at(&x, &v).norm();
+            if f > self.max_force_n {
+                clamped[LIMIT_FORCE as usize] = true;
+                let alpha = self.max_force_n / f;
+                c.stiffness_n_per_m *= alpha;
+                c.damping_ns_per_m *= alpha;
+                c.feedforward_n *= alpha;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use reprise_hal::{MasterState, SlaveState};
+
+    fn infos() -> (DeviceInfo, DeviceInfo) {
+        (
+            DeviceInfo::phantom_premium_15a("s", "test"),
+            DeviceInfo::phantom_omni("m", "test"),
+        )
+    }
+
+    fn input(t_s: f64, slave_p: Vec3) -> TickInput {
+        TickInput {
+            tick: (t_s * 1e3) as u64,
+            t_s,
+            dt_s: 1e-3,
+            master: MasterState::default(),
+            slave: SlaveState {
+                position_m: slave_p,
+                ..SlaveState::default()
+            },
+            master_fresh: true,
+            slave_fresh: true,
+        }
+    }
+
+    fn imp(p: Vec3, k: f64) -> SlaveCommand {
+        SlaveCommand::Impedance(ImpedanceCommand::hold(p, Vec3::repeat(k), Vec3::repeat(5.0)))
+    }
+
+    fn setpoint(c: &SlaveCommand) -> Vec3 {
+        match c {
+            SlaveCommand::Impedance(c) => c.position_m,
+            SlaveCommand::Idle => panic!("expected an impedance command"),
+        }
+    }
+
+    fn clamped(ev: &Events, limit: u8) -> bool {
+        ev.iter().any(|e| *e == Event::Clamped { limit })
+    }
+
+    #[test]
+    fn a_setpoint_outside_the_box_is_clamped_onto_it_and_reported() {
+        let (s, m) = infos();
+        let cfg = SafetyConfig {
+            trip_tracking_error_m: 1.0,
+            max_speed_mps: 100.0,
+            ..SafetyConfig::default()
+        };
+        let mut safety = Safety::new(&cfg, &s, &m).unwrap();
+        let (_, hi) = safety.safety_box_m();
+        let mut ev = Events::default();
+        let x = Vec3::new(hi.x - 0.001, 0.0, 0.0);
+        let out = safety.filter(imp(Vec3::new(hi.x + 0.01, 0.0, 0.0), 100.0), MasterCommand::zero(), &input(0.0, x), &mut ev);
+        assert_eq!(setpoint(&out.slave).x, hi.x);
+        assert!(clamped(&ev, LIMIT_WORKSPACE));
+        assert_eq!(out.trip, None);
+        assert_eq!(safety.stats().workspace_clamps, 1);
+        assert!(out.slave.validate(&s).is_ok());
+    }
+
+    #[test]
+    fn the_setpoint_never_steps_more_than_the_speed_limit_times_the_period() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        safety.filter(imp(Vec3::zeros(), 100.0), MasterCommand::zero(), &input(0.0, Vec3::zeros()), &mut ev);
+        let out = safety.filter(imp(Vec3::new(0.01, 0.0, 0.0), 100.0), MasterCommand::zero(), &input(1e-3, Vec3::zeros()), &mut ev);
+        let step = setpoint(&out.slave).norm();
+        assert!((step - 0.6 * 1e-3).abs() < 1e-12, "{step}");
+        assert!(clamped(&ev, LIMIT_SPEED));
+    }
+
+    #[test]
+    fn the_force_at_the_measured_state_is_limited_to_the_peak_by_scaling_the_gains() {
+        let (s, m) = infos();
+        let cfg = SafetyConfig {
+            max_speed_mps: 100.0,
+            ..SafetyConfig::default()
+        };
+        let mut safety = Safety::new(&cfg, &s, &m).unwrap();
+        let mut ev = Events::default();
+        // 3000 N/m × 20 mm = 60 N asked, 8.5 N allowed.
+        let inp = input(0.0, Vec3::zeros());
+        let out = safety.filter(imp(Vec3::new(0.0, 0.02, 0.0), 3000.0), MasterCommand::zero(), &inp, &mut ev);
+        let SlaveCommand::Impedance(c) = out.slave else { panic!() };
+        let f = c.force_at(&inp.slave.position_m, &inp.slave.velocity_mps).norm();
+        assert!((f - s.peak_force_n).abs() < 1e-9, "{f}");
+        assert_eq!(c.position_m, Vec3::new(0.0, 0.02, 0.0));
+        assert!(clamped(&ev, LIMIT_FORCE));
+    }
+
+    #[test]
+    fn non_finite_commands_trip_and_the_safe_command_goes_out_instead() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        let p = Vec3::new(0.0, 0.01, 0.0);
+        safety.filter(imp(p, 100.0), MasterCommand::zero(), &input(0.0, p), &mut ev);
+        let out = safety.filter(imp(Vec3::new(f64::NAN, 0.0, 0.0), 100.0), MasterCommand::zero(), &input(1e-3, p), &mut ev);
+        assert_eq!(out.trip, Some(TripReason::NonFinite));
+        assert_eq!(setpoint(&out.slave), p);
+        assert!(ev.iter().any(|e| *e == Event::Tripped(TripReason::NonFinite)));
+        let out = safety.filter(SlaveCommand::Idle, MasterCommand { force_n: Vec3::new(f64::INFINITY, 0.0, 0.0) }, &input(2e-3, p), &mut ev);
+        assert_eq!(out.trip, Some(TripReason::NonFinite));
+        assert_eq!(out.master, MasterCommand::zero());
+    }
+
+    #[test]
+    fn a_setpoint_far_from_the_slave_trips_on_tracking_error() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        let out = safety.filter(imp(Vec3::new(0.0, 0.06, 0.0), 100.0), MasterCommand::zero(), &input(0.0, Vec3::zeros()), &mut ev);
+        assert_eq!(out.trip, Some(TripReason::TrackingError));
+        assert!(out.slave.validate(&s).is_ok());
+    }
+
+    #[test]
+    fn the_watchdog_trips_once_per_silence_after_the_deadline() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        let mut first = None;
+        for k in 0..100u32 {
+            let mut inp = input(f64::from(k) * 1e-3, Vec3::zeros());
+            inp.slave_fresh = k < 10;
+            if safety.check_input(&inp, true, &mut ev) == Some(TripReason::Watchdog) && first.is_none() {
+                first = Some(k);
+            }
+        }
+        // Silent from tick 10; the first tick more than 20 ms later is tick 31.
+        assert_eq!(first, Some(31));
+        assert_eq!(safety.stats().trips, 1);
+        assert_eq!(ev.iter().filter(|e| **e == Event::Tripped(TripReason::Watchdog)).count(), 1);
+    }
+
+    #[test]
+    fn a_master_silence_trips_only_when_the_master_is_listened_to() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        for k in 0..50u32 {
+            let mut inp = input(f64::from(k) * 1e-3, Vec3::zeros());
+            inp.master_fresh = false;
+            assert_eq!(safety.check_input(&inp, false, &mut ev), None);
+        }
+        let mut inp = input(0.06, Vec3::zeros());
+        inp.master_fresh = false;
+        assert_eq!(safety.check_input(&inp, true, &mut ev), Some(TripReason::Watchdog));
+    }
+
+    #[test]
+    fn measured_limit_violations_trip_with_their_reason() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        let mut inp = input(0.0, Vec3::new(0.0, 1.0, 0.0));
+        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::Workspace));
+        inp.slave.position_m = Vec3::zeros();
+        inp.slave.velocity_mps = Vec3::new(2.0, 0.0, 0.0);
+        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::Speed));
+        inp.slave.velocity_mps = Vec3::zeros();
+        inp.slave.contact_force_n = Vec3::new(0.0, 20.0, 0.0);
+        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::Force));
+        inp.slave.contact_force_n = Vec3::new(0.0, f64::NAN, 0.0);
+        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::NonFinite));
+        inp.slave.contact_force_n = Vec3::zeros();
+        assert_eq!(safety.check_input(&inp, false, &mut ev), None);
+        assert_eq!(safety.stats().trips, 4);
+    }
+
+    #[test]
+    fn the_master_force_is_limited_to_the_peak_then_derated_to_the_continuous_force() {
+        let (s, m) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        let mut ev = Events::default();
+        let push = MasterCommand { force_n: Vec3::new(0.0, 0.0, 10.0) };
+        let first = safety.filter(SlaveCommand::Idle, push, &input(0.0, Vec3::zeros()), &mut ev);
+        assert!((first.master.force_n.norm() - m.peak_force_n).abs() < 1e-9);
+        let mut last = first;
+        for k in 1..60_000u32 {
+            last = safety.filter(SlaveCommand::Idle, push, &input(f64::from(k) * 1e-3, Vec3::zeros()), &mut ev);
+            ev.clear();
+        }
+        assert!((last.master.force_n.norm() - m.continuous_force_n).abs() < 0.02);
+    }
+
+    #[test]
+    fn an_empty_or_invalid_configuration_is_refused() {
+        let (s, m) = infos();
+        let cfg = SafetyConfig {
+            workspace_min_m: Some([0.5, 0.0, 0.0]),
+            ..SafetyConfig::default()
+        };
+        assert!(matches!(Safety::new(&cfg, &s, &m), Err(SafetyError::EmptyBox { axis: 0, .. })));
+        let cfg = SafetyConfig {
+            max_speed_mps: f64::NAN,
+            ..SafetyConfig::default()
+        };
+        assert!(Safety::new(&cfg, &s, &m).is_err());
+    }
+}

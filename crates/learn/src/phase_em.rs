@@ -1,0 +1,779 @@
+//! Phase-EM (paper III-C): fit a GMM over `[o, s]` while estimating the missing phase `s` of
+//! every demonstration but the reference.
+//!
+//! `o` are the observed dimensions of a model group — `[F_1..F_D, x_1..x_D]` for the joint model
+//! (default) or `[F_d, x_d]` for one DOF of the paper's per-DOF form. The reference ("complete")
+//! take has the known phase (linear `0 → 2π`, or exponential `1 → 0` for discrete); every other
+//! take's phase is estimated.
+//!
+//! One iteration (defaults, docs/method.md):
+//! 1. M-step: EM on all samples with their current phases (warm start);
+//! 2. phase update: each incomplete take's phase is the best non-decreasing path through the
+//!    model's clipped likelihood ([`crate::phase_path`]).
+//!
+//! The paper's form ([`PhaseEmOptions::paper`]): phases initialised linearly, the paper's E/M
+//! step with the conditional expectation of the missing phase and its extra covariance term,
+//! then each incomplete sample's phase replaced by `E[s | o]` (circular mean of the
+//! per-component predictions, responsibilities from all dimensions), optionally followed by a
+//! monotone (isotonic) projection.
+
+use crate::canonical::CanonicalSystem;
+use crate::cholesky::{cholesky, solve};
+use crate::circular::{circular_mean, unwrap_in_place, wrap_2pi, wrap_pi};
+use crate::error::{LearnError, Result};
+use crate::gmm::{bic, fit, fit_from, Em, FitOptions, Gmm};
+use crate::phase_path::{phase_of_progress, PathModel, PathSettings};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
+
+/// One GMM over all DOF, or one per DOF.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ModelForm {
+    /// One GMM over `[F_1..F_D, x_1..x_D, s]`: every DOF votes on the one phase (default).
+    Joint,
+    /// One GMM per DOF over `[F_d, x_d, s]`, each with its own phase estimate (the paper).
+    PerDof,
+}
+
+/// How the incomplete takes' phases start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum GlobalAlignment {
+    /// Linear `0 → 2π` (or `1 → 0`) over each take (the paper).
+    None,
+    /// Fit a model to the reference alone and align every take to it with the monotone-path
+    /// search, which searches every start phase (default).
+    ReferenceModel,
+}
+
+/// The phase update inside EM.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum PhaseUpdate {
+    /// Best non-decreasing path through the model's clipped likelihood (default).
+    MonotonePath {
+        /// Each sample's log-likelihood is clipped this far below its best phase, nats.
+        clip_nats: f64,
+        /// Phase grid points per cycle (or over the discrete movement).
+        grid: usize,
+        /// Fastest a take may run, relative to the reference.
+        max_speed: f64,
+    },
+    /// The paper's per-sample `E[s | o]`.
+    Expectation {
+        /// Project each take's phases onto the non-decreasing sequences afterwards.
+        monotone_projection: bool,
+    },
+}
+
+/// How many components.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ComponentChoice {
+    /// Exactly this many.
+    Fixed(usize),
+    /// The BIC minimiser over `min, min+step, …, max` on the aligned data (default 20..=60 by 10).
+    Bic {
+        /// Smallest candidate.
+        min: usize,
+        /// Largest candidate.
+        max: usize,
+        /// Candidate spacing.
+        step: usize,
+    },
+}
+
+/// How a GMM fit over `[o, s]` starts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum GmmInit {
+    /// `K` equal bins of phase progress, each bin's mean and covariance (deterministic; the data
+    /// is a curve parametrised by phase, so this is close to the optimum).
+    PhaseBins,
+    /// Seeded k-means++ on standardised data.
+    KMeansPlusPlus,
+}
+
+/// Options of phase-EM.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PhaseEmOptions {
+    /// Joint or per-DOF model.
+    pub model: ModelForm,
+    /// Initial alignment.
+    pub alignment: GlobalAlignment,
+    /// Phase update.
+    pub update: PhaseUpdate,
+    /// Number of components.
+    pub components: ComponentChoice,
+    /// GMM initialisation.
+    pub init: GmmInit,
+    /// Cap on phase-EM iterations (per stage; a second stage runs if BIC changes `K`).
+    pub max_iterations: usize,
+    /// Stop when the relative log-likelihood change is below this…
+    pub tolerance: f64,
+    /// …or the mean phase change is below this (rad for rhythmic, phase units for discrete).
+    pub phase_tolerance: f64,
+    /// EM iterations of the M-step per phase-EM iteration (warm started).
+    pub inner_iterations: usize,
+    /// Covariance floor relative to each dimension's variance.
+    pub reg_relative: f64,
+    /// Seed of k-means++ (when used).
+    pub seed: u64,
+}
+
+impl Default for PhaseEmOptions {
+    fn default() -> Self {
+        Self {
+            model: ModelForm::Joint,
+            alignment: GlobalAlignment::ReferenceModel,
+            update: PhaseUpdate::MonotonePath {
+                clip_nats: 8.0,
+                grid: 256,
+                max_speed: 3.0,
+            },
+            components: ComponentChoice::Bic {
+                min: 20,
+                max: 60,
+                step: 10,
+            },
+            init: GmmInit::PhaseBins,
+            max_iterations: 15,
+            tolerance: 1e-4,
+            phase_tolerance: 2e-3,
+            inner_iterations: 10,
+            reg_relative: 1e-4,
+            seed: 0,
+        }
+    }
+}
+
+impl PhaseEmOptions {
+    /// The paper's form: per-DOF, `K = 20`, linear initial phases, per-sample expectation
+    /// update without projection, k-means++ initialisation.
+    pub fn paper() -> Self {
+        Self {
+            model: ModelForm::PerDof,
+            alignment: GlobalAlignment::None,
+            update: PhaseUpdate::Expectation {
+                monotone_projection: false,
+            },
+            components: ComponentChoice::Fixed(20),
+            init: GmmInit::KMeansPlusPlus,
+            max_iterations: 30,
+            ..Self::default()
+        }
+    }
+
+    fn fit_options(&self, max_iterations: usize) -> FitOptions {
+        FitOptions {
+            max_iterations,
+            tolerance: 1e-5,
+            reg_relative: self.reg_relative,
+            seed: self.seed,
+            ..FitOptions::default()
+        }
+    }
+}
+
+/// Diagnostics of one phase-EM iteration.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IterationStat {
+    /// Iteration number from 1.
+    pub iteration: usize,
+    /// Components in use.
+    pub components: usize,
+    /// Total log-likelihood of all samples at their current phases, after the M-step.
+    pub log_likelihood: f64,
+    /// Mean absolute phase change of the incomplete samples in the phase update.
+    pub mean_phase_change: f64,
+}
+
+/// Estimated extent of a take on the phase axis.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PhaseSpan {
+    /// Progress at the first sample: cycles from phase 0 (rhythmic, in `[0, 1)`) or `[0, 1]`.
+    pub start: f64,
+    /// Progress covered: cycles (rhythmic; 1.0 = one full cycle) or fraction of the movement.
+    pub span: f64,
+}
+
+/// What phase-EM produced for one model group.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PhaseEmResult {
+    /// The fitted model over `[o, s]`.
+    pub gmm: Gmm,
+    /// Unwrapped progress of every sample of every take (cycles or `[0, 1]`).
+    pub progress: Vec<Vec<f64>>,
+    /// Per take.
+    pub spans: Vec<PhaseSpan>,
+    /// Per iteration.
+    pub iterations: Vec<IterationStat>,
+    /// `(K, BIC)` of every candidate when `K` was chosen from the data.
+    pub bic: Vec<(usize, f64)>,
+    /// Whether the tolerance was met (in the last stage).
+    pub converged: bool,
+}
+
+/// A progress report during learning.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EmProgress {
+    /// Model group (0 for the joint model, DOF index for per-DOF).
+    pub group: usize,
+    /// Number of groups.
+    pub groups: usize,
+    /// What is running.
+    pub stage: Stage,
+    /// The iteration's diagnostics (for [`Stage::Iteration`]).
+    pub stat: Option<IterationStat>,
+    /// Iteration cap of the stage.
+    pub max_iterations: usize,
+}
+
+/// Stages of phase-EM, for progress reports.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Aligning the takes to the reference model.
+    Aligning,
+    /// A phase-EM iteration finished.
+    Iteration,
+    /// Choosing the number of components.
+    ChoosingComponents,
+    /// Done.
+    Done,
+}
+
+/// Runs phase-EM for one model group. `takes[j]` is `n_j × d_o` row-major; the reference's
+/// phase is known.
+pub fn phase_em(
+    takes: &[Vec<f64>],
+    d_o: usize,
+    reference: usize,
+    canonical: CanonicalSystem,
+    opts: &PhaseEmOptions,
+    group: (usize, usize),
+    progress: &mut dyn FnMut(&EmProgress),
+) -> Result<PhaseEmResult> {
+    let report = |p: &mut dyn FnMut(&EmProgress), stage, stat, max| {
+        p(&EmProgress {
+            group: group.0,
+            groups: group.1,
+            stage,
+            stat,
+            max_iterations: max,
+        })
+    };
+    if d_o == 0 || reference >= takes.len() {
+        return Err(LearnError::Usage(format!("reference {reference} of {} takes", takes.len())));
+    }
+    let lens: Vec<usize> = takes.iter().map(|t| t.len() / d_o).collect();
+    if lens.iter().any(|&n| n < 4) {
+        return Err(LearnError::Usage("a take has fewer than 4 samples after preprocessing".into()));
+    }
+    let n_ref = lens[reference];
+    let circular = canonical.is_circular();
+    let d = d_o + 1;
+    let mut circ = vec![false; d];
+    circ[d_o] = circular;
+    let ref_progress: Vec<f64> = (0..n_ref).map(|t| t as f64 / (n_ref - 1) as f64).collect();
+
+    let (mut k, mut bic_pending) = match opts.components {
+        ComponentChoice::Fixed(k) => (k.max(1), false),
+        ComponentChoice::Bic { min, max, step } => {
+            let step = step.max(1);
+            let mid = (min + max) / 2;
+            (min + (mid.saturating_sub(min)) / step * step, min < max)
+        }
+    };
+
+    let path_settings = |grid: usize, clip_nats: f64, max_speed: f64| {
+        let nominal = grid as f64 / (n_ref - 1) as f64;
+        PathSettings {
+            grid,
+            max_step: ((max_speed * nominal).ceil() as usize).clamp(1, 255),
+            clip_nats,
+            max_cycles: 8,
+        }
+    };
+
+    // Initial phases.
+    let mut prog: Vec<Vec<f64>> = lens
+        .iter()
+        .enumerate()
+        .map(|(j, &n)| {
+            if j == reference {
+                ref_progress.clone()
+            } else {
+                (0..n).map(|t| t as f64 / (n - 1) as f64).collect()
+            }
+        })
+        .collect();
+    if opts.alignment == GlobalAlignment::ReferenceModel && takes.len() > 1 {
+        report(progress, Stage::Aligning, None, opts.max_iterations);
+        let (grid, clip, speed) = match opts.update {
+            PhaseUpdate::MonotonePath {
+                grid,
+                clip_nats,
+                max_speed,
+            } => (grid, clip_nats, max_speed),
+            PhaseUpdate::Expectation { .. } => (256, 8.0, 3.0),
+        };
+        let ref_data = assemble(&takes[reference..=reference], d_o, &prog[reference..=reference], canonical);
+        let k_align = k.min((n_ref / (2 * d)).max(4));
+        let gmm = fit_group(&ref_data, d, &circ, k_align, opts, &prog[reference..=reference])?;
+        let pm = PathModel::new(&gmm, canonical, grid)?;
+        let st = path_settings(grid, clip, speed);
+        for j in 0..takes.len() {
+            if j != reference {
+                prog[j] = pm.best_path(&takes[j], &st).progress;
+            }
+        }
+    }
+
+    let mut iterations = Vec::new();
+    let mut bic_table = Vec::new();
+    let mut gmm: Option<Gmm> = None;
+    let mut converged;
+    let mut it_total = 0;
+    loop {
+        let mut prev_ll = f64::NEG_INFINITY;
+        converged = false;
+        for _ in 0..opts.max_iterations {
+            let data = assemble(takes, d_o, &prog, canonical);
+            // M-step.
+            let (model, ll) = match (&gmm, opts.update) {
+                (Some(g), PhaseUpdate::MonotonePath { .. }) => {
+                    let (m, r) = fit_from(g, &data, &opts.fit_options(opts.inner_iterations))?;
+                    (m, r.log_likelihood)
+                }
+                (Some(g), PhaseUpdate::Expectation { .. }) => {
+                    let incomplete = incomplete_rows(&lens, reference);
+                    let m = paper_em_step(g, &data, &incomplete, opts)?;
+                    let ll = m.log_likelihood(&data)?;
+                    (m, ll)
+                }
+                (None, _) => {
+                    let m = fit_group(&data, d, &circ, k, opts, &prog)?;
+                    let ll = m.log_likelihood(&data)?;
+                    (m, ll)
+                }
+            };
+            // Phase update.
+            let mut change = 0.0;
+            let mut count = 0usize;
+            let new_prog: Vec<Vec<f64>> = match opts.update {
+                PhaseUpdate::MonotonePath {
+                    grid,
+                    clip_nats,
+                    max_speed,
+                } => {
+                    let pm = PathModel::new(&model, canonical, grid)?;
+                    let st = path_settings(grid, clip_nats, max_speed);
+                    (0..takes.len())
+                        .map(|j| if j == reference { prog[j].clone() } else { pm.best_path(&takes[j], &st).progress })
+                        .collect()
+                }
+                PhaseUpdate::Expectation { monotone_projection } => (0..takes.len())
+                    .map(|j| {
+                        if j == reference {
+                            Ok(prog[j].clone())
+                        } else {
+                            expected_progress(&model, &takes[j], d_o, &prog[j], canonical, monotone_projection)
+                        }
+                    })
+                    .collect::<Result<_>>()?,
+            };
+            for j in 0..takes.len() {
+                if j == reference {
+                    continue;
+                }
+                for (a, b) in prog[j].iter().zip(&new_prog[j]) {
+                    change += phase_distance(canonical, *a, *b);
+                    count += 1;
+                }
+            }
+            prog = new_prog;
+            let mean_change = if count > 0 { change / count as f64 } else { 0.0 };
+            it_total += 1;
+            let stat = IterationStat {
+                iteration: it_total,
+                components: model.k(),
+                log_likelihood: ll,
+                mean_phase_change: mean_change,
+            };
+            iterations.push(stat);
+            report(progress, Stage::Iteration, Some(stat), opts.max_iterations);
+            gmm = Some(model);
+            let ll_converged = (ll - prev_ll).abs() <= opts.tolerance * ll.abs().max(1.0);
+            prev_ll = ll;
+            if mean_change < opts.phase_tolerance || ll_converged || takes.len() == 1 {
+                converged = true;
+                break;
+            }
+        }
+        if !bic_pending {
+            break;
+        }
+        bic_pending = false;
+        report(progress, Stage::ChoosingComponents, None, opts.max_iterations);
+        let ComponentChoice::Bic { min, max, step } = opts.components else {
+            break;
+        };
+        let data = assemble(takes, d_o, &prog, canonical);
+        let n = data.len() / d;
+        let mut best: Option<(usize, f64, Gmm)> = None;
+        let mut cand = min.max(1);
+        while cand <= max {
+            let m = fit_group(&data, d, &circ, cand, opts, &prog)?;
+            let ll = m.log_likelihood(&data)?;
+            let b = bic(ll, m.k(), d, n);
+            bic_table.push((cand, b));
+            if best.as_ref().map(|(_, bb, _)| b < *bb).unwrap_or(true) {
+                best = Some((cand, b, m));
+            }
+            cand += step.max(1);
+        }
+        match best {
+            Some((kb, _, m)) if kb != k => {
+                k = kb;
+                gmm = Some(m);
+            }
+            _ => break,
+        }
+    }
+    // Final M-step so that model and phases agree.
+    let data = assemble(takes, d_o, &prog, canonical);
+    let final_gmm = match gmm {
+        Some(g) => match opts.update {
+            PhaseUpdate::MonotonePath { .. } => fit_from(&g, &data, &opts.fit_options(opts.inner_iterations))?.0,
+            PhaseUpdate::Expectation { .. } => g,
+        },
+        None => fit_group(&data, d, &circ, k, opts, &prog)?,
+    };
+    report(progress, Stage::Done, None, opts.max_iterations);
+    let spans = prog
+        .iter()
+        .map(|p| {
+            let first = p.first().copied().unwrap_or(0.0);
+            let last = p.last().copied().unwrap_or(0.0);
+            if circular {
+                let start = first.rem_euclid(1.0);
+                PhaseSpan {
+                    start,
+                    span: last - first,
+                }
+            } else {
+                PhaseSpan {
+                    start: first,
+                    span: last - first,
+                }
+            }
+        })
+        .collect();
+    Ok(PhaseEmResult {
+        gmm: final_gmm,
+        progress: prog,
+        spans,
+        iterations,
+        bic: bic_table,
+        converged,
+    })
+}
+
+/// Distance between two progress values in phase units (rad on the circle for rhythmic).
+fn phase_distance(canonical: CanonicalSystem, a: f64, b: f64) -> f64 {
+    if canonical.is_circular() {
+        wrap_pi(TAU * (a - b)).abs()
+    } else {
+        (phase_of_progress(canonical, a) - phase_of_progress(canonical, b)).abs()
+    }
+}
+
+/// Rows `[o, s]` of every take, `s` from the progress.
+pub(crate) fn assemble(takes: &[Vec<f64>], d_o: usize, prog: &[Vec<f64>], canonical: CanonicalSystem) -> Vec<f64> {
+    let total: usize = takes.iter().map(|t| t.len() / d_o).sum();
+    let mut out = Vec::with_capacity(total * (d_o + 1));
+    for (t, p) in takes.iter().zip(prog) {
+        for (row, &u) in t.chunks_exact(d_o).zip(p) {
+            out.extend_from_slice(row);
+            out.push(phase_of_progress(canonical, u));
+        }
+    }
+    out
+}
+
+fn incomplete_rows(lens: &[usize], reference: usize) -> Vec<bool> {
+    lens.iter()
+        .enumerate()
+        .flat_map(|(j, &n)| std::iter::repeat_n(j != reference, n))
+        .collect()
+}
+
+/// Fits a fresh model to `[o, s]` data with the configured initialisation.
+fn fit_group(data: &[f64], d: usize, circ: &[bool], k: usize, opts: &PhaseEmOptions, prog: &[Vec<f64>]) -> Result<Gmm> {
+    let fo = opts.fit_options(100);
+    match opts.init {
+        GmmInit::KMeansPlusPlus => Ok(fit(data, d, circ, k, &fo)?.0),
+        GmmInit::PhaseBins => {
+            let flat: Vec<f64> = prog.iter().flatten().copied().collect();
+            let init = phase_bin_init(data, d, circ, k, &flat, opts.reg_relative)?;
+            Ok(fit_from(&init, data, &fo)?.0)
+        }
+    }
+}
+
+/// Initial model from `k` equal bins of progress (mod 1 for circular phase).
+fn phase_bin_init(data: &[f64], d: usize, circ: &[bool], k: usize, prog: &[f64], reg_relative: f64) -> Result<Gmm> {
+    let n = data.len() / d;
+    let k = k.clamp(1, n.max(1));
+    let circular = circ[d - 1];
+    let (lo, hi) = if circular {
+        (0.0, 1.0)
+    } else {
+        let lo = prog.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = prog.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, hi.max(lo + 1e-9))
+    };
+    let bin_of = |u: f64| {
+        let v = if circular { u.rem_euclid(1.0) } else { (u - lo) / (hi - lo) };
+        ((v * k as f64).floor() as usize).min(k - 1)
+    };
+    let mut labels = vec![0usize; n];
+    for (i, l) in labels.iter_mut().enumerate() {
+        *l = bin_of(prog.get(i).copied().unwrap_or(0.0));
+    }
+    let mut em = Em::new(data, d, circ, k, &FitOptions { reg_relative, ..FitOptions::default() })?;
+    for (i, &l) in labels.iter().enumerate() {
+        em.resp[i * k + l] = 1.0;
+    }
+    em.m_step(data);
+    Gmm::new(d, em.weights, em.means, em.covs, em.circular)
+}
+
+/// Per-component prediction of the missing phase and its conditional variance:
+/// `x̂_m = μ_m^miss + Σ_m^{miss,obs} (Σ_m^obs)⁻¹ (o − μ_m^obs)`,
+/// `v_m = Σ_m^miss − Σ_m^{miss,obs} (Σ_m^obs)⁻¹ Σ_m^{obs,miss}` (paper III-C, E-step).
+struct MissingPredictor {
+    d_o: usize,
+    gains: Vec<f64>,
+    var: Vec<f64>,
+}
+
+impl MissingPredictor {
+    fn new(g: &Gmm) -> Result<Self> {
+        let d = g.dim();
+        let d_o = d - 1;
+        let mut gains = Vec::with_capacity(g.k() * d_o);
+        let mut var = Vec::with_capacity(g.k());
+        let mut soo = vec![0.0; d_o * d_o];
+        let mut l = vec![0.0; d_o * d_o];
+        for c in 0..g.k() {
+            let cov = g.cov(c);
+            for a in 0..d_o {
+                for b in 0..d_o {
+                    soo[a * d_o + b] = cov[a * d + b];
+                }
+            }
+            if !cholesky(&soo, d_o, &mut l) {
+                return Err(LearnError::Numerical(format!("component {c}: observed block not PD")));
+            }
+            let mut gv: Vec<f64> = (0..d_o).map(|a| cov[a * d + d_o]).collect();
+            solve(&l, d_o, &mut gv);
+            let v = cov[d_o * d + d_o] - (0..d_o).map(|a| gv[a] * cov[a * d + d_o]).sum::<f64>();
+            gains.extend_from_slice(&gv);
+            var.push(v.max(0.0));
+        }
+        Ok(Self { d_o, gains, var })
+    }
+
+    /// `x̂_m` for component `c`, relative to the component mean's frame (not wrapped).
+    fn predict(&self, g: &Gmm, c: usize, o: &[f64]) -> f64 {
+        let mu = g.mean(c);
+        let gv = &self.gains[c * self.d_o..(c + 1) * self.d_o];
+        mu[self.d_o] + (0..self.d_o).map(|a| gv[a] * (o[a] - mu[a])).sum::<f64>()
+    }
+}
+
+/// The paper's E- and M-step (III-C): responsibilities from all dimensions at the current
+/// phases; for incomplete rows the phase entry is replaced by each component's prediction
+/// `x̂_{j,m}` in the mean, and `r_{j,m} v_m` is added to the phase variance (the `a₂₂` term).
+/// Rhythmic phase means are circular means of the cos/sin averages.
+fn paper_em_step(g: &Gmm, data: &[f64], incomplete: &[bool], opts: &PhaseEmOptions) -> Result<Gmm> {
+    let d = g.dim();
+    let d_o = d - 1;
+    let k = g.k();
+    let circular = g.circular()[d_o];
+    let mut em = Em::new(data, d, g.circular(), k, &opts.fit_options(1))?;
+    em.weights.copy_from_slice(g.weights());
+    for c in 0..k {
+        em.means[c * d..(c + 1) * d].copy_from_slice(g.mean(c));
+        em.covs[c * d * d..(c + 1) * d * d].copy_from_slice(g.cov(c));
+    }
+    em.e_step(data);
+    let pred = MissingPredictor::new(g)?;
+    let n = data.len() / d;
+    let mut weights = vec![0.0; k];
+    let mut means = vec![0.0; k * d];
+    let mut covs = vec![0.0; k * d * d];
+    let mut diff = vec![0.0; d];
+    for c in 0..k {
+        let mut nk = 0.0;
+        let mut sums = vec![0.0; d];
+        let (mut sn, mut cs) = (0.0, 0.0);
+        let miss = |i: usize, row: &[f64]| if incomplete[i] { pred.predict(g, c, row) } else { row[d_o] };
+        for i in 0..n {
+            let r = em.resp[i * k + c];
+            if r < 1e-12 {
+                continue;
+            }
+            let row = &data[i * d..(i + 1) * d];
+            nk += r;
+            for a in 0..d_o {
+                sums[a] += r * row[a];
+            }
+            let s = miss(i, row);
+            if circular {
+                sn += r * s.sin();
+                cs += r * s.cos();
+            } else {
+                sums[d_o] += r * s;
+            }
+        }
+        if nk < 1e-9 {
+            // Empty: keep the component as it was, with a tiny weight.
+            weights[c] = 1e-12;
+            means[c * d..(c + 1) * d].copy_from_slice(g.mean(c));
+            covs[c * d * d..(c + 1) * d * d].copy_from_slice(g.cov(c));
+            continue;
+        }
+        weights[c] = nk;
+        for a in 0..d_o {
+            means[c * d + a] = sums[a] / nk;
+        }
+        means[c * d + d_o] = if circular {
+            wrap_2pi(sn.atan2(cs))
+        } else {
+            sums[d_o] / nk
+        };
+        let mu: Vec<f64> = means[c * d..(c + 1) * d].to_vec();
+        let cov = &mut covs[c * d * d..(c + 1) * d * d];
+        for i in 0..n {
+            let r = em.resp[i * k + c];
+            if r < 1e-12 {
+                continue;
+            }
+            let row = &data[i * d..(i + 1) * d];
+            for a in 0..d_o {
+                diff[a] = row[a] - mu[a];
+            }
+            let s = miss(i, row);
+            diff[d_o] = if circular { wrap_pi(s - mu[d_o]) } else { s - mu[d_o] };
+            for a in 0..d {
+                for b in 0..d {
+                    cov[a * d + b] += r * diff[a] * diff[b];
+                }
+            }
+            if incomplete[i] {
+                cov[d_o * d + d_o] += r * pred.var[c];
+            }
+        }
+        for a in 0..d {
+            for b in 0..d {
+                cov[a * d + b] /= nk;
+            }
+            cov[a * d + a] += em.floor[a];
+        }
+    }
+    let total: f64 = weights.iter().sum();
+    weights.iter_mut().for_each(|w| *w /= total);
+    Gmm::new(d, weights, means, covs, g.circular().to_vec())
+}
+
+/// The paper's phase update for one take: `E[s | o] = Σ_m r_m x̂_m` with responsibilities from
+/// all dimensions at the current phase (circular mean for rhythmic); optionally projected onto
+/// non-decreasing progress (isotonic regression, pool-adjacent-violators).
+fn expected_progress(
+    g: &Gmm,
+    take: &[f64],
+    d_o: usize,
+    current: &[f64],
+    canonical: CanonicalSystem,
+    monotone_projection: bool,
+) -> Result<Vec<f64>> {
+    let pred = MissingPredictor::new(g)?;
+    let d = d_o + 1;
+    let mut row = vec![0.0; d];
+    let mut out = Vec::with_capacity(current.len());
+    let mut lp = vec![0.0; g.k()];
+    let single: Vec<Gmm> = (0..g.k())
+        .map(|c| Gmm::new(d, vec![1.0], g.mean(c).to_vec(), g.cov(c).to_vec(), g.circular().to_vec()))
+        .collect::<Result<_>>()?;
+    for (o, &u) in take.chunks_exact(d_o).zip(current) {
+        row[..d_o].copy_from_slice(o);
+        row[d_o] = phase_of_progress(canonical, u);
+        for c in 0..g.k() {
+            lp[c] = g.weights()[c].max(1e-300).ln() + single[c].log_pdf(&row)?;
+        }
+        let m = lp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = lp.iter().map(|v| (v - m).exp()).collect();
+        let s = if canonical.is_circular() {
+            circular_mean((0..g.k()).map(|c| (pred.predict(g, c, o), w[c]))).unwrap_or(row[d_o])
+        } else {
+            let tw: f64 = w.iter().sum();
+            (0..g.k()).map(|c| w[c] * pred.predict(g, c, o)).sum::<f64>() / tw
+        };
+        out.push(match canonical {
+            CanonicalSystem::Rhythmic { .. } => s / TAU,
+            CanonicalSystem::Discrete { .. } => canonical.progress(s.clamp(1e-12, 1.0)),
+        });
+    }
+    if canonical.is_circular() {
+        // Unwrap in cycles.
+        let mut rad: Vec<f64> = out.iter().map(|u| u * TAU).collect();
+        unwrap_in_place(&mut rad);
+        out = rad.iter().map(|r| r / TAU).collect();
+    }
+    if monotone_projection {
+        isotonic_in_place(&mut out);
+    }
+    Ok(out)
+}
+
+/// Least-squares projection onto non-decreasing sequences (pool adjacent violators).
+pub fn isotonic_in_place(y: &mut [f64]) {
+    let mut blocks: Vec<(f64, usize)> = Vec::with_capacity(y.len());
+    for &v in y.iter() {
+        blocks.push((v, 1));
+        while blocks.len() >= 2 {
+            let (m2, n2) = blocks[blocks.len() - 1];
+            let (m1, n1) = blocks[blocks.len() - 2];
+            if m1 <= m2 {
+                break;
+            }
+            blocks.pop();
+            let last = blocks.len() - 1;
+            blocks[last] = ((m1 * n1 as f64 + m2 * n2 as f64) / (n1 + n2) as f64, n1 + n2);
+        }
+    }
+    let mut i = 0;
+    for (m, n) in blocks {
+        for v in &mut y[i..i + n] {
+            *v = m;
+        }
+        i += n;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isotonic_projection_pools_violators() {
+        let mut y = [1.0, 3.0, 2.0, 4.0, 0.0];
+        isotonic_in_place(&mut y);
+        // Blocks: [1], [3,2]→2.5, then 4,0 → 2 pooled with 2.5 block... verify monotone and mean kept.
+        for w in y.windows(2) {
+            assert!(w[0] <= w[1] + 1e-12);
+        }
+        assert!((y.iter().sum::<f64>() - 10.0).abs() < 1e-12, "sum preserved: {y:?}");
+        let mut z = [0.0, 1.0, 2.0];
+        isotonic_in_place(&mut z);
+        assert_eq!(z, [0.0, 1.0, 2.0]);
+    }
+}

@@ -1,0 +1,372 @@
+//! Executing a skill one tick at a time, for the 1 kHz loop, and inferring where in the skill an
+//! arbitrary state is (start phase).
+//!
+//! Build a [`SkillStepper`] once, outside the loop (it allocates all it needs), then call
+//! [`SkillStepper::reset`] and [`SkillStepper::step`] every tick: neither allocates, locks or
+//! does I/O (checked by an allocation-counting test).
+//!
+//! **Integrator**: semi-implicit (symplectic) Euler at the caller's `dt`, with the forcing term
+//! held over the step: `ẍ = τ²(α_x(β_x(g − x) − ẋ/τ) + a F(s))`, `ẋ ← ẋ + ẍ dt`, `x ← x + ẋ dt`;
+//! the phase advances by the exact solution of the canonical system. Stable for
+//! `τ α_x dt < 2`; at 1 kHz with `α_x = 25` and a period of a second or more the error in the
+//! spring is below 10⁻³ per step. Given a measured state the step starts from it (closed loop);
+//! without, from its own integrated state (open loop).
+//!
+//! **Start phase** ([`StartPhaseMethod`]): the paper's (IV-A) least summed absolute DMP
+//! acceleration over sampled phases, or the phase of highest posterior `p(s | x)` under the
+//! model's position–phase marginal. The posterior is the default: see docs/method.md for the
+//! measurement.
+
+use crate::canonical::{CanonicalSystem, SkillKind};
+use crate::cholesky::{cholesky, forward_solve, log_det};
+use crate::circular::{wrap_2pi, wrap_pi};
+use crate::error::{LearnError, Result};
+use crate::gmr::GmrQuery;
+use crate::skill::{Reproduction, Skill};
+use crate::transform::{acceleration, Gains};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
+
+const LN_2PI: f64 = 1.837_877_066_409_345_5;
+/// Phase samples searched by start-phase inference.
+pub const START_PHASE_GRID: usize = 720;
+
+/// How to find the phase of an arbitrary start state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum StartPhaseMethod {
+    /// Paper IV-A: the sampled phase with the least `Σ_d |ẍ_d|` at the state.
+    LeastAcceleration,
+    /// The phase of highest `p(s | x)` under the position–phase marginal of the model.
+    Posterior,
+}
+
+/// What one step commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutput<'a> {
+    /// Desired position per DOF after the step.
+    pub x: &'a [f64],
+    /// Desired velocity per DOF after the step, units/s.
+    pub xdot: &'a [f64],
+    /// Acceleration per DOF used in the step, units/s².
+    pub xddot: &'a [f64],
+    /// Phase after the step (wrapped into `[0, 2π)` for rhythmic).
+    pub phase: f64,
+}
+
+struct Query {
+    gmr: GmrQuery,
+    dofs: Vec<usize>,
+}
+
+/// Position–phase marginal of one group, factored for `ln p(x, s)` on a grid.
+struct Posterior {
+    dm: usize,
+    pos_dofs: Vec<usize>,
+    mu: Vec<f64>,
+    chol: Vec<f64>,
+    lognorm: Vec<f64>,
+    circular: bool,
+    z: Vec<f64>,
+    terms: Vec<f64>,
+}
+
+impl Posterior {
+    fn log_joint(&mut self, x: &[f64], s: f64) -> f64 {
+        let dm = self.dm;
+        let k = self.lognorm.len();
+        let mut m = f64::NEG_INFINITY;
+        for c in 0..k {
+            let mu = &self.mu[c * dm..(c + 1) * dm];
+            for (a, &dof) in self.pos_dofs.iter().enumerate() {
+                self.z[a] = x[dof] - mu[a];
+            }
+            let ds = s - mu[dm - 1];
+            self.z[dm - 1] = if self.circular { wrap_pi(ds) } else { ds };
+            forward_solve(&self.chol[c * dm * dm..(c + 1) * dm * dm], dm, &mut self.z);
+            let v = self.lognorm[c] - 0.5 * self.z.iter().map(|v| v * v).sum::<f64>();
+            self.terms[c] = v;
+            if v > m {
+                m = v;
+            }
+        }
+        if !m.is_finite() {
+            return f64::NEG_INFINITY;
+        }
+        m + self.terms.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
+    }
+}
+
+/// Steps a skill tick by tick without allocating.
+pub struct SkillStepper {
+    kind: SkillKind,
+    reproduction: Reproduction,
+    canonical: CanonicalSystem,
+    gains: Gains,
+    tau: f64,
+    goal: Vec<f64>,
+    amplitude: Vec<f64>,
+    queries: Vec<Query>,
+    posterior: Vec<Posterior>,
+    x: Vec<f64>,
+    xd: Vec<f64>,
+    xdd: Vec<f64>,
+    f: Vec<f64>,
+    out: Vec<f64>,
+    p_plus: Vec<f64>,
+    p_minus: Vec<f64>,
+    phase: f64,
+    start_phase: f64,
+    s_end: f64,
+}
+
+impl SkillStepper {
+    /// Prepares a stepper for `skill` (allocates; call outside the loop).
+    pub fn new(skill: &Skill) -> Result<Self> {
+        skill.validate()?;
+        let d = skill.dof();
+        let mut queries = Vec::new();
+        let mut posterior = Vec::new();
+        let mut max_out = 0;
+        for g in &skill.model.groups {
+            let outs = match skill.model.reproduction {
+                Reproduction::Dmp => g.forcing_dims.as_ref(),
+                Reproduction::PositionGmr => g.position_dims.as_ref(),
+            }
+            .ok_or_else(|| LearnError::Usage("model group without outputs".into()))?;
+            max_out = max_out.max(outs.len());
+            queries.push(Query {
+                gmr: GmrQuery::new(&g.gmm, g.phase_dim, outs)?,
+                dofs: g.dofs.clone(),
+            });
+            if let Some(pd) = &g.position_dims {
+                let mut idx = pd.clone();
+                idx.push(g.phase_dim);
+                let m = g.gmm.marginal(&idx)?;
+                let dm = idx.len();
+                let k = m.k();
+                let mut chol = vec![0.0; k * dm * dm];
+                let mut lognorm = vec![0.0; k];
+                let mut mu = Vec::with_capacity(k * dm);
+                for c in 0..k {
+                    let l = &mut chol[c * dm * dm..(c + 1) * dm * dm];
+                    if !cholesky(m.cov(c), dm, l) {
+                        return Err(LearnError::Numerical(format!("component {c}: position marginal not PD")));
+                    }
+                    lognorm[c] = m.weights()[c].max(1e-300).ln() - 0.5 * (dm as f64 * LN_2PI + log_det(l, dm));
+                    mu.extend_from_slice(m.mean(c));
+                }
+                posterior.push(Posterior {
+                    dm,
+                    pos_dofs: g.dofs.clone(),
+                    mu,
+                    chol,
+                    lognorm,
+                    circular: skill.dmp.canonical.is_circular(),
+                    z: vec![0.0; dm],
+                    terms: vec![0.0; k],
+                });
+            }
+        }
+        let canonical = skill.dmp.canonical;
+        Ok(Self {
+            kind: skill.kind,
+            reproduction: skill.model.reproduction,
+            canonical,
+            gains: skill.dmp.gains,
+            tau: skill.dmp.tau,
+            goal: skill.dmp.goal.clone(),
+            amplitude: skill.dmp.amplitude.clone(),
+            queries,
+            posterior,
+            x: skill.reference_start.clone(),
+            xd: vec![0.0; d],
+            xdd: vec![0.0; d],
+            f: vec![0.0; d],
+            out: vec![0.0; max_out],
+            p_plus: vec![0.0; d],
+            p_minus: vec![0.0; d],
+            phase: canonical.initial_phase(),
+            start_phase: canonical.initial_phase(),
+            s_end: canonical.phase_of_progress(1.0),
+        })
+    }
+
+    /// Number of DOF.
+    pub fn dof(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Restarts at `phase` (wrapped for rhythmic, clamped into `(0, 1]` for discrete) from state
+    /// `(x, ẋ)`. Does not allocate.
+    pub fn reset(&mut self, phase: f64, x: &[f64], xdot: &[f64]) -> Result<()> {
+        let d = self.dof();
+        if x.len() != d || xdot.len() != d {
+            return Err(LearnError::Usage(format!(
+                "reset with {} positions and {} velocities for {d} DOF",
+                x.len(),
+                xdot.len()
+            )));
+        }
+        if !phase.is_finite() || x.iter().chain(xdot).any(|v| !v.is_finite()) {
+            return Err(LearnError::Usage("reset with a non-finite phase or state".into()));
+        }
+        self.x.copy_from_slice(x);
+        self.xd.copy_from_slice(xdot);
+        self.xdd.iter_mut().for_each(|v| *v = 0.0);
+        self.phase = match self.kind {
+            SkillKind::Rhythmic => wrap_2pi(phase),
+            SkillKind::Discrete => phase.clamp(1e-300, 1.0),
+        };
+        self.start_phase = self.phase;
+        Ok(())
+    }
+
+    /// One tick of `dt` seconds. With `measured = Some((x, ẋ))` the step starts from the
+    /// measured state (ignored if its length is wrong or it is not finite), else from the
+    /// stepper's own state. A non-positive or non-finite `dt` advances nothing. Never allocates.
+    pub fn step(&mut self, dt: f64, measured: Option<(&[f64], &[f64])>) -> StepOutput<'_> {
+        let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+        if let Some((xm, vm)) = measured {
+            let d = self.dof();
+            if xm.len() == d && vm.len() == d && xm.iter().chain(vm).all(|v| v.is_finite()) {
+                self.x.copy_from_slice(xm);
+                self.xd.copy_from_slice(vm);
+            }
+        }
+        match self.reproduction {
+            Reproduction::Dmp => {
+                let s = self.phase();
+                self.forcing_at(s);
+                for i in 0..self.x.len() {
+                    let a = acceleration(self.gains, self.tau, self.goal[i], self.amplitude[i], self.x[i], self.xd[i], self.f[i]);
+                    self.xdd[i] = a;
+                    self.xd[i] += a * dt;
+                    self.x[i] += self.xd[i] * dt;
+                }
+                self.phase = self.canonical.advance(self.phase, self.tau, dt);
+            }
+            Reproduction::PositionGmr => {
+                self.phase = self.canonical.advance(self.phase, self.tau, dt);
+                let s = self.phase();
+                let h = 1e-3;
+                let rate = self.canonical.rate(s, self.tau);
+                self.position_at(s + h, true);
+                self.position_at(s - h, false);
+                self.forcing_at(s); // positions at s into f
+                for i in 0..self.x.len() {
+                    let dxds = (self.p_plus[i] - self.p_minus[i]) / (2.0 * h);
+                    let d2 = (self.p_plus[i] - 2.0 * self.f[i] + self.p_minus[i]) / (h * h);
+                    self.x[i] = self.f[i];
+                    self.xd[i] = dxds * rate;
+                    self.xdd[i] = d2 * rate * rate;
+                }
+            }
+        }
+        StepOutput {
+            x: &self.x,
+            xdot: &self.xd,
+            xddot: &self.xdd,
+            phase: self.phase(),
+        }
+    }
+
+    /// GMR outputs at phase `s` into `self.f` (per DOF).
+    fn forcing_at(&mut self, s: f64) {
+        for q in &self.queries {
+            q.gmr.query(s, &mut self.out);
+            for (o, &dof) in q.dofs.iter().enumerate() {
+                self.f[dof] = self.out[o];
+            }
+        }
+    }
+
+    fn position_at(&mut self, s: f64, plus: bool) {
+        for q in &self.queries {
+            q.gmr.query(s, &mut self.out);
+            for (o, &dof) in q.dofs.iter().enumerate() {
+                if plus {
+                    self.p_plus[dof] = self.out[o];
+                } else {
+                    self.p_minus[dof] = self.out[o];
+                }
+            }
+        }
+    }
+
+    /// Current phase (wrapped into `[0, 2π)` for rhythmic).
+    pub fn phase(&self) -> f64 {
+        match self.kind {
+            SkillKind::Rhythmic => wrap_2pi(self.phase),
+            SkillKind::Discrete => self.phase,
+        }
+    }
+
+    /// Full cycles completed since the last reset (rhythmic); for discrete, 1 once the phase has
+    /// reached its end value (progress 1), else 0.
+    pub fn cycles_completed(&self) -> u64 {
+        match self.kind {
+            SkillKind::Rhythmic => ((self.phase - self.start_phase) / TAU + 1e-9).floor().max(0.0) as u64,
+            SkillKind::Discrete => u64::from(self.phase <= self.s_end * (1.0 + 1e-9)),
+        }
+    }
+
+    /// Current position per DOF.
+    pub fn position(&self) -> &[f64] {
+        &self.x
+    }
+    /// Current velocity per DOF, units/s.
+    pub fn velocity(&self) -> &[f64] {
+        &self.xd
+    }
+    /// Forcing terms (or GMR positions) of the last step.
+    pub fn forcing(&self) -> &[f64] {
+        &self.f
+    }
+
+    /// Phase of grid sample `i` of [`START_PHASE_GRID`].
+    fn grid_phase(&self, i: usize) -> f64 {
+        match self.kind {
+            SkillKind::Rhythmic => TAU * i as f64 / START_PHASE_GRID as f64,
+            SkillKind::Discrete => self.canonical.phase_of_progress(i as f64 / (START_PHASE_GRID - 1) as f64),
+        }
+    }
+
+    /// The start phase for state `(x, ẋ)` (`ẋ = 0` if `None`), by `method`. Falls back to the
+    /// other method when the chosen one is unavailable (no position model for the posterior; no
+    /// DMP for least acceleration). Does not allocate. `x` must have [`SkillStepper::dof`]
+    /// entries; otherwise the initial phase is returned.
+    pub fn infer_start_phase(&mut self, x: &[f64], xdot: Option<&[f64]>, method: StartPhaseMethod) -> f64 {
+        let d = self.dof();
+        if x.len() != d || xdot.map(|v| v.len() != d).unwrap_or(false) {
+            return self.canonical.initial_phase();
+        }
+        let method = match method {
+            StartPhaseMethod::Posterior if self.posterior.is_empty() => StartPhaseMethod::LeastAcceleration,
+            StartPhaseMethod::LeastAcceleration if self.reproduction != Reproduction::Dmp => StartPhaseMethod::Posterior,
+            m => m,
+        };
+        if method == StartPhaseMethod::Posterior && self.posterior.is_empty() {
+            return self.canonical.initial_phase();
+        }
+        let mut best = (f64::NEG_INFINITY, self.canonical.initial_phase());
+        for i in 0..START_PHASE_GRID {
+            let s = self.grid_phase(i);
+            let score = match method {
+                StartPhaseMethod::Posterior => self.posterior.iter_mut().map(|p| p.log_joint(x, s)).sum::<f64>(),
+                StartPhaseMethod::LeastAcceleration => {
+                    self.forcing_at(s);
+                    -(0..d)
+                        .map(|j| {
+                            let v = xdot.map(|v| v[j]).unwrap_or(0.0);
+                            acceleration(self.gains, self.tau, self.goal[j], self.amplitude[j], x[j], v, self.f[j]).abs()
+                        })
+                        .sum::<f64>()
+                }
+            };
+            if score > best.0 {
+                best = (score, s);
+            }
+        }
+        best.1
+    }
+}

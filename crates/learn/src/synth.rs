@@ -1,0 +1,326 @@
+//! Synthetic four-hole peg-in-hole demonstrations with known phase, for tests, examples and
+//! benchmarks (the simulator in `reprise-sim` is the realistic source; this is the closed form).
+//!
+//! The nominal cycle ([`nominal`]), phase `φ ∈ [0, 2π)`, frame as the devices report it
+//! (`y` up): four holes at the corners of a 60 mm square in the `x–z` plane, visited
+//! counter-clockwise seen from above. Each quarter of the cycle hovers above hole `q`, dips
+//! 30 mm into it and rises (40 % of the quarter, C² bump `64v³(1−v)³`), then moves to hole
+//! `q+1` along a C² quintic with a 5 mm lift. A take ([`Take`]) runs the cycle from a start
+//! phase over a fraction of it with a smooth monotone time warp, plus smooth spatial wander and
+//! a little white sensor noise.
+
+use crate::demo::Demonstration;
+use crate::error::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
+
+/// Hover height above the plate, m (y).
+pub const HOVER_Y_M: f64 = 0.0;
+/// Depth of a dip, m.
+pub const DIP_DEPTH_M: f64 = 0.03;
+/// Half side of the square of holes, m.
+pub const HALF_SIDE_M: f64 = 0.03;
+/// Nominal period, s.
+pub const NOMINAL_PERIOD_S: f64 = 10.0;
+
+fn bump(v: f64) -> f64 {
+    if (0.0..=1.0).contains(&v) {
+        64.0 * v.powi(3) * (1.0 - v).powi(3)
+    } else {
+        0.0
+    }
+}
+
+fn smoothstep5(v: f64) -> f64 {
+    let v = v.clamp(0.0, 1.0);
+    v * v * v * (10.0 - 15.0 * v + 6.0 * v * v)
+}
+
+/// Centre `(x, z)` of hole `q` (mod 4), m.
+pub fn hole(q: usize) -> (f64, f64) {
+    let a = PI / 4.0 + (q % 4) as f64 * FRAC_PI_2;
+    (HALF_SIDE_M * 2f64.sqrt() * a.cos(), HALF_SIDE_M * 2f64.sqrt() * a.sin())
+}
+
+/// The nominal cycle at phase `phi` (any real; taken mod 2π): `[x, y, z]`, m.
+pub fn nominal(phi: f64) -> [f64; 3] {
+    let p = phi.rem_euclid(TAU);
+    let q = ((p / FRAC_PI_2).floor() as usize).min(3);
+    let u = p / FRAC_PI_2 - q as f64;
+    let (hx, hz) = hole(q);
+    if u < 0.5 {
+        let y = HOVER_Y_M - DIP_DEPTH_M * bump((u - 0.05) / 0.4);
+        [hx, y, hz]
+    } else {
+        let (nx, nz) = hole(q + 1);
+        let v = (u - 0.5) / 0.5;
+        let w = smoothstep5(v);
+        [hx + (nx - hx) * w, HOVER_Y_M + 0.005 * bump(v), hz + (nz - hz) * w]
+    }
+}
+
+/// One synthetic take: its parameters and the phase at any time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Take {
+    /// Phase at the start, rad.
+    pub start_phase: f64,
+    /// Cycles covered (1.0 = a full cycle; 0.5 = clipped half way).
+    pub span: f64,
+    /// Duration, s.
+    pub duration_s: f64,
+    /// Warp coefficients `a_k` of `w(τ) = τ + Σ a_k sin(kπτ)/(kπ)`.
+    pub warp: Vec<f64>,
+    /// Wander per axis: `(amplitude m, frequency Hz, phase rad)` terms.
+    pub wander: [Vec<(f64, f64, f64)>; 3],
+    /// White sensor noise standard deviation, m.
+    pub noise_m: f64,
+}
+
+impl Take {
+    /// Monotone warp `w: [0,1] → [0,1]`.
+    pub fn warp_fn(&self, tau: f64) -> f64 {
+        let mut w = tau;
+        for (k, a) in self.warp.iter().enumerate() {
+            let kk = (k + 1) as f64 * PI;
+            w += a * (kk * tau).sin() / kk;
+        }
+        w
+    }
+
+    /// Inverse of [`Take::warp_fn`] by bisection.
+    pub fn warp_inv(&self, w: f64) -> f64 {
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.warp_fn(mid) < w {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
+    /// True (unwrapped) phase at time `t_s` from the take's start.
+    pub fn phase_at(&self, t_s: f64) -> f64 {
+        self.start_phase + TAU * self.span * self.warp_fn((t_s / self.duration_s).clamp(0.0, 1.0))
+    }
+
+    /// Position at `t_s` without the white noise.
+    pub fn position_at(&self, t_s: f64) -> [f64; 3] {
+        let mut p = nominal(self.phase_at(t_s));
+        for (axis, terms) in self.wander.iter().enumerate() {
+            for &(a, f, ph) in terms {
+                p[axis] += a * (TAU * f * t_s + ph).sin();
+            }
+        }
+        p
+    }
+
+    /// Samples the take at `rate_hz` (white noise from `rng`) as a demonstration `t,x,y,z`.
+    pub fn sample(&self, name: &str, rate_hz: f64, rng: &mut impl Rng) -> Result<Demonstration> {
+        let n = (self.duration_s * rate_hz).floor() as usize + 1;
+        let mut t = Vec::with_capacity(n);
+        let mut cols = vec![Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n)];
+        for i in 0..n {
+            let ts = i as f64 / rate_hz;
+            let p = self.position_at(ts);
+            t.push(ts);
+            for (c, v) in cols.iter_mut().zip(p) {
+                // Uniform noise with the given standard deviation (√3 scaling).
+                c.push(v + self.noise_m * 3f64.sqrt() * (2.0 * rng.random::<f64>() - 1.0));
+            }
+        }
+        Demonstration::new(name, vec!["x".into(), "y".into(), "z".into()], t, cols)
+    }
+}
+
+/// How to draw a set of takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthOptions {
+    /// Number of takes (the first is the reference: full cycle from phase 0).
+    pub takes: usize,
+    /// Range of the span of clipped takes, cycles.
+    pub clip_range: (f64, f64),
+    /// Which of takes 1.. are clipped (cycled if shorter).
+    pub clipped: Vec<bool>,
+    /// Whether takes 1.. start above another hole (else at phase 0).
+    pub shifted_starts: bool,
+    /// Largest warp coefficient magnitude (sum over terms stays below 0.7: monotone).
+    pub warp: f64,
+    /// Speed range relative to the nominal period.
+    pub speed_range: (f64, f64),
+    /// Wander amplitude per term, m.
+    pub wander_m: f64,
+    /// White sensor noise, m.
+    pub noise_m: f64,
+}
+
+impl Default for SynthOptions {
+    fn default() -> Self {
+        Self {
+            takes: 4,
+            clip_range: (0.4, 0.7),
+            clipped: vec![true, false, true],
+            shifted_starts: true,
+            warp: 0.3,
+            speed_range: (0.85, 1.2),
+            wander_m: 0.0007,
+            noise_m: 0.00005,
+        }
+    }
+}
+
+/// Draws takes with `seed`.
+pub fn draw_takes(opts: &SynthOptions, seed: u64) -> Vec<Take> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..opts.takes.max(1))
+        .map(|j| {
+            let reference = j == 0;
+            let clipped = !reference && !opts.clipped.is_empty() && opts.clipped[(j - 1) % opts.clipped.len()];
+            let span = if clipped {
+                opts.clip_range.0 + (opts.clip_range.1 - opts.clip_range.0) * rng.random::<f64>()
+            } else {
+                1.0
+            };
+            let start_phase = if reference || !opts.shifted_starts {
+                0.0
+            } else {
+                // Above hole 1, 2 or 3, with a little offset.
+                (1 + (j - 1) % 3) as f64 * FRAC_PI_2 + 0.05 * (2.0 * rng.random::<f64>() - 1.0)
+            };
+            let speed = opts.speed_range.0 + (opts.speed_range.1 - opts.speed_range.0) * rng.random::<f64>();
+            let scale = if reference { 0.5 } else { 1.0 };
+            let warp = (0..3).map(|_| scale * opts.warp * (2.0 * rng.random::<f64>() - 1.0) * 0.7 / 1.0).collect::<Vec<_>>();
+            let warp = {
+                let s: f64 = warp.iter().map(|a: &f64| a.abs()).sum();
+                if s > 0.7 {
+                    warp.iter().map(|a| a * 0.7 / s).collect()
+                } else {
+                    warp
+                }
+            };
+            let mut wander: [Vec<(f64, f64, f64)>; 3] = Default::default();
+            for w in &mut wander {
+                for _ in 0..2 {
+                    w.push((
+                        opts.wander_m * (0.5 + rng.random::<f64>()),
+                        0.05 + 0.3 * rng.random::<f64>(),
+                        TAU * rng.random::<f64>(),
+                    ));
+                }
+            }
+            Take {
+                start_phase,
+                span,
+                duration_s: NOMINAL_PERIOD_S * span / speed,
+                warp,
+                wander,
+                noise_m: opts.noise_m,
+            }
+        })
+        .collect()
+}
+
+/// Samples every take at `rate_hz` (names `take1`, `take2`, ...).
+pub fn sample_takes(takes: &[Take], rate_hz: f64, seed: u64) -> Result<Vec<Demonstration>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
+    takes
+        .iter()
+        .enumerate()
+        .map(|(j, t)| t.sample(&format!("take{}", j + 1), rate_hz, &mut rng))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_nominal_cycle_is_closed_and_dips_into_every_hole() {
+        let a = nominal(0.0);
+        let b = nominal(TAU - 1e-9);
+        for i in 0..3 {
+            assert!((a[i] - b[i]).abs() < 1e-6);
+        }
+        for q in 0..4 {
+            let p = nominal(q as f64 * FRAC_PI_2 + 0.25 * FRAC_PI_2);
+            assert!((p[1] - (HOVER_Y_M - DIP_DEPTH_M)).abs() < 1e-9, "bottom of dip {q}");
+            let (hx, hz) = hole(q);
+            assert!((p[0] - hx).abs() < 1e-12 && (p[2] - hz).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn warps_are_monotone_and_invertible() {
+        for t in draw_takes(&SynthOptions::default(), 3) {
+            let mut prev = -1.0;
+            for i in 0..=1000 {
+                let w = t.warp_fn(i as f64 / 1000.0);
+                assert!(w > prev);
+                prev = w;
+            }
+            assert!((t.warp_inv(t.warp_fn(0.37)) - 0.37).abs() < 1e-9);
+        }
+    }
+}
+
+/// Recovery figures of a learned skill against the ground truth of its synthetic takes.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Recovery {
+    /// RMS phase error of each non-reference take (over every model group), rad.
+    pub phase_rms_per_take_rad: Vec<f64>,
+    /// RMS phase error over every non-reference sample, rad.
+    pub phase_rms_rad: f64,
+    /// Largest absolute phase error of any sample, rad.
+    pub phase_max_rad: f64,
+    /// RMS 3-D distance of one reproduced cycle (from the reference start) to the nominal cycle
+    /// at the same phase, m.
+    pub reproduction_rms_m: f64,
+}
+
+/// Compares estimated phases and one reproduced cycle with the ground truth. The phase the
+/// method can recover is the reference's: a true phase `φ` corresponds to
+/// `ψ(φ) = 2π w_ref⁻¹(φ/2π)` (the reference's phase is linear in its time).
+pub fn evaluate(
+    takes: &[Take],
+    skill: &crate::skill::Skill,
+    report: &crate::learn::LearnReport,
+) -> Result<Recovery> {
+    let r = skill.provenance.reference;
+    let refr = &takes[r.min(takes.len() - 1)];
+    let psi = |phi: f64| TAU * refr.warp_inv(phi.rem_euclid(TAU) / TAU);
+    let mut per_take = Vec::new();
+    let (mut sum, mut count, mut max) = (0.0, 0usize, 0.0f64);
+    for (j, (take, tr)) in takes.iter().zip(&report.takes).enumerate() {
+        if j == r {
+            continue;
+        }
+        let (mut s, mut c) = (0.0, 0usize);
+        for prog in &tr.progress {
+            for (&t, &u) in tr.t_s.iter().zip(prog) {
+                let e = crate::circular::wrap_pi(TAU * u - psi(take.phase_at(t)));
+                s += e * e;
+                c += 1;
+                max = max.max(e.abs());
+            }
+        }
+        per_take.push((s / c.max(1) as f64).sqrt());
+        sum += s;
+        count += c;
+    }
+    let traj = skill.rollout(None, crate::skill::RolloutLength::Cycles(1.0), 100.0)?;
+    let mut se = 0.0;
+    for (x, &s) in traj.x.iter().zip(&traj.phase) {
+        let phi = TAU * refr.warp_fn(s / TAU);
+        let n = nominal(phi);
+        se += (0..3).map(|i| (x[i] - n[i]).powi(2)).sum::<f64>();
+    }
+    Ok(Recovery {
+        phase_rms_per_take_rad: per_take,
+        phase_rms_rad: (sum / count.max(1) as f64).sqrt(),
+        phase_max_rad: max,
+        reproduction_rms_m: (se / traj.x.len().max(1) as f64).sqrt(),
+    })
+}

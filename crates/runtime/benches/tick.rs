@@ -1,0 +1,2 @@
+//! Benchmark of one loop tick (being written).
+fn main() {}

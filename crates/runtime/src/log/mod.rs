@@ -1,0 +1,24 @@
+//! The log file: header, append-only checksummed frames, trailer (byte layout in
+//! `docs/log-format.md`), and its reader.
+//!
+//! ```no_run
+//! use reprise_runtime::log::read_log;
+//! let log = read_log(std::path::Path::new("run.rlog")).unwrap();
+//! for take in &log.takes {
+//!     println!("take {}: ticks {}..={}, {:.2} s", take.index, take.start_tick, take.end_tick, take.duration_s());
+//! }
+//! println!("{} bytes dropped", log.recovery.bytes_dropped);
+//! ```
+
+pub mod codec;
+mod error;
+mod frame;
+mod header;
+mod reader;
+mod trailer;
+
+pub use error::LogError;
+pub use frame::Frame;
+pub use header::{software_version, LogHeader};
+pub use reader::{read_log, Log, LogReader, Record, Recovery, StopReason};
+pub use trailer::Trailer;

@@ -1,0 +1,2 @@
+//! Wire benchmark (filled in below).
+fn main() {}
