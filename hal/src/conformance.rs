@@ -34,7 +34,8 @@
 use crate::device::{Device, Master, Slave};
 use crate::error::{Error, ErrorKind};
 use crate::types::{
-    DeviceInfo, DeviceRole, DeviceStatus, ImpedanceCommand, MasterCommand, SlaveCommand, Stamp, Vec3,
+    DeviceInfo, DeviceRole, DeviceStatus, ImpedanceCommand, MasterCommand, SlaveCommand, Stamp,
+    Vec3,
 };
 
 /// Why a backend failed the suite: which check, and what was seen.
@@ -111,7 +112,10 @@ pub fn check_info(info: &DeviceInfo, role: DeviceRole) -> Result<(), Conformance
     ];
     for (name, v) in positive {
         if !(v.is_finite() && v > 0.0) {
-            return fail("info", format!("{name} must be finite and positive, is {v}"));
+            return fail(
+                "info",
+                format!("{name} must be finite and positive, is {v}"),
+            );
         }
     }
     if info.continuous_force_n > info.peak_force_n {
@@ -126,19 +130,31 @@ pub fn check_info(info: &DeviceInfo, role: DeviceRole) -> Result<(), Conformance
     for i in 0..3 {
         let (lo, hi) = (info.workspace_min_m[i], info.workspace_max_m[i]);
         if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return fail("info", format!("workspace axis {i}: min {lo} m must be below max {hi} m"));
+            return fail(
+                "info",
+                format!("workspace axis {i}: min {lo} m must be below max {hi} m"),
+            );
         }
     }
     if info.position_resolution_m > (info.workspace_max_m - info.workspace_min_m).min() {
-        return fail("info", "position resolution coarser than the workspace".to_owned());
+        return fail(
+            "info",
+            "position resolution coarser than the workspace".to_owned(),
+        );
     }
     if info.role != role {
-        return fail("info", format!("role is {:?}, expected {:?}", info.role, role));
+        return fail(
+            "info",
+            format!("role is {:?}, expected {:?}", info.role, role),
+        );
     }
     Ok(())
 }
 
 // ---------------------------------------------------------------------------------------------
+
+/// A refused-command probe: its name, the error kind it must get, and what the device answered.
+type BadProbe<E> = Option<(&'static str, ErrorKind, Result<(), E>)>;
 
 /// What the suite needs from a master or a slave, so one body of checks serves both.
 trait Subject: Device {
@@ -151,7 +167,7 @@ trait Subject: Device {
     /// A valid command that asks for some force.
     fn send_valid(&mut self) -> Result<(), Self::Error>;
     /// Invalid commands: name, expected error kind, and the result of sending it.
-    fn send_bad(&mut self, which: usize) -> Option<(&'static str, ErrorKind, Result<(), Self::Error>)>;
+    fn send_bad(&mut self, which: usize) -> BadProbe<Self::Error>;
 }
 
 struct AsMaster<M>(M);
@@ -202,7 +218,11 @@ impl<T: Master> Subject for AsMaster<T> {
             && finite(&s.velocity_mps)
             && finite(&s.force_n)
             && s.orientation.coords.iter().all(|x| x.is_finite());
-        Ok(if ok { Ok(s.stamp) } else { Err(format!("non-finite master state {s:?}")) })
+        Ok(if ok {
+            Ok(s.stamp)
+        } else {
+            Err(format!("non-finite master state {s:?}"))
+        })
     }
     fn applied_force_n(&mut self) -> Result<f64, T::Error> {
         Ok(self.0.read()?.force_n.norm())
@@ -216,12 +236,24 @@ impl<T: Master> Subject for AsMaster<T> {
             force_n: Vec3::new(0.0, f, 0.0),
         })
     }
-    fn send_bad(&mut self, which: usize) -> Option<(&'static str, ErrorKind, Result<(), T::Error>)> {
+    fn send_bad(&mut self, which: usize) -> BadProbe<T::Error> {
         let peak = self.0.info().peak_force_n;
         let (name, kind, force_n) = match which {
-            0 => ("NaN force", ErrorKind::InvalidCommand, Vec3::new(f64::NAN, 0.0, 0.0)),
-            1 => ("infinite force", ErrorKind::InvalidCommand, Vec3::new(0.0, f64::INFINITY, 0.0)),
-            2 => ("force above peak", ErrorKind::LimitExceeded, Vec3::new(0.0, 0.0, 1.5 * peak)),
+            0 => (
+                "NaN force",
+                ErrorKind::InvalidCommand,
+                Vec3::new(f64::NAN, 0.0, 0.0),
+            ),
+            1 => (
+                "infinite force",
+                ErrorKind::InvalidCommand,
+                Vec3::new(0.0, f64::INFINITY, 0.0),
+            ),
+            2 => (
+                "force above peak",
+                ErrorKind::LimitExceeded,
+                Vec3::new(0.0, 0.0, 1.5 * peak),
+            ),
             _ => return None,
         };
         Some((name, kind, self.0.command(&MasterCommand { force_n })))
@@ -235,8 +267,15 @@ impl<T: Slave> Subject for AsSlave<T> {
             && finite(&s.velocity_mps)
             && finite(&s.contact_force_n)
             && finite(&s.applied_force_n)
-            && s.joint_rad.iter().chain(s.joint_velocity_radps.iter()).all(|x| x.is_finite());
-        Ok(if ok { Ok(s.stamp) } else { Err(format!("non-finite slave state {s:?}")) })
+            && s.joint_rad
+                .iter()
+                .chain(s.joint_velocity_radps.iter())
+                .all(|x| x.is_finite());
+        Ok(if ok {
+            Ok(s.stamp)
+        } else {
+            Err(format!("non-finite slave state {s:?}"))
+        })
     }
     fn applied_force_n(&mut self) -> Result<f64, T::Error> {
         Ok(self.0.read()?.applied_force_n.norm())
@@ -249,9 +288,12 @@ impl<T: Slave> Subject for AsSlave<T> {
         let centre = (info.workspace_min_m + info.workspace_max_m) / 2.0;
         let k = Vec3::repeat(0.1 * info.max_stiffness_n_per_m);
         let d = Vec3::repeat(0.1 * info.max_damping_ns_per_m);
-        self.0.command(&SlaveCommand::Impedance(ImpedanceCommand::hold(centre, k, d)))
+        self.0
+            .command(&SlaveCommand::Impedance(ImpedanceCommand::hold(
+                centre, k, d,
+            )))
     }
-    fn send_bad(&mut self, which: usize) -> Option<(&'static str, ErrorKind, Result<(), T::Error>)> {
+    fn send_bad(&mut self, which: usize) -> BadProbe<T::Error> {
         let info = self.0.info();
         let centre = (info.workspace_min_m + info.workspace_max_m) / 2.0;
         let k = Vec3::repeat(0.1 * info.max_stiffness_n_per_m);
@@ -291,7 +333,11 @@ impl<T: Slave> Subject for AsSlave<T> {
             6 => {
                 let mut c = ok;
                 c.position_m = info.workspace_max_m + Vec3::repeat(0.1);
-                ("setpoint outside the workspace", ErrorKind::LimitExceeded, c)
+                (
+                    "setpoint outside the workspace",
+                    ErrorKind::LimitExceeded,
+                    c,
+                )
             }
             _ => return None,
         };
@@ -317,13 +363,20 @@ impl Run<'_> {
         self.report.checks += 1;
     }
 
-    fn ok<E: Error>(&mut self, check: &'static str, r: Result<(), E>) -> Result<(), ConformanceFailure> {
+    fn ok<E: Error>(
+        &mut self,
+        check: &'static str,
+        r: Result<(), E>,
+    ) -> Result<(), ConformanceFailure> {
         match r {
             Ok(()) => {
                 self.pass();
                 Ok(())
             }
-            Err(e) => fail(check, format!("expected success, got error {e} ({})", e.kind())),
+            Err(e) => fail(
+                check,
+                format!("expected success, got error {e} ({})", e.kind()),
+            ),
         }
     }
 
@@ -334,12 +387,21 @@ impl Run<'_> {
         kinds: &[ErrorKind],
     ) -> Result<(), ConformanceFailure> {
         match r {
-            Ok(()) => fail(check, format!("expected an error of kind {kinds:?}, got success")),
+            Ok(()) => fail(
+                check,
+                format!("expected an error of kind {kinds:?}, got success"),
+            ),
             Err(e) if kinds.contains(&e.kind()) => {
                 self.pass();
                 Ok(())
             }
-            Err(e) => fail(check, format!("expected an error of kind {kinds:?}, got {e} ({})", e.kind())),
+            Err(e) => fail(
+                check,
+                format!(
+                    "expected an error of kind {kinds:?}, got {e} ({})",
+                    e.kind()
+                ),
+            ),
         }
     }
 
@@ -354,7 +416,10 @@ impl Run<'_> {
             self.pass();
             Ok(())
         } else {
-            fail(check, format!("status is {s:?}, expected one of {expected:?}"))
+            fail(
+                check,
+                format!("status is {s:?}, expected one of {expected:?}"),
+            )
         }
     }
 
@@ -366,16 +431,27 @@ impl Run<'_> {
             let stamp = match d.read_stamp() {
                 Ok(Ok(s)) => s,
                 Ok(Err(detail)) => return fail("reads are finite", detail),
-                Err(e) => return fail("read after enable", format!("read failed: {e} ({})", e.kind())),
+                Err(e) => {
+                    return fail(
+                        "read after enable",
+                        format!("read failed: {e} ({})", e.kind()),
+                    )
+                }
             };
             if stamp.device_time_ns < after.device_time_ns {
                 return fail(
                     "device time never goes back",
-                    format!("{} ns after {} ns", stamp.device_time_ns, after.device_time_ns),
+                    format!(
+                        "{} ns after {} ns",
+                        stamp.device_time_ns, after.device_time_ns
+                    ),
                 );
             }
             if stamp.seq < after.seq {
-                return fail("seq never goes back", format!("{} after {}", stamp.seq, after.seq));
+                return fail(
+                    "seq never goes back",
+                    format!("{} after {}", stamp.seq, after.seq),
+                );
             }
             if stamp.seq > after.seq {
                 return Ok(stamp);
@@ -458,14 +534,22 @@ fn run_suite<D: Subject>(
     for _ in 0..cfg.samples {
         let s = run.fresh(&mut d, last)?;
         if s.device_time_ns == last.device_time_ns && s.seq > last.seq + 1 {
-            return fail("device time moves with samples", format!("seq {} → {} at the same time", last.seq, s.seq));
+            return fail(
+                "device time moves with samples",
+                format!("seq {} → {} at the same time", last.seq, s.seq),
+            );
         }
         last = s;
     }
     run.pass();
     match d.read_stamp() {
         Ok(Ok(s)) if s.seq >= last.seq && s.device_time_ns >= last.device_time_ns => run.pass(),
-        Ok(Ok(s)) => return fail("a read without advancing never goes back", format!("{s:?} after {last:?}")),
+        Ok(Ok(s)) => {
+            return fail(
+                "a read without advancing never goes back",
+                format!("{s:?} after {last:?}"),
+            )
+        }
         Ok(Err(detail)) => return fail("reads are finite", detail),
         Err(e) => return fail("read without advancing", format!("{e} ({})", e.kind())),
     }
@@ -522,7 +606,11 @@ fn run_suite<D: Subject>(
     run.refused("read after close", r, &[InvalidState])?;
     let r = d.open();
     run.ok("open after close", r)?;
-    run.status("a re-opened device is not enabled", &d, &[Opened, Calibrated])?;
+    run.status(
+        "a re-opened device is not enabled",
+        &d,
+        &[Opened, Calibrated],
+    )?;
     let r = d.send_zero();
     run.refused("close disabled: command after re-open", r, &[NotEnabled])?;
     let r = d.close();
@@ -585,7 +673,9 @@ mod tests {
         fn enable(&mut self) -> Result<(), DeviceError> {
             match self.status {
                 DeviceStatus::Closed => Err(DeviceError::new(ErrorKind::InvalidState, "closed")),
-                DeviceStatus::Opened => Err(DeviceError::new(ErrorKind::NotCalibrated, "not calibrated")),
+                DeviceStatus::Opened => {
+                    Err(DeviceError::new(ErrorKind::NotCalibrated, "not calibrated"))
+                }
                 _ => {
                     self.status = DeviceStatus::Enabled;
                     Ok(())
@@ -649,7 +739,11 @@ mod tests {
     #[test]
     fn a_device_that_honours_the_contract_passes() {
         let vt = VirtualTime::new();
-        let r = slave_suite(&mut || toy(&vt, false), &mut |ns| vt.advance_by(ns), &SuiteConfig::default());
+        let r = slave_suite(
+            &mut || toy(&vt, false),
+            &mut |ns| vt.advance_by(ns),
+            &SuiteConfig::default(),
+        );
         assert!(r.is_ok(), "{r:?}");
         assert!(r.map(|r| r.checks).unwrap_or(0) > 40);
     }
@@ -657,15 +751,29 @@ mod tests {
     #[test]
     fn a_device_that_skips_validation_fails_on_the_bad_command_check() {
         let vt = VirtualTime::new();
-        let r = slave_suite(&mut || toy(&vt, true), &mut |ns| vt.advance_by(ns), &SuiteConfig::default());
-        assert_eq!(r.map_err(|f| f.check), Err("bad command refused with the right kind"));
+        let r = slave_suite(
+            &mut || toy(&vt, true),
+            &mut |ns| vt.advance_by(ns),
+            &SuiteConfig::default(),
+        );
+        assert_eq!(
+            r.map_err(|f| f.check),
+            Err("bad command refused with the right kind")
+        );
     }
 
     #[test]
     fn a_device_whose_time_stands_still_fails_the_fresh_sample_check() {
         let vt = VirtualTime::new();
-        let r = slave_suite(&mut || toy(&vt, false), &mut |_| {}, &SuiteConfig::default());
-        assert_eq!(r.map_err(|f| f.check), Err("fresh samples when time advances"));
+        let r = slave_suite(
+            &mut || toy(&vt, false),
+            &mut |_| {},
+            &SuiteConfig::default(),
+        );
+        assert_eq!(
+            r.map_err(|f| f.check),
+            Err("fresh samples when time advances")
+        );
     }
 
     #[test]

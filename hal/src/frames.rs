@@ -62,12 +62,19 @@ impl MasterToSlave {
     /// Check the map: finite figures and a positive scale.
     pub fn validate(&self) -> Result<(), DeviceError> {
         let q = self.rotation.coords;
-        let finite = q.iter().chain(self.offset_m.iter()).all(|v| v.is_finite()) && self.scale.is_finite();
+        let finite =
+            q.iter().chain(self.offset_m.iter()).all(|v| v.is_finite()) && self.scale.is_finite();
         if !finite {
-            return Err(DeviceError::new(ErrorKind::InvalidCommand, "master-to-slave map is not finite"));
+            return Err(DeviceError::new(
+                ErrorKind::InvalidCommand,
+                "master-to-slave map is not finite",
+            ));
         }
         if self.scale <= 0.0 {
-            return Err(DeviceError::new(ErrorKind::InvalidCommand, "master-to-slave scale must be positive"));
+            return Err(DeviceError::new(
+                ErrorKind::InvalidCommand,
+                "master-to-slave scale must be positive",
+            ));
         }
         Ok(())
     }
@@ -84,7 +91,9 @@ impl MasterToSlave {
 
     /// `p_m = Rᵀ · (p_s − o) / s`, the master position that maps to `slave_p_m`.
     pub fn inverse_position(&self, slave_p_m: &Vec3) -> Vec3 {
-        self.rotation.inverse_transform_vector(&(slave_p_m - self.offset_m)) / self.scale
+        self.rotation
+            .inverse_transform_vector(&(slave_p_m - self.offset_m))
+            / self.scale
     }
 
     /// `v_m = Rᵀ · v_s / s`.
@@ -113,7 +122,11 @@ mod tests {
     use super::*;
 
     fn tilted() -> MasterToSlave {
-        MasterToSlave::new(UnitQuaternion::from_euler_angles(0.1, -0.4, 0.7), 1.7, Vec3::new(0.01, -0.02, 0.03))
+        MasterToSlave::new(
+            UnitQuaternion::from_euler_angles(0.1, -0.4, 0.7),
+            1.7,
+            Vec3::new(0.01, -0.02, 0.03),
+        )
     }
 
     #[test]
@@ -151,7 +164,13 @@ mod tests {
         let omni = crate::DeviceInfo::phantom_omni("m", "test");
         let premium = crate::DeviceInfo::phantom_premium_15a("s", "test");
         for corner in 0..8 {
-            let pick = |i: usize| if corner >> i & 1 == 1 { omni.workspace_max_m[i] } else { omni.workspace_min_m[i] };
+            let pick = |i: usize| {
+                if corner >> i & 1 == 1 {
+                    omni.workspace_max_m[i]
+                } else {
+                    omni.workspace_min_m[i]
+                }
+            };
             let p = Vec3::new(pick(0), pick(1), pick(2));
             assert!(premium.in_workspace(&m.map_position(&p)), "corner {p:?}");
         }

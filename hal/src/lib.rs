@@ -38,6 +38,7 @@ pub mod conformance;
 mod device;
 mod error;
 pub mod net;
+pub mod openhaptics;
 pub mod frames;
 mod time;
 mod types;

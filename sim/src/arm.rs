@@ -79,7 +79,10 @@ impl ArmConfig {
     /// Apparent mass at the tip along unit direction `dir`: `1 / (dᵀ J M⁻¹ Jᵀ d)`, kg.
     pub fn apparent_mass_kg(&self, q: &Joints, dir: &Vec3) -> f64 {
         let j = self.kinematics.jacobian(q);
-        let m_inv = self.mass_matrix(q).try_inverse().unwrap_or_else(Mat3::zeros);
+        let m_inv = self
+            .mass_matrix(q)
+            .try_inverse()
+            .unwrap_or_else(Mat3::zeros);
         let mobility = (dir.transpose() * j * m_inv * j.transpose() * dir)[(0, 0)];
         if mobility > 0.0 {
             1.0 / mobility
@@ -109,7 +112,11 @@ impl ArmConfig {
         for i in 0..3 {
             let drop = self.coulomb_nm[i] * dt_s * m_inv[(i, i)];
             let v = qd_new[i];
-            qd_new[i] = if v.abs() <= drop { 0.0 } else { v - drop * v.signum() };
+            qd_new[i] = if v.abs() <= drop {
+                0.0
+            } else {
+                v - drop * v.signum()
+            };
         }
         for i in 0..3 {
             s.qd[i] = qd_new[i];
@@ -148,7 +155,10 @@ mod tests {
     #[test]
     fn unforced_arm_at_rest_stays_at_rest_and_friction_stops_a_moving_one() {
         let a = ArmConfig::default();
-        let mut s = ArmState { q: [0.1, -0.2, 0.3], qd: [0.0; 3] };
+        let mut s = ArmState {
+            q: [0.1, -0.2, 0.3],
+            qd: [0.0; 3],
+        };
         for _ in 0..10_000 {
             a.step(&mut s, &Vec3::zeros(), 1e-4);
         }

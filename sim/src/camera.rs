@@ -37,7 +37,10 @@ pub struct SlaveView {
 impl SlaveView {
     /// A view holding the last `capacity` samples (at least 2).
     pub fn new(capacity: usize) -> Self {
-        let slots = (0..capacity.max(2)).map(|_| Slot::default()).collect::<Vec<_>>().into_boxed_slice();
+        let slots = (0..capacity.max(2))
+            .map(|_| Slot::default())
+            .collect::<Vec<_>>()
+            .into_boxed_slice();
         Self {
             ring: Arc::new(Ring {
                 slots,
@@ -152,7 +155,11 @@ pub struct Camera {
 impl Camera {
     /// A camera on `view`, its noise drawn from `seed`.
     pub fn new(view: SlaveView, cfg: CameraConfig, seed: u64) -> Self {
-        let noise_m = if cfg.noise_m.is_finite() { cfg.noise_m.max(0.0) } else { 0.0 };
+        let noise_m = if cfg.noise_m.is_finite() {
+            cfg.noise_m.max(0.0)
+        } else {
+            0.0
+        };
         Self {
             view,
             cfg,
@@ -173,13 +180,17 @@ impl Camera {
     pub fn observe(&mut self, t_s: f64) -> Option<Vec3> {
         if t_s >= self.next_frame_s || self.last.is_none() {
             let seen_s = (t_s - self.cfg.delay_s).max(0.0);
-            if let Some((_, p)) = self.view.at_or_before((seen_s * 1e9) as u64) {
+            if let Some((_, p)) = self.view.at_or_before((seen_s * 1e9).round() as u64) {
                 let mut draw = || -> f64 { StandardNormal.sample(&mut self.rng) };
                 let n = Vec3::new(draw(), draw(), draw()) * self.noise_m;
                 self.last = Some(p + n);
             }
             let period = 1.0 / self.cfg.frame_rate_hz.max(1e-3);
-            self.next_frame_s = if self.next_frame_s + period > t_s { self.next_frame_s + period } else { t_s + period };
+            self.next_frame_s = if self.next_frame_s + period > t_s {
+                self.next_frame_s + period
+            } else {
+                t_s + period
+            };
         }
         self.last
     }

@@ -8,7 +8,8 @@
 //!   material, i.e. it is not wholly inside a hole's column (`ρ > R − r_p`, `ρ` the horizontal
 //!   distance to the nearest hole axis);
 //! - into a **hole wall** (`δ_wall = ρ − (R − r_p)`, normal towards the hole axis), when the tip is
-//!   below the top face and within `R + r_p` of the hole axis;
+//!   below the top face and within `R + r_p` of the hole axis (there the way out is always into the
+//!   hole or up, never down through the plate);
 //! - into a **hole bottom** (`δ_bottom = y_bottom − y`, normal `+y`), inside the hole's column;
 //! - through the plate's **outer edges** when it comes from the side.
 //!
@@ -24,7 +25,8 @@ pub fn contact_force_n(world: &WorldConfig, p_m: &Vec3, v_mps: &Vec3) -> Vec3 {
     match penetration(world, p_m) {
         Some((depth_m, normal)) => {
             let rate = -v_mps.dot(&normal);
-            let f = world.contact.stiffness_n_per_m * depth_m + world.contact.damping_ns_per_m * rate;
+            let f =
+                world.contact.stiffness_n_per_m * depth_m + world.contact.damping_ns_per_m * rate;
             normal * f.max(0.0)
         }
         None => Vec3::zeros(),
@@ -57,11 +59,18 @@ pub fn penetration(world: &WorldConfig, p: &Vec3) -> Option<(f64, Vec3)> {
             best = (d, n);
         }
     };
-    if rho < plate.hole_radius_m + r_peg && p.y > world.hole_bottom_y_m() {
+    if rho < plate.hole_radius_m + r_peg {
+        // Overlapping a hole's column: the way out is into the hole (wall) or up (its bottom,
+        // when below it, else the top face); never down through the plate.
         let hc = world.hole_centre_m(hole);
         let radial = Vec3::new(hc.x - p.x, 0.0, hc.z - p.z);
         let n = if rho > 1e-12 { radial / rho } else { Vec3::x() };
         consider(rho - free_radius, n);
+        let below_bottom = world.hole_bottom_y_m() - p.y;
+        if below_bottom > 0.0 {
+            consider(below_bottom, Vec3::y());
+        }
+        return Some(best);
     }
     consider(half - dx, Vec3::x());
     consider(half + dx, -Vec3::x());

@@ -111,7 +111,11 @@ impl CyclePath {
         } else if u < 2.0 * d + w {
             (k, Segment::Ascend, (u - d - w) / d)
         } else {
-            (k, Segment::Traverse, (u - 2.0 * d - w) / (1.0 - 2.0 * d - w))
+            (
+                k,
+                Segment::Traverse,
+                (u - 2.0 * d - w) / (1.0 - 2.0 * d - w),
+            )
         }
     }
 

@@ -38,7 +38,8 @@ impl VelocityFilter {
     /// A filter for samples every `period_s` with cutoff `cutoff_hz` (≥ the Nyquist rate means
     /// no smoothing).
     pub fn new(period_s: f64, cutoff_hz: f64) -> Self {
-        let alpha = (1.0 - (-2.0 * std::f64::consts::PI * cutoff_hz * period_s).exp()).clamp(0.0, 1.0);
+        let alpha =
+            (1.0 - (-2.0 * std::f64::consts::PI * cutoff_hz * period_s).exp()).clamp(0.0, 1.0);
         Self {
             alpha,
             period_s,

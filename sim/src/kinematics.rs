@@ -5,16 +5,21 @@
 //!
 //! The elbow is driven from the base through a parallel linkage, so `q3` is the *absolute*
 //! angle of the forearm from the vertical, not an angle relative to the upper arm. With
-//! `q = 0` the upper arm points horizontally towards the operator, the forearm hangs straight
-//! down, and the tip sits at the origin of the base frame (the workspace centre). Frame: `x` to
-//! the operator's right, `y` up, `z` towards the operator. Link lengths `l1 = l2 = 0.2096 m`
+//! `q = 0` the upper arm points horizontally towards the operator and the forearm hangs straight
+//! down. Frame: `x` to the operator's right, `y` up, `z` towards the operator, origin at the
+//! workspace centre, which sits at `c` from the shoulder. Link lengths `l1 = l2 = 0.2096 m`
 //! (8.25 in, the published figure for the 1.5 series).
 //!
 //! ```text
 //! r = l1 cos q2 + l2 sin q3                (horizontal reach in the arm plane)
-//! h = l1 sin q2 − l2 cos q3                (height of the tip below the shoulder)
-//! x = r sin q1,   y = h + l2,   z = r cos q1 − l1
+//! h = l1 sin q2 − l2 cos q3                (height of the tip relative to the shoulder)
+//! p = (r sin q1, h, r cos q1) − c
 //! ```
+//!
+//! `c = (0, −0.10, 0.13) m` (workspace centre 10 cm below and 13 cm in front of the shoulder) is
+//! our choice, not a published figure: it puts every corner of the nominal 381 × 267 × 191 mm box
+//! within `|c| + ½·diagonal = 0.415 m < l1 + l2` of the shoulder, so the whole box is reachable,
+//! and the plate region sits mid-reach where the arm is well conditioned.
 
 use reprise_hal::Vec3;
 use serde::{Deserialize, Serialize};
@@ -32,14 +37,17 @@ pub struct Kinematics {
     pub l1_m: f64,
     /// Forearm (elbow to tip), m.
     pub l2_m: f64,
+    /// `c`: the workspace centre (base-frame origin) relative to the shoulder, m.
+    pub centre_from_shoulder_m: Vec3,
 }
 
 impl Default for Kinematics {
-    /// `l1 = l2 = 0.2096 m` (PHANToM 1.5 series).
+    /// `l1 = l2 = 0.2096 m` (PHANToM 1.5 series), `c = (0, −0.10, 0.13) m`.
     fn default() -> Self {
         Self {
             l1_m: 0.2096,
             l2_m: 0.2096,
+            centre_from_shoulder_m: Vec3::new(0.0, -0.10, 0.13),
         }
     }
 }
@@ -68,14 +76,14 @@ impl Kinematics {
         let [q1, q2, q3] = *q;
         let r = self.l1_m * q2.cos() + self.l2_m * q3.sin();
         let h = self.l1_m * q2.sin() - self.l2_m * q3.cos();
-        Vec3::new(r * q1.sin(), h + self.l2_m, r * q1.cos() - self.l1_m)
+        Vec3::new(r * q1.sin(), h, r * q1.cos()) - self.centre_from_shoulder_m
     }
 
     /// Elbow position for joint angles `q` (where the upper arm ends).
     pub fn elbow(&self, q: &Joints) -> Vec3 {
         let [q1, q2, _] = *q;
         let r = self.l1_m * q2.cos();
-        Vec3::new(r * q1.sin(), self.l1_m * q2.sin() + self.l2_m, r * q1.cos() - self.l1_m)
+        Vec3::new(r * q1.sin(), self.l1_m * q2.sin(), r * q1.cos()) - self.centre_from_shoulder_m
     }
 
     /// Tip Jacobian `J = ∂p/∂q` (columns: `q1`, `q2`, `q3`).
@@ -111,12 +119,22 @@ impl Kinematics {
         let (s1, c1) = q1.sin_cos();
         let (s2, c2) = q2.sin_cos();
         let l1 = self.l1_m;
-        Mat3::new(l1 * c2 * c1, -l1 * s2 * s1, 0.0, 0.0, l1 * c2, 0.0, -l1 * c2 * s1, -l1 * s2 * c1, 0.0)
+        Mat3::new(
+            l1 * c2 * c1,
+            -l1 * s2 * s1,
+            0.0,
+            0.0,
+            l1 * c2,
+            0.0,
+            -l1 * c2 * s1,
+            -l1 * s2 * c1,
+            0.0,
+        )
     }
 
     /// Joint angles that put the tip at `p`, elbow-up branch (the PHANToM's only assembly).
     ///
-    /// With `P = p + (0, −l2, l1)`: `q1 = atan2(Px, Pz)`, `r = √(Px² + Pz²)`, `h = Py`; the arm plane
+    /// With `P = p + c`: `q1 = atan2(Px, Pz)`, `r = √(Px² + Pz²)`, `h = Py`; the arm plane
     /// is a two-link chain with absolute link angles `a = q2` and `b = q3 − π/2`:
     /// `cos(b − a) = (r² + h² − l1² − l2²) / (2 l1 l2)`, `b − a = −acos(…)`,
     /// `a = atan2(h, r) − atan2(l2 sin(b − a), l1 + l2 cos(b − a))`.
@@ -125,7 +143,8 @@ impl Kinematics {
             return Err(IkError::NotFinite);
         }
         let (l1, l2) = (self.l1_m, self.l2_m);
-        let (px, py, pz) = (p.x, p.y - l2, p.z + l1);
+        let shoulder = p + self.centre_from_shoulder_m;
+        let (px, py, pz) = (shoulder.x, shoulder.y, shoulder.z);
         let q1 = px.atan2(pz);
         let r = px.hypot(pz);
         let h = py;
@@ -152,9 +171,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn home_configuration_puts_the_tip_at_the_origin() {
+    fn home_configuration_puts_the_tip_at_l1_forward_l2_down_from_the_shoulder() {
         let k = Kinematics::default();
-        assert!(k.forward(&[0.0; 3]).norm() < 1e-15);
+        let home = Vec3::new(0.0, -k.l2_m, k.l1_m) - k.centre_from_shoulder_m;
+        assert!((k.forward(&[0.0; 3]) - home).norm() < 1e-15);
         let j = k.jacobian(&[0.0; 3]);
         assert!((j - Mat3::from_diagonal(&Vec3::new(k.l1_m, k.l1_m, k.l2_m))).norm() < 1e-15);
     }
@@ -185,7 +205,8 @@ mod tests {
             for iy in 0..=4 {
                 for iz in 0..=4 {
                     let f = Vec3::new(ix as f64, iy as f64, iz as f64) / 4.0;
-                    let p = info.workspace_min_m + (info.workspace_max_m - info.workspace_min_m).component_mul(&f);
+                    let p = info.workspace_min_m
+                        + (info.workspace_max_m - info.workspace_min_m).component_mul(&f);
                     let q = k.inverse(&p);
                     assert!(q.is_ok(), "{p:?} unreachable");
                     let q = q.unwrap_or([0.0; 3]);
@@ -198,7 +219,13 @@ mod tests {
     #[test]
     fn out_of_reach_and_non_finite_points_are_errors() {
         let k = Kinematics::default();
-        assert!(matches!(k.inverse(&Vec3::new(0.0, 0.0, 0.5)), Err(IkError::OutOfReach { .. })));
-        assert_eq!(k.inverse(&Vec3::new(f64::NAN, 0.0, 0.0)), Err(IkError::NotFinite));
+        assert!(matches!(
+            k.inverse(&Vec3::new(0.0, 0.0, 0.5)),
+            Err(IkError::OutOfReach { .. })
+        ));
+        assert_eq!(
+            k.inverse(&Vec3::new(f64::NAN, 0.0, 0.0)),
+            Err(IkError::NotFinite)
+        );
     }
 }

@@ -20,10 +20,6 @@ impl Lifecycle {
         self.status
     }
 
-    pub(crate) fn is_open(&self) -> bool {
-        self.status != DeviceStatus::Closed
-    }
-
     pub(crate) fn is_enabled(&self) -> bool {
         self.status == DeviceStatus::Enabled
     }
@@ -37,25 +33,40 @@ impl Lifecycle {
 
     pub(crate) fn calibrate(&mut self) -> Result<(), DeviceError> {
         match self.status {
-            DeviceStatus::Closed => Err(DeviceError::new(ErrorKind::InvalidState, "calibrate before open")),
+            DeviceStatus::Closed => Err(DeviceError::new(
+                ErrorKind::InvalidState,
+                "calibrate before open",
+            )),
             DeviceStatus::Opened => {
                 self.status = DeviceStatus::Calibrated;
                 Ok(())
             }
             DeviceStatus::Calibrated | DeviceStatus::Enabled => Ok(()),
-            DeviceStatus::Fault(_) => Err(DeviceError::new(ErrorKind::InvalidState, "calibrate while faulted: disable first")),
+            DeviceStatus::Fault(_) => Err(DeviceError::new(
+                ErrorKind::InvalidState,
+                "calibrate while faulted: disable first",
+            )),
         }
     }
 
     pub(crate) fn enable(&mut self) -> Result<(), DeviceError> {
         match self.status {
-            DeviceStatus::Closed => Err(DeviceError::new(ErrorKind::InvalidState, "enable before open")),
-            DeviceStatus::Opened => Err(DeviceError::new(ErrorKind::NotCalibrated, "enable before calibrate")),
+            DeviceStatus::Closed => Err(DeviceError::new(
+                ErrorKind::InvalidState,
+                "enable before open",
+            )),
+            DeviceStatus::Opened => Err(DeviceError::new(
+                ErrorKind::NotCalibrated,
+                "enable before calibrate",
+            )),
             DeviceStatus::Calibrated | DeviceStatus::Enabled => {
                 self.status = DeviceStatus::Enabled;
                 Ok(())
             }
-            DeviceStatus::Fault(_) => Err(DeviceError::new(ErrorKind::InvalidState, "enable while faulted: disable first")),
+            DeviceStatus::Fault(_) => Err(DeviceError::new(
+                ErrorKind::InvalidState,
+                "enable while faulted: disable first",
+            )),
         }
     }
 
@@ -79,13 +90,21 @@ impl Lifecycle {
     pub(crate) fn command_refusal(&self) -> Option<DeviceError> {
         match self.status {
             DeviceStatus::Enabled => None,
-            DeviceStatus::Fault(kind) => Some(DeviceError::new(kind, "device faulted: disable to recover")),
-            _ => Some(DeviceError::new(ErrorKind::NotEnabled, "command before enable")),
+            DeviceStatus::Fault(kind) => {
+                Some(DeviceError::new(kind, "device faulted: disable to recover"))
+            }
+            _ => Some(DeviceError::new(
+                ErrorKind::NotEnabled,
+                "command before enable",
+            )),
         }
     }
 
     /// The error a read gets on a closed device.
     pub(crate) fn read_refusal(&self) -> Option<DeviceError> {
-        (self.status == DeviceStatus::Closed).then_some(DeviceError::new(ErrorKind::InvalidState, "read before open"))
+        (self.status == DeviceStatus::Closed).then_some(DeviceError::new(
+            ErrorKind::InvalidState,
+            "read before open",
+        ))
     }
 }

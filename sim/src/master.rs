@@ -30,8 +30,8 @@ use crate::lifecycle::Lifecycle;
 use crate::thermal::ThermalBudget;
 use crate::SimError;
 use reprise_hal::{
-    Buttons, Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
-    SharedTime, Stamp, Vec3,
+    Buttons, Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand,
+    MasterState, SharedTime, Stamp, Vec3,
 };
 use serde::{Deserialize, Serialize};
 
@@ -186,7 +186,9 @@ impl SimMaster {
         }
         let masses = [cfg.stylus_mass_kg, cfg.hand_mass_kg, cfg.thermal_tau_s];
         if !masses.iter().all(|m| m.is_finite() && *m > 0.0) {
-            return Err(SimError::Config("masses and thermal time constant must be positive"));
+            return Err(SimError::Config(
+                "masses and thermal time constant must be positive",
+            ));
         }
         let period_s = 1.0 / info.servo_rate_hz;
         let x = cfg.initial_position_m.unwrap_or(cfg.inkwell_m);
@@ -209,7 +211,11 @@ impl SimMaster {
             hand_target_velocity: Vec3::zeros(),
             command: MasterCommand::zero(),
             rendered_n: Vec3::zeros(),
-            thermal: ThermalBudget::new(info.peak_force_n, info.continuous_force_n, cfg.thermal_tau_s),
+            thermal: ThermalBudget::new(
+                info.peak_force_n,
+                info.continuous_force_n,
+                cfg.thermal_tau_s,
+            ),
             velocity: VelocityFilter::new(period_s, cfg.velocity_cutoff_hz),
             state: MasterState::default(),
             counters: MasterCounters::default(),
@@ -295,7 +301,11 @@ impl SimMaster {
                 gripped: self.hand.grip,
             };
             let next = driver.step(t_s, &sense);
-            let sane = next.target_m.iter().chain(next.push_n.iter()).all(|v| v.is_finite());
+            let sane = next
+                .target_m
+                .iter()
+                .chain(next.push_n.iter())
+                .all(|v| v.is_finite());
             if sane {
                 self.hand_target_velocity = if next.grip && self.hand.grip {
                     (next.target_m - self.hand.target_m) / period_s
@@ -308,7 +318,11 @@ impl SimMaster {
         // Rendered force for this period.
         self.rendered_n = if self.life.is_enabled() {
             let f = self.command.force_n;
-            let allowed = self.cfg.info.peak_force_n.min(self.thermal.allowed_n(period_s));
+            let allowed = self
+                .cfg
+                .info
+                .peak_force_n
+                .min(self.thermal.allowed_n(period_s));
             let n = f.norm();
             if n > allowed {
                 self.counters.thermal_limited_ticks += 1;
@@ -345,7 +359,11 @@ impl SimMaster {
             let mut v = self.v + f * (dt / mass);
             let drop = c.coulomb_n * dt / mass;
             let speed = v.norm();
-            v = if speed <= drop { Vec3::zeros() } else { v * (1.0 - drop / speed) };
+            v = if speed <= drop {
+                Vec3::zeros()
+            } else {
+                v * (1.0 - drop / speed)
+            };
             self.v = v;
             self.x += v * dt;
         }
@@ -355,10 +373,18 @@ impl SimMaster {
     }
 
     fn sense(&mut self) {
-        let res = if self.cfg.quantise { self.cfg.info.position_resolution_m } else { 0.0 };
+        let res = if self.cfg.quantise {
+            self.cfg.info.position_resolution_m
+        } else {
+            0.0
+        };
         let x = quantise_vec(&self.x, res);
         let v = self.velocity.update(&x);
-        let buttons = if self.hand.grip { self.hand.buttons } else { Buttons::default() };
+        let buttons = if self.hand.grip {
+            self.hand.buttons
+        } else {
+            Buttons::default()
+        };
         self.state = MasterState {
             stamp: Stamp {
                 device_time_ns: self.last_tick_ns,

@@ -31,12 +31,19 @@ impl SmoothNoise {
         let mut phase_rad = [[0.0; N]; 3];
         for axis in 0..3 {
             for i in 0..N {
-                let f = if hi > lo { rng.random_range(lo..hi) } else { lo };
+                let f = if hi > lo {
+                    rng.random_range(lo..hi)
+                } else {
+                    lo
+                };
                 omega_radps[axis][i] = std::f64::consts::TAU * f;
                 phase_rad[axis][i] = rng.random_range(0.0..std::f64::consts::TAU);
             }
         }
-        Self { omega_radps, phase_rad }
+        Self {
+            omega_radps,
+            phase_rad,
+        }
     }
 
     /// The value on every axis at time `t_s`; each axis has unit RMS over long times.
@@ -45,7 +52,11 @@ impl SmoothNoise {
         let mut out = [0.0; 3];
         for (axis, o) in out.iter_mut().enumerate() {
             let (w, p) = (&self.omega_radps[axis], &self.phase_rad[axis]);
-            *o = norm * w.iter().zip(p.iter()).map(|(w, p)| (w * t_s + p).sin()).sum::<f64>();
+            *o = norm
+                * w.iter()
+                    .zip(p.iter())
+                    .map(|(w, p)| (w * t_s + p).sin())
+                    .sum::<f64>();
         }
         Vec3::new(out[0], out[1], out[2])
     }
@@ -54,7 +65,11 @@ impl SmoothNoise {
     pub fn scalar_at(&self, t_s: f64) -> f64 {
         let norm = (2.0 / N as f64).sqrt();
         let (w, p) = (&self.omega_radps[0], &self.phase_rad[0]);
-        norm * w.iter().zip(p.iter()).map(|(w, p)| (w * t_s + p).sin()).sum::<f64>()
+        norm * w
+            .iter()
+            .zip(p.iter())
+            .map(|(w, p)| (w * t_s + p).sin())
+            .sum::<f64>()
     }
 }
 

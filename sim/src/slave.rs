@@ -31,8 +31,8 @@ use crate::thermal::ThermalBudget;
 use crate::world::WorldConfig;
 use crate::SimError;
 use reprise_hal::{
-    Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, SharedTime, Slave, SlaveCommand, SlaveState, Stamp,
-    Vec3,
+    Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, SharedTime, Slave, SlaveCommand,
+    SlaveState, Stamp, Vec3,
 };
 use serde::{Deserialize, Serialize};
 
@@ -129,19 +129,29 @@ impl std::fmt::Debug for SimSlave {
 
 impl SimSlave {
     /// A closed slave in `world`, on `time`, with its tip at `cfg.initial_position_m`.
-    pub fn new(cfg: SimSlaveConfig, world: WorldConfig, time: SharedTime) -> Result<Self, SimError> {
+    pub fn new(
+        cfg: SimSlaveConfig,
+        world: WorldConfig,
+        time: SharedTime,
+    ) -> Result<Self, SimError> {
         world.validate()?;
         let info = &cfg.info;
         if !(info.servo_rate_hz.is_finite() && info.servo_rate_hz > 0.0 && cfg.substeps > 0) {
             return Err(SimError::Config("servo rate and substeps must be positive"));
         }
         if !(info.peak_force_n > 0.0 && info.continuous_force_n > 0.0 && cfg.thermal_tau_s > 0.0) {
-            return Err(SimError::Config("force limits and thermal time constant must be positive"));
+            return Err(SimError::Config(
+                "force limits and thermal time constant must be positive",
+            ));
         }
         let q = cfg.arm.kinematics.inverse(&cfg.initial_position_m)?;
         let period_s = 1.0 / info.servo_rate_hz;
         let k = &cfg.arm.kinematics;
-        let res = if cfg.quantise { info.position_resolution_m } else { 0.0 };
+        let res = if cfg.quantise {
+            info.position_resolution_m
+        } else {
+            0.0
+        };
         let joint_step_rad = [res / k.l1_m, res / k.l1_m, res / k.l2_m];
         let torque_limit_nm = cfg.joint_torque_limit_nm.unwrap_or([
             info.peak_force_n * k.l1_m,
@@ -159,7 +169,11 @@ impl SimSlave {
             tau_nm: Vec3::zeros(),
             applied_n: Vec3::zeros(),
             saturated: false,
-            thermal: ThermalBudget::new(info.peak_force_n, info.continuous_force_n, cfg.thermal_tau_s),
+            thermal: ThermalBudget::new(
+                info.peak_force_n,
+                info.continuous_force_n,
+                cfg.thermal_tau_s,
+            ),
             velocity: VelocityFilter::new(period_s, cfg.velocity_cutoff_hz),
             joint_velocity: VelocityFilter::new(period_s, cfg.velocity_cutoff_hz),
             joint_step_rad,
@@ -270,7 +284,8 @@ impl SimSlave {
         self.counters.ticks += 1;
         self.sense(contact_sum / f64::from(n));
         self.control();
-        self.view.publish(self.last_tick_ns, &k.forward(&self.arm.q));
+        self.view
+            .publish(self.last_tick_ns, &k.forward(&self.arm.q));
     }
 
     fn sense(&mut self, contact_n: Vec3) {

@@ -79,7 +79,10 @@ mod tests {
             assert!(b.mean_square_n2() <= cont * cont * (1.0 + 1e-12));
         }
         // the discrete filter approaches the closed form to O(dt/τ)
-        assert!((peak_until - t_star).abs() < 0.01 * t_star + 2.0 * dt, "{peak_until} vs {t_star}");
+        assert!(
+            (peak_until - t_star).abs() < 0.01 * t_star + 2.0 * dt,
+            "{peak_until} vs {t_star}"
+        );
         assert!((b.allowed_n(dt) - cont).abs() < 1e-6);
     }
 

@@ -218,7 +218,10 @@ impl WorldConfig {
     pub fn nearest_hole(&self, p: &Vec3) -> (usize, f64) {
         (0..Self::HOLES)
             .map(|k| (k, self.horizontal_distance_m(p, k)))
-            .fold((0, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best })
+            .fold(
+                (0, f64::INFINITY),
+                |best, c| if c.1 < best.1 { c } else { best },
+            )
     }
 }
 
@@ -230,7 +233,10 @@ mod tests {
     fn holes_run_counter_clockwise_seen_from_above() {
         let w = WorldConfig::default();
         for k in 0..4 {
-            let (a, b) = (w.hole_centre_m(k) - w.plate.top_centre_m, w.hole_centre_m(k + 1) - w.plate.top_centre_m);
+            let (a, b) = (
+                w.hole_centre_m(k) - w.plate.top_centre_m,
+                w.hole_centre_m(k + 1) - w.plate.top_centre_m,
+            );
             // A positive rotation about +y takes a to b: (a × b)·ŷ > 0.
             assert!(a.cross(&b).y > 0.0, "hole {k}");
         }

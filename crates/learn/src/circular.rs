@@ -22,6 +22,18 @@ pub fn wrap_2pi(a: f64) -> f64 {
 /// with `a - b`.
 #[inline]
 pub fn wrap_pi(d: f64) -> f64 {
+    // Fast path for the common case of a difference of two wrapped angles.
+    if (-PI..PI).contains(&d) {
+        return d;
+    }
+    if (PI..PI + TAU).contains(&d) {
+        let r = d - TAU;
+        return if r >= PI { r - TAU } else { r };
+    }
+    if (-PI - TAU..-PI).contains(&d) {
+        let r = d + TAU;
+        return if r >= PI { r - TAU } else { r };
+    }
     let r = (d + PI).rem_euclid(TAU) - PI;
     if r >= PI {
         r - TAU

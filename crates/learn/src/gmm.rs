@@ -313,6 +313,7 @@ pub(crate) struct Em {
     chol: Vec<f64>,
     lognorm: Vec<f64>,
     point_ll: Vec<f64>,
+    best: Vec<usize>,
     opts: FitOptions,
     reseeded: usize,
 }
@@ -343,6 +344,7 @@ impl Em {
             chol: vec![0.0; k * d * d],
             lognorm: vec![0.0; k],
             point_ll: vec![0.0; n],
+            best: vec![0; n],
             opts: *opts,
             reseeded: 0,
         })
@@ -394,27 +396,48 @@ impl Em {
             zv.resize(d, 0.0);
             &mut zv
         };
+        // A component whose marginal bound max_j δ_j²/Σ_jj (each marginal Mahalanobis distance
+        // bounds the full one from below) puts it PRUNE_NATS below the best so far gets
+        // responsibility 0 (< e^-PRUNE_NATS relative) without its triangular solve.
+        const PRUNE_NATS: f64 = 36.0;
+        let mut inv_diag = vec![0.0; k * d];
+        for c in 0..k {
+            for j in 0..d {
+                inv_diag[c * d + j] = 1.0 / self.covs[c * d * d + j * d + j];
+            }
+        }
         let mut total = 0.0;
         for i in 0..self.n {
             let x = &data[i * d..(i + 1) * d];
             let r = &mut self.resp[i * k..(i + 1) * k];
             let mut m = f64::NEG_INFINITY;
-            for c in 0..k {
+            // Visit last iteration's most responsible component first: the bound then prunes most.
+            let first = self.best[i].min(k - 1);
+            for c in std::iter::once(first).chain((0..k).filter(|&c| c != first)) {
                 let mu = &self.means[c * d..(c + 1) * d];
+                let mut bound = 0.0f64;
                 for j in 0..d {
                     let dd = x[j] - mu[j];
-                    zbuf[j] = if self.circular[j] { wrap_pi(dd) } else { dd };
+                    let dd = if self.circular[j] { wrap_pi(dd) } else { dd };
+                    zbuf[j] = dd;
+                    bound = bound.max(dd * dd * inv_diag[c * d + j]);
+                }
+                let upper = self.lognorm[c] - 0.5 * bound;
+                if upper < m - PRUNE_NATS {
+                    r[c] = f64::NEG_INFINITY;
+                    continue;
                 }
                 forward_solve(&self.chol[c * d * d..(c + 1) * d * d], d, zbuf);
                 let lp = self.lognorm[c] - 0.5 * zbuf.iter().map(|v| v * v).sum::<f64>();
                 r[c] = lp;
                 if lp > m {
                     m = lp;
+                    self.best[i] = c;
                 }
             }
             let mut s = 0.0;
             for v in r.iter_mut() {
-                *v = (*v - m).exp();
+                *v = if *v < m - PRUNE_NATS { 0.0 } else { (*v - m).exp() };
                 s += *v;
             }
             for v in r.iter_mut() {

@@ -13,8 +13,9 @@
 use crate::canonical::{CanonicalSystem, SkillKind};
 use crate::demo::{check_consistent, Demonstration};
 use crate::error::{LearnError, Result};
-use crate::phase_em::{phase_em, EmProgress, IterationStat, ModelForm, PhaseEmOptions, PhaseSpan};
-use crate::preprocess::{preprocess, Processed, SmoothOptions, TimeBase};
+use crate::gmm::fit_from;
+use crate::phase_em::{assemble, phase_em, EmProgress, IterationStat, ModelForm, PhaseEmOptions, PhaseSpan};
+use crate::preprocess::{preprocess, Processed, SavitzkyGolay, SmoothOptions, TimeBase};
 use crate::skill::{DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel};
 use crate::stepper::StartPhaseMethod;
 use crate::transform::{forcing_target, Gains};
@@ -96,6 +97,9 @@ pub struct LearnOptions {
     pub units: String,
     /// Start-phase inference recorded as the skill's default.
     pub start_phase: StartPhaseMethod,
+    /// After phase-EM, re-time every take's forcing terms to the reference's phase rate and refit
+    /// (ours; the paper keeps each take's own timing).
+    pub retime_forcing: bool,
 }
 
 impl Default for LearnOptions {
@@ -120,12 +124,13 @@ impl LearnOptions {
             em: PhaseEmOptions::default(),
             units: "m".into(),
             start_phase: StartPhaseMethod::Posterior,
+            retime_forcing: false,
         }
     }
 
     /// The paper's form (rhythmic): per-DOF GMMs with `K = 20`, per-sample phase update, no
     /// global alignment, every take resampled to `n = 500` samples, `a = 1`, least-acceleration
-    /// start phase.
+    /// start phase, the conventional `α_x = 25` (the paper gives no gains).
     pub fn paper() -> Self {
         Self::paper_for(SkillKind::Rhythmic)
     }
@@ -138,6 +143,8 @@ impl LearnOptions {
             amplitude: Amplitude::One,
             em: PhaseEmOptions::paper(),
             start_phase: StartPhaseMethod::LeastAcceleration,
+            retime_forcing: false,
+            gains: Gains::critically_damped(25.0),
             ..Self::new(kind)
         }
     }
@@ -178,6 +185,55 @@ pub struct Learned {
     pub skill: Skill,
     /// The report.
     pub report: LearnReport,
+}
+
+/// Rows `[F_dofs.., x_dofs..]` of one take with its derivatives re-expressed at the reference's
+/// phase rate. With `U(t)` the take's estimated progress in seconds of reference time and
+/// `σ = dU/dt` its speed relative to the reference, the path `X(U)` has
+/// `X' = ẋ/σ` and `X'' = (ẍ − X' σ̇)/σ²`; the forcing target is computed from `(X, X', X'')`.
+/// `σ` comes from a Savitzky–Golay derivative of `U` over a tenth of the period and is clamped
+/// to `[1/3, 3]`.
+#[allow(clippy::too_many_arguments)]
+fn retimed_rows(
+    p: &Processed,
+    progress: &[f64],
+    period: f64,
+    dofs: &[usize],
+    gains: Gains,
+    tau: f64,
+    goal: &[f64],
+    amplitude: &[f64],
+) -> Result<Vec<f64>> {
+    let n = p.len().min(progress.len());
+    let dt = if n > 1 { p.t_s[1] - p.t_s[0] } else { 1.0 };
+    let u: Vec<f64> = progress[..n].iter().map(|v| v * period).collect();
+    let mut m = ((0.1 * period / dt) / 2.0).round().max(2.0) as usize;
+    if 2 * m + 1 > n {
+        m = n.saturating_sub(1) / 2;
+    }
+    let (sigma, sigma_dot) = if m >= 1 {
+        let sg = SavitzkyGolay::new(m, 2.min(2 * m))?;
+        (sg.apply(&u, 1, dt), sg.apply(&u, 2, dt))
+    } else {
+        (vec![1.0; n], vec![0.0; n])
+    };
+    let mut rows = Vec::with_capacity(n * 2 * dofs.len());
+    for i in 0..n {
+        let (mut sg, mut sgd) = (sigma[i], sigma_dot[i]);
+        if !(sg.is_finite() && sgd.is_finite()) || !(1.0 / 3.0..=3.0).contains(&sg) {
+            sg = if sg.is_finite() { sg.clamp(1.0 / 3.0, 3.0) } else { 1.0 };
+            sgd = 0.0;
+        }
+        for &d in dofs {
+            let xp = p.xd[d][i] / sg;
+            let xpp = (p.xdd[d][i] - xp * sgd) / (sg * sg);
+            rows.push(forcing_target(gains, tau, goal[d], amplitude[d], p.x[d][i], xp, xpp));
+        }
+        for &d in dofs {
+            rows.push(p.x[d][i]);
+        }
+    }
+    Ok(rows)
 }
 
 /// Learns a skill from `demos` with `opts`. `progress` is called at each phase-EM stage and
@@ -269,8 +325,25 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
             .iter()
             .map(|f| f.chunks_exact(2 * dof).flat_map(|row| cols.iter().map(move |&c| row[c])).collect())
             .collect();
-        let res = phase_em(&takes, cols.len(), r, canonical, &opts.em, (gi, n_groups), progress)?;
+        let mut res = phase_em(&takes, cols.len(), r, canonical, &opts.em, (gi, n_groups), progress)?;
         let nd = dofs.len();
+        if opts.retime_forcing && demos.len() > 1 {
+            // Forcing terms of every take re-timed to the reference's phase rate, then a final
+            // M-step on them (docs/method.md, "Re-timed forcing terms").
+            let retimed: Vec<Vec<f64>> = processed
+                .iter()
+                .enumerate()
+                .map(|(j, p)| {
+                    if j == r {
+                        Ok(takes[j].clone())
+                    } else {
+                        retimed_rows(p, &res.progress[j], period, dofs, opts.gains, tau, &goal, &amplitude)
+                    }
+                })
+                .collect::<Result<_>>()?;
+            let data = assemble(&retimed, cols.len(), &res.progress, canonical);
+            res.gmm = fit_from(&res.gmm, &data, &opts.em.fit_options(opts.em.inner_iterations.max(20)))?.0;
+        }
         groups.push(ModelGroup {
             gmm: res.gmm.clone(),
             phase_dim: cols.len(),

@@ -160,10 +160,10 @@ impl PhaseEmOptions {
         }
     }
 
-    fn fit_options(&self, max_iterations: usize) -> FitOptions {
+    pub(crate) fn fit_options(&self, max_iterations: usize) -> FitOptions {
         FitOptions {
             max_iterations,
-            tolerance: 1e-5,
+            tolerance: 1e-4,
             reg_relative: self.reg_relative,
             seed: self.seed,
             ..FitOptions::default()
@@ -348,7 +348,7 @@ pub fn phase_em(
                     (m, ll)
                 }
                 (None, _) => {
-                    let m = fit_group(&data, d, &circ, k, opts, &prog)?;
+                    let m = fit_group_capped(&data, d, &circ, k, opts, &prog, opts.inner_iterations.max(1))?;
                     let ll = m.log_likelihood(&data)?;
                     (m, ll)
                 }
@@ -419,7 +419,7 @@ pub fn phase_em(
         let mut best: Option<(usize, f64, Gmm)> = None;
         let mut cand = min.max(1);
         while cand <= max {
-            let m = fit_group(&data, d, &circ, cand, opts, &prog)?;
+            let m = fit_group_capped(&data, d, &circ, cand, opts, &prog, opts.inner_iterations.max(1))?;
             let ll = m.log_likelihood(&data)?;
             let b = bic(ll, m.k(), d, n);
             bic_table.push((cand, b));
@@ -506,7 +506,19 @@ fn incomplete_rows(lens: &[usize], reference: usize) -> Vec<bool> {
 
 /// Fits a fresh model to `[o, s]` data with the configured initialisation.
 fn fit_group(data: &[f64], d: usize, circ: &[bool], k: usize, opts: &PhaseEmOptions, prog: &[Vec<f64>]) -> Result<Gmm> {
-    let fo = opts.fit_options(100);
+    fit_group_capped(data, d, circ, k, opts, prog, 50)
+}
+
+fn fit_group_capped(
+    data: &[f64],
+    d: usize,
+    circ: &[bool],
+    k: usize,
+    opts: &PhaseEmOptions,
+    prog: &[Vec<f64>],
+    max_iterations: usize,
+) -> Result<Gmm> {
+    let fo = opts.fit_options(max_iterations);
     match opts.init {
         GmmInit::KMeansPlusPlus => Ok(fit(data, d, circ, k, &fo)?.0),
         GmmInit::PhaseBins => {

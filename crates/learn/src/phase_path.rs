@@ -245,7 +245,12 @@ impl PathModel {
         for t in 1..n {
             let row = &table[t * ng..(t + 1) * ng];
             let b = &mut back[t * nu..(t + 1) * nu];
-            for j in 0..nu {
+            // Only grid points reachable by sample t can hold a finite score.
+            let reach = (start_span + t * step).min(nu);
+            for v in cur[reach..].iter_mut() {
+                *v = f64::NEG_INFINITY;
+            }
+            for j in 0..reach {
                 let mut best = f64::NEG_INFINITY;
                 let mut arg = 0u8;
                 let lo = j.saturating_sub(step);

@@ -32,9 +32,10 @@ impl Gains {
 }
 
 impl Default for Gains {
-    /// `α_x = 25`, `β_x = 6.25` (the usual choice, Ijspeert et al. 2013).
+    /// `α_x = 100`, `β_x = 25` per unit of DMP time (one reference period): a spring time
+    /// constant of 1/50 of the period, faster than a peg insertion (docs/method.md).
     fn default() -> Self {
-        Self::critically_damped(25.0)
+        Self::critically_damped(100.0)
     }
 }
 

@@ -171,6 +171,18 @@ impl Clock for MonotonicClock {
     }
 }
 
+/// The clock `cfg.pacing` asks for: a fresh [`VirtualClock`] for `virtual`, otherwise a
+/// [`MonotonicClock`] (spinning the last `spin_us` for `spin`; `device` pacing uses the
+/// monotonic clock for its timeouts).
+pub fn clock_for(cfg: &crate::config::LoopConfig) -> Box<dyn Clock> {
+    use crate::config::Pacing;
+    match cfg.pacing {
+        Pacing::Virtual => Box::new(VirtualClock::new()),
+        Pacing::Sleep | Pacing::Device => Box::new(MonotonicClock::new(0)),
+        Pacing::Spin => Box::new(MonotonicClock::new(cfg.spin_us.saturating_mul(1_000))),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -305,7 +305,8 @@ impl Controller for SkillExecutor {
                 self.phase = ExecutorPhase::Running;
             }
             if let Some(n) = self.cycles_target {
-                if self.primitive.cycles_completed() >= f64::from(n) {
+                // A tolerance for the phase's floating-point accumulation over many ticks.
+                if self.primitive.cycles_completed() >= f64::from(n) - 1e-9 {
                     self.begin_finishing();
                 }
             }

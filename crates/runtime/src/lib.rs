@@ -12,6 +12,7 @@ pub mod safety;
 pub mod supervisor;
 pub mod teleop;
 // The controllers and the supervisor that chooses among them (issue 5).
+pub mod command_socket;
 pub mod controller;
 pub mod executor;
 pub mod hold;
@@ -29,10 +30,11 @@ pub mod log;
 pub mod probe;
 pub mod realtime;
 pub mod recorder;
+pub mod replay;
 pub mod stats;
 pub mod takes;
 
-pub use clock::{Clock, MonotonicClock, VirtualClock};
+pub use clock::{clock_for, Clock, MonotonicClock, VirtualClock};
 pub use control_loop::{ControlLoop, LoopControl, LoopThread, RunLimit};
 pub use probe::{NoProbe, Probe};
 pub use recorder::{Recorder, RecorderConfig, RecorderSink};

@@ -106,6 +106,8 @@ pub struct SupervisorConfig {
     pub hold: HoldConfig,
     /// The skill executor (`[supervisor.executor]`).
     pub executor: ExecutorConfig,
+    /// The command socket (`[supervisor.socket]`).
+    pub socket: crate::command_socket::CommandSocketConfig,
 }
 
 impl Default for SupervisorConfig {
@@ -120,6 +122,7 @@ impl Default for SupervisorConfig {
             status_every_ticks: 10,
             hold: HoldConfig::default(),
             executor: ExecutorConfig::default(),
+            socket: crate::command_socket::CommandSocketConfig::default(),
         }
     }
 }
@@ -497,7 +500,11 @@ impl Supervisor {
         let from = self.mode();
         match self.teleop.phase() {
             TeleopPhase::Engaged if b.secondary() => {
-                self.teleop.press_clutch();
+                let last_sent = match self.last_slave {
+                    Some(SlaveCommand::Impedance(c)) => Some(c.position_m),
+                    _ => None,
+                };
+                self.teleop.press_clutch(last_sent);
                 self.mode_changed(from, Cause::Button, events);
             }
             TeleopPhase::Clutched if !b.secondary() => {

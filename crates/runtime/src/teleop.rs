@@ -204,10 +204,14 @@ impl TeleopCoupling {
         }
     }
 
-    /// Engaged → Clutched: freeze the slave at its last setpoint.
-    pub fn press_clutch(&mut self) {
+    /// Engaged → Clutched: freeze the slave at `last_sent_m`, the setpoint that last went out
+    /// after the safety layer (it may differ from this controller's own when a limit clamped);
+    /// at this controller's last setpoint when `None`.
+    pub fn press_clutch(&mut self, last_sent_m: Option<Vec3>) {
         if self.phase == TeleopPhase::Engaged {
-            self.hold_m = self.last_setpoint_m;
+            self.hold_m = last_sent_m
+                .filter(|p| p.iter().all(|v| v.is_finite()))
+                .unwrap_or(self.last_setpoint_m);
             self.phase = TeleopPhase::Clutched;
         }
     }
@@ -393,7 +397,7 @@ mod tests {
         let m1 = Vec3::new(0.02, 0.0, 0.0);
         let before = setpoint(&t.tick(&input(1, m1, Vec3::zeros()), &mut ev));
         assert!((before.x - 0.03).abs() < 1e-12);
-        t.press_clutch();
+        t.press_clutch(None);
         // The master goes back 40 mm; the slave does not move.
         let m2 = Vec3::new(-0.02, 0.0, 0.0);
         assert_eq!(setpoint(&t.tick(&input(2, m2, before), &mut ev)), before);

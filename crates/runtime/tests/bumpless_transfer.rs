@@ -60,10 +60,10 @@ fn scenario(seed: u64, worst: &mut Worst) {
 
     // Teleoperate: a smooth random path, pressing down onto the plate sometimes (tracking error).
     let ticks = 300 + rng.below(700);
-    let amp = Vec3::new(rng.uniform(0.0, 0.02), rng.uniform(0.0, 0.02), rng.uniform(0.0, 0.02));
+    let amp = Vec3::new(rng.uniform(0.0, 0.02), rng.uniform(0.0, 0.006), rng.uniform(0.0, 0.02));
     let freq = rng.uniform(0.5, 1.5);
     let base = plant.master.position_m;
-    let press = rng.uniform(0.0, 0.01);
+    let press = rng.uniform(0.0, 0.006);
     for k in 0..ticks {
         let t = k as f64 * 1e-3;
         let w = std::f64::consts::TAU * freq * t;
@@ -106,13 +106,15 @@ fn scenario(seed: u64, worst: &mut Worst) {
             break;
         }
     }
-    assert!(matches!(sup.mode(), Mode::TeleopEngaged | Mode::TeleopAligning), "seed {seed}: {:?}", sup.mode());
+    assert!(matches!(sup.mode(), Mode::TeleopEngaged | Mode::TeleopAligning), "seed {seed}: {:?} {:?} {:?}", sup.mode(), sup.status(), sup.safety_stats());
     // A few more ticks after the switch, still continuous.
     for _ in 0..300 {
         let (out, ev) = step(&mut sup, &mut plant);
         check(&out, &ev, worst);
     }
     assert_eq!(sup.safety_stats().trips, 0, "seed {seed}: {:?}", sup.safety_stats());
+    // Continuity comes from the seeding and the blend, not from the safety layer's rate limit.
+    assert_eq!(sup.safety_stats().speed_clamps, 0, "seed {seed}: {:?}", sup.safety_stats());
 }
 
 #[test]

@@ -13,41 +13,41 @@ use reprise_runtime::{
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
 
 struct Counting;
 
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
 thread_local! {
+    /// Whether this thread's allocations are being counted.
     static COUNTING: Cell<bool> = const { Cell::new(false) };
+    /// Allocations, frees and reallocations counted on this thread.
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
 }
 
-fn counting() -> bool {
-    COUNTING.try_with(|c| c.get()).unwrap_or(false)
+fn count() {
+    if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
+        let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
+    }
 }
 
-// SAFETY: every call is forwarded unchanged to the system allocator; counting only reads a
-// thread-local flag and bumps an atomic, neither of which allocates.
+fn allocs() -> u64 {
+    ALLOCS.with(|a| a.get())
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator; counting only touches
+// const-initialised thread-locals without destructors, which never allocate.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count();
         // SAFETY: same contract as our caller's.
         unsafe { System.alloc(l) }
     }
     unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count();
         // SAFETY: same contract as our caller's.
         unsafe { System.dealloc(p, l) }
     }
     unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if counting() {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
+        count();
         // SAFETY: same contract as our caller's.
         unsafe { System.realloc(p, l, n) }
     }
@@ -105,9 +105,9 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
     control.request_take_toggle();
     let stats2 = lp.run(RunLimit::ticks(ticks / 2));
     COUNTING.with(|c| c.set(false));
-    let allocs = ALLOCS.load(Ordering::Relaxed);
-    // The runs' returned statistics are cloned after the last tick (outside the window, but
-    // `run`'s first return is inside it): allow nothing else.
+    let allocs = allocs();
+    // The first `run`'s return (a clone of the statistics) and the second `run`'s start are
+    // inside the window too: they must not allocate either.
     let report = recorder.finish(Some(stats2.summary())).unwrap();
     assert_eq!(stats.ticks, ticks / 2);
     assert_eq!(stats2.ticks, ticks);
@@ -119,4 +119,14 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
     assert_eq!(log.frames.len() as u64, ticks);
     assert_eq!(log.takes.len(), 1);
     assert!(log.recovery.is_clean());
+}
+
+#[test]
+fn the_counter_sees_an_allocation_when_there_is_one() {
+    COUNTING.with(|c| c.set(true));
+    let before = allocs();
+    let v = std::hint::black_box(vec![1u8; 64]);
+    drop(v);
+    COUNTING.with(|c| c.set(false));
+    assert!(allocs() >= before + 2);
 }

@@ -586,9 +586,14 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         }
         let Some(hello) = self.link.decode::<Hello>() else { return };
         if let Some(s) = self.session.filter(|s| s.nonce == hello.nonce && s.peer == from) {
-            // A retransmitted Hello (our Welcome was lost): answer again, same session.
-            self.link.admit_handshake(now_ns, header);
-            self.welcome(now_ns, s);
+            if self.link.session_started() {
+                // The client is already in the session: this Hello is a replay.
+                self.link.stats.reject(RejectReason::ReplayedHello);
+            } else {
+                // A retransmitted Hello (our Welcome was lost): answer again, same session.
+                self.link.admit_handshake(now_ns, header);
+                self.welcome(now_ns, s);
+            }
             return;
         }
         if self.nonces.contains(&hello.nonce) {

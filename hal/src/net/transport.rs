@@ -142,6 +142,11 @@ impl Link {
         self.last_rtt_echo_ns = 0;
     }
 
+    /// Whether a datagram of the current session has been admitted.
+    pub fn session_started(&self) -> bool {
+        self.window.highest() != 0
+    }
+
     /// Clear the receive window only (the client after a Welcome, keeping its own sequence).
     pub fn reset_window(&mut self) {
         self.window = SeqWindow::new();
@@ -197,11 +202,6 @@ impl Link {
                 Err(_) => stats.send_errors += 1,
             });
         }
-    }
-
-    /// Send raw bytes (tests and tools that forge datagrams).
-    pub fn send_raw(&self, to: SocketAddr, bytes: &[u8]) -> io::Result<usize> {
-        self.socket.send_to(bytes, to)
     }
 
     /// Receive one datagram, if any: drop it (counted) if it is from someone other than `peer`

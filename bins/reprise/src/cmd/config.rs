@@ -1,10 +1,33 @@
-//! `reprise config` (not built yet).
+//! `reprise config`: the configuration file.
 
-/// Not built yet.
+use anyhow::{bail, Result};
+use reprise_runtime::Config;
+use std::path::PathBuf;
+
+/// Print the default configuration with comments (`--default`), or check a configuration file
+/// and print it with every default filled in (`--check FILE`).
+///
+/// Examples:
+///   `reprise config --default > cell.toml`
+///   `reprise config --check cell.toml`
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// Print the default configuration, commented.
+    #[arg(long, conflicts_with = "check")]
+    pub default: bool,
+    /// Check FILE and print the configuration it gives.
+    #[arg(long, value_name = "FILE")]
+    pub check: Option<PathBuf>,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`reprise config` is not built yet")
+/// Run `reprise config`.
+pub fn run(args: Args) -> Result<()> {
+    if args.default {
+        print!("{}", Config::default_toml());
+        return Ok(());
+    }
+    let Some(path) = args.check else { bail!("give --default or --check FILE") };
+    let cfg = Config::load(&path)?;
+    print!("{}", toml::to_string(&cfg)?);
+    Ok(())
 }

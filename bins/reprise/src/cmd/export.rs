@@ -1,10 +1,68 @@
-//! `reprise export` (not built yet).
+//! `reprise export`: a take to demonstration CSV, or a whole log to MCAP.
 
-/// Not built yet.
+use anyhow::{bail, Context, Result};
+use reprise_runtime::export::csv::{write_take_csv, Signal};
+use reprise_runtime::export::mcap::write_mcap;
+use reprise_runtime::log::read_log;
+use std::path::PathBuf;
+
+/// Export a log: one take to the demonstration CSV that `reprise learn` reads (`t,x,y,z`, seconds
+/// from the take's start, slave position in metres unless `--signal` says otherwise), or the
+/// whole log to MCAP (JSON messages, one topic per signal) to open in Foxglove and similar viewers.
+///
+/// Examples:
+///   `reprise export recordings/record-001.rlog --csv take0.csv --take 0`
+///   `reprise export recordings/record-001.rlog --csv master.csv --take 2 --signal master-position`
+///   `reprise export recordings/record-001.rlog --mcap run.mcap`
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// The log file.
+    pub log: PathBuf,
+    /// Write take `--take` as demonstration CSV to this file.
+    #[arg(long, value_name = "OUT", conflicts_with = "mcap", required_unless_present = "mcap")]
+    pub csv: Option<PathBuf>,
+    /// Write the whole log as MCAP to this file.
+    #[arg(long, value_name = "OUT")]
+    pub mcap: Option<PathBuf>,
+    /// Take number (0-based, as `reprise inspect` lists them) for `--csv`.
+    #[arg(long, default_value_t = 0)]
+    pub take: usize,
+    /// Signal for `--csv`: slave-position, slave-velocity, slave-setpoint, slave-applied-force,
+    /// slave-contact-force, master-position, master-velocity, master-force, aux.
+    #[arg(long, default_value = "slave-position")]
+    pub signal: String,
+    /// Overwrite OUT if it exists.
+    #[arg(long)]
+    pub force: bool,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`reprise export` is not built yet")
+fn create(path: &PathBuf, force: bool) -> Result<std::fs::File> {
+    if path.exists() && !force {
+        bail!("{} exists (use --force to overwrite)", path.display());
+    }
+    std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))
+}
+
+/// Run `reprise export`.
+pub fn run(args: Args) -> Result<()> {
+    if let Some(out) = &args.mcap {
+        let input = std::fs::File::open(&args.log).with_context(|| format!("cannot open {}", args.log.display()))?;
+        let r = write_mcap(std::io::BufReader::new(input), create(out, args.force)?)?;
+        println!("wrote {} ({} frames, {} messages, {} bytes)", out.display(), r.frames, r.messages, r.bytes);
+        return Ok(());
+    }
+    let Some(out) = &args.csv else { bail!("give --csv OUT or --mcap OUT") };
+    let signal: Signal = args.signal.parse()?;
+    let log = read_log(&args.log)?;
+    let frames = log.take_frames(args.take)?;
+    let r = write_take_csv(frames, args.take, signal, create(out, args.force)?)?;
+    println!(
+        "wrote {} (take {}, {}, {} rows{})",
+        out.display(),
+        args.take,
+        signal.as_str(),
+        r.rows,
+        if r.skipped > 0 { format!(", {} idle ticks left out", r.skipped) } else { String::new() }
+    );
+    Ok(())
 }

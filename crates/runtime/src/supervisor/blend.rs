@@ -64,7 +64,8 @@ impl TransferBlend {
             return new;
         };
         let tau = (t_s - self.start_s) / self.duration_s;
-        if !(tau < 1.0) {
+        // `tau` is NaN only for a NaN time: end the blend then as well.
+        if tau >= 1.0 || tau.is_nan() {
             self.cancel();
             return new;
         }

@@ -7,7 +7,7 @@
 //! none ever park). A full inbox refuses the command ([`CommandError::Full`]) rather than wait.
 
 use serde::{Deserialize, Serialize};
-use std::sync::mpsc::{Receiver, SyncSender, TryRecvError, TrySendError};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError};
 
 /// What an operator or program can ask the supervisor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -105,10 +105,7 @@ impl CommandInbox {
 
     /// The next queued command, if any; never blocks or allocates.
     pub fn try_next(&self) -> Option<Command> {
-        match self.rx.try_recv() {
-            Ok(c) => Some(c),
-            Err(TryRecvError::Empty | TryRecvError::Disconnected) => None,
-        }
+        self.rx.try_recv().ok()
     }
 }
 

@@ -1,0 +1,214 @@
+//! Recording with the loop, reading back, recovering cut-off files, reproducibility, exports.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use reprise_hal::{DeviceInfo, ImpedanceCommand, MasterCommand, SlaveCommand, Vec3, VirtualTime};
+use reprise_runtime::clock::VirtualClock;
+use reprise_runtime::config::LoopConfig;
+use reprise_runtime::export::csv::{write_take_csv, Signal};
+use reprise_runtime::export::mcap::{write_mcap, MAGIC as MCAP_MAGIC, TOPICS};
+use reprise_runtime::fake::fake_pair_on;
+use reprise_runtime::log::{read_log, LogHeader, LogReader, StopReason};
+use reprise_runtime::{
+    ControlLoop, Event, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput, TickOutput,
+};
+use std::path::Path;
+
+/// Follows the master; a take runs from tick `take.0` to the tick before `take.1`.
+struct Follow {
+    take: (u64, u64),
+}
+
+impl TickHandler for Follow {
+    fn tick(&mut self, i: &TickInput, events: &mut Events) -> TickOutput {
+        if i.tick == self.take.0 {
+            events.push(Event::TakeStarted);
+        }
+        if i.tick == self.take.1 {
+            events.push(Event::TakeStopped);
+        }
+        let cmd = ImpedanceCommand::hold(i.master.position_m, Vec3::repeat(300.0), Vec3::repeat(3.0));
+        TickOutput {
+            slave: SlaveCommand::Impedance(cmd),
+            master: MasterCommand::zero(),
+            mode: Mode::TeleopEngaged,
+        }
+    }
+}
+
+/// Record `ticks` ticks of the fake devices on a virtual clock into `path`.
+fn record(path: &Path, ticks: u64, take: (u64, u64)) {
+    let time = VirtualTime::new();
+    let (m, s) = fake_pair_on(&time);
+    let mut header = LogHeader::new(
+        DeviceInfo::phantom_omni("m", "fake"),
+        DeviceInfo::phantom_premium_15a("s", "fake"),
+        1000.0,
+        "virtual",
+    );
+    header.aux_names[0] = "slave-x".into();
+    let (rec, sink) = Recorder::create(path, &header, &RecorderConfig::default()).unwrap();
+    let mut lp = ControlLoop::new(m, s, Follow { take }, Box::new(VirtualClock::with_time(time)), LoopConfig::default())
+        .with_recorder(sink)
+        .with_probe(|i: &TickInput, _: &TickOutput| [i.slave.position_m.x, 0.0, 0.0, 0.0]);
+    let stats = lp.run(RunLimit::duration_s(ticks as f64 / 1000.0));
+    assert_eq!(stats.ticks, ticks);
+    rec.finish(Some(stats.summary())).unwrap();
+}
+
+#[test]
+fn a_recorded_run_reads_back_every_tick_with_its_take_and_statistics() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    record(&path, 2_000, (100, 600));
+    let log = read_log(&path).unwrap();
+    assert!(log.recovery.is_clean(), "{:?}", log.recovery);
+    assert_eq!(log.frames.len(), 2_000);
+    for (k, f) in log.frames.iter().enumerate() {
+        assert_eq!(f.tick, k as u64);
+        assert_eq!(f.time_ns, k as u64 * 1_000_000, "virtual time is exactly one period per tick");
+        assert!(f.master_fresh && f.slave_fresh && f.slave_cmd_ok);
+        assert_eq!(f.aux[0].to_bits(), f.slave.position_m.x.to_bits());
+    }
+    assert_eq!(log.takes.len(), 1);
+    let t = &log.takes[0];
+    assert_eq!((t.start_tick, t.end_tick, t.stopped, t.frames_missing), (100, 599, true, 0));
+    assert!((t.duration_s() - 0.499).abs() < 1e-12);
+    let trailer = log.trailer.unwrap();
+    assert_eq!(trailer.frames_written, 2_000);
+    let stats = trailer.stats.unwrap();
+    assert_eq!((stats.ticks, stats.overruns, stats.frames_dropped), (2_000, 0, 0));
+    assert_eq!(stats.period.max_ns, 1_000_000);
+    assert_eq!(log.header.aux_names[0], "slave-x");
+}
+
+#[test]
+fn a_file_cut_at_any_byte_gives_back_every_complete_frame_and_counts_the_rest() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    record(&path, 50, (10, 20));
+    let bytes = std::fs::read(&path).unwrap();
+    // Offsets of record ends, from a clean read.
+    let mut ends = Vec::new();
+    let mut r = LogReader::new(&bytes[..]).unwrap();
+    let header_len = r.recovery().bytes_valid;
+    while r.next_record().unwrap().is_some() {
+        ends.push(r.recovery().bytes_valid);
+    }
+    assert_eq!(ends.len(), 51, "50 frames and the trailer");
+    for cut in (header_len as usize..bytes.len()).step_by(7).chain([bytes.len() - 1]) {
+        let mut r = LogReader::new(&bytes[..cut]).unwrap();
+        let mut frames = 0;
+        while let Some(rec) = r.next_record().unwrap() {
+            if matches!(rec, reprise_runtime::log::Record::Frame(_)) {
+                frames += 1;
+            }
+        }
+        let complete = ends.iter().filter(|&&e| e <= cut as u64).count();
+        assert_eq!(frames, complete.min(50), "cut at {cut}");
+        let rec = r.recovery();
+        assert_eq!(rec.bytes_valid + rec.bytes_dropped, cut as u64);
+        let at_boundary = cut as u64 == header_len || ends.contains(&(cut as u64));
+        assert_eq!(rec.stop == StopReason::End, at_boundary, "cut at {cut}: {rec:?}");
+        if !at_boundary {
+            assert_eq!(rec.stop, StopReason::Truncated);
+        }
+    }
+}
+
+#[test]
+fn a_flipped_bit_stops_reading_at_the_damaged_frame_with_a_checksum_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    record(&path, 100, (0, 0));
+    let mut bytes = std::fs::read(&path).unwrap();
+    let mut r = LogReader::new(&bytes[..]).unwrap();
+    for _ in 0..40 {
+        r.next_record().unwrap();
+    }
+    let at = r.recovery().bytes_valid as usize + 100; // inside frame 40's payload
+    bytes[at] ^= 0x10;
+    let mut r = LogReader::new(&bytes[..]).unwrap();
+    let mut n = 0;
+    while r.next_record().unwrap().is_some() {
+        n += 1;
+    }
+    assert_eq!(n, 40);
+    assert_eq!(r.recovery().stop, StopReason::BadChecksum);
+}
+
+#[test]
+fn two_runs_of_the_same_simulated_setup_write_byte_identical_logs() {
+    let dir = tempfile::tempdir().unwrap();
+    let (a, b) = (dir.path().join("a.rlog"), dir.path().join("b.rlog"));
+    record(&a, 3_000, (500, 2_500));
+    record(&b, 3_000, (500, 2_500));
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap());
+}
+
+#[test]
+fn an_exported_take_is_a_demonstration_the_learner_reads_back_exactly() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    record(&path, 1_000, (200, 700));
+    let log = read_log(&path).unwrap();
+    let frames = log.take_frames(0).unwrap();
+    let mut csv = Vec::new();
+    let report = write_take_csv(frames, 0, Signal::SlavePosition, &mut csv).unwrap();
+    assert_eq!(report.rows, 500);
+    let demo = reprise_learn::Demonstration::from_csv_bytes("take0.csv", &csv).unwrap();
+    assert_eq!(demo.dof_names, ["x", "y", "z"]);
+    assert_eq!(demo.len(), 500);
+    assert_eq!(demo.t_s[0], 0.0);
+    assert!((demo.t_s[499] - 0.499).abs() < 1e-12);
+    for (i, f) in frames.iter().enumerate() {
+        for d in 0..3 {
+            assert_eq!(demo.columns[d][i].to_bits(), f.slave.position_m[d].to_bits());
+        }
+    }
+    assert!(log.take_frames(1).is_err());
+}
+
+fn u64_at(b: &[u8], at: usize) -> u64 {
+    u64::from_le_bytes(b[at..at + 8].try_into().unwrap())
+}
+
+#[test]
+fn the_mcap_export_is_a_well_formed_record_stream_with_a_consistent_summary() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    record(&path, 300, (10, 20));
+    let mut out = Vec::new();
+    let report = write_mcap(std::fs::File::open(&path).unwrap(), &mut out).unwrap();
+    assert_eq!(report.frames, 300);
+    assert_eq!(report.messages, 300 * 5 + 2, "5 topics per frame plus 2 ticks with take events");
+    assert_eq!(&out[..8], &MCAP_MAGIC);
+    assert_eq!(&out[out.len() - 8..], &MCAP_MAGIC);
+    // Walk the records: every length must land exactly on the next opcode.
+    let (mut at, mut ops) = (8usize, Vec::new());
+    while at < out.len() - 8 {
+        let op = out[at];
+        let len = u64_at(&out, at + 1) as usize;
+        ops.push((op, at));
+        at += 9 + len;
+    }
+    assert_eq!(at, out.len() - 8);
+    let messages = ops.iter().filter(|(op, _)| *op == 0x05).count();
+    assert_eq!(messages as u64, report.messages);
+    let (footer_op, footer_at) = *ops.last().unwrap();
+    assert_eq!(footer_op, 0x02);
+    let summary_start = u64_at(&out, footer_at + 9) as usize;
+    let offsets_start = u64_at(&out, footer_at + 17) as usize;
+    assert!(ops.iter().any(|&(op, a)| a == summary_start && op == 0x03));
+    assert!(ops.iter().any(|&(op, a)| a == offsets_start && op == 0x0E));
+    let crc = u32::from_le_bytes(out[footer_at + 25..footer_at + 29].try_into().unwrap());
+    assert_eq!(crc, crc32fast::hash(&out[summary_start..footer_at + 25]));
+    let data_end = ops.iter().find(|(op, _)| *op == 0x0F).unwrap().1;
+    let data_crc = u32::from_le_bytes(out[data_end + 9..data_end + 13].try_into().unwrap());
+    assert_eq!(data_crc, crc32fast::hash(&out[..data_end]));
+    // A message body is JSON after its 22-byte prefix.
+    let (_, first_msg) = ops.iter().find(|(op, _)| *op == 0x05).unwrap();
+    let len = u64_at(&out, first_msg + 1) as usize;
+    let v: serde_json::Value = serde_json::from_slice(&out[first_msg + 9 + 22..first_msg + 9 + len]).unwrap();
+    assert_eq!(v["tick"], 0);
+    assert_eq!(TOPICS[0], "/reprise/master");
+}

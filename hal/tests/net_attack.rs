@@ -1,0 +1,221 @@
+//! Attacks on a live session, through a relay that captures the client's datagrams: replays,
+//! truncations, bit flips, random bytes, a wrong key, and datagrams from another local port are
+//! all dropped and counted by reason, and the server keeps serving the real peer.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod net_support;
+
+use net_support::{test_key, track, FakeMaster, FakeSlave, Server};
+use rand::{Rng, SeedableRng};
+use reprise_hal::net::codec::{seal, MAX_DATAGRAM};
+use reprise_hal::net::header::Header;
+use reprise_hal::net::message::CommandMsg;
+use reprise_hal::net::{ClientConfig, Key, MessageKind, NetError, NetLink, RejectReason, Roles, ServerConfig};
+use reprise_hal::{Device, Error, ErrorKind, MonotonicTime, Slave, Vec3};
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Mutex;
+use std::time::Duration;
+
+/// Forward client ⇄ server, keeping a copy of everything the client sent.
+fn relay(client_side: &UdpSocket, server_side: &UdpSocket, server: SocketAddr, capture: &Mutex<Vec<Vec<u8>>>, stop: &AtomicBool) {
+    let mut client = None;
+    let mut buf = [0u8; 2048];
+    while !stop.load(Ordering::Acquire) {
+        let mut idle = true;
+        while let Ok((n, from)) = client_side.recv_from(&mut buf) {
+            client = Some(from);
+            capture.lock().unwrap().push(buf[..n].to_vec());
+            let _ = server_side.send_to(&buf[..n], server);
+            idle = false;
+        }
+        while let Ok((n, _)) = server_side.recv_from(&mut buf) {
+            if let Some(c) = client {
+                let _ = client_side.send_to(&buf[..n], c);
+            }
+            idle = false;
+        }
+        if idle {
+            std::thread::sleep(Duration::from_micros(50));
+        }
+    }
+}
+
+fn nonblocking_socket() -> UdpSocket {
+    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.set_nonblocking(true).unwrap();
+    s
+}
+
+#[test]
+fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_peer_is_still_served() {
+    let time = MonotonicTime::new();
+    let mut scfg = ServerConfig::new(test_key());
+    // Generous watchdogs: this test runs on the wall clock of a loaded machine.
+    scfg.watchdog_ns = 500_000_000;
+    let server = Server::bind(scfg, Some(FakeMaster::new(time.shared())), Some(FakeSlave::new(time.shared())))
+        .unwrap()
+        .spawn()
+        .unwrap();
+    let server_addr = server.local_addr();
+    let (client_side, server_side) = (nonblocking_socket(), nonblocking_socket());
+    let relay_addr = client_side.local_addr().unwrap();
+    let capture = Mutex::new(Vec::new());
+    let stop = AtomicBool::new(false);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+
+    let injected = std::thread::scope(|s| {
+        s.spawn(|| relay(&client_side, &server_side, server_addr, &capture, &stop));
+        let _stop = StopOnDrop(&stop);
+        let mut cfg = ClientConfig::new(relay_addr, test_key(), Roles::Slave);
+        cfg.watchdog_ns = 500_000_000;
+        let link = NetLink::connect(cfg).unwrap();
+        let mut slave = link.slave().unwrap();
+        slave.start().unwrap();
+        let step = |slave: &mut reprise_hal::net::NetSlave, p: Vec3| {
+            let _ = slave.read();
+            slave.command(&track(p)).unwrap();
+            std::thread::sleep(Duration::from_millis(1));
+        };
+        for i in 0..100 {
+            step(&mut slave, Vec3::new(0.0001 * i as f64, 0.0, 0.0));
+        }
+        let captured: Vec<Vec<u8>> = capture.lock().unwrap().clone();
+        assert!(captured.len() >= 100);
+        let mut n = Injected::default();
+        let foreign = nonblocking_socket();
+        for (i, d) in captured.iter().enumerate() {
+            // Replay from the peer's own address.
+            let _ = server_side.send_to(d, server_addr);
+            n.replayed += 1;
+            if d.get(5) == Some(&(MessageKind::Hello as u8)) {
+                n.replayed_hello += 1;
+            }
+            if i < 20 {
+                let _ = server_side.send_to(&d[..10], server_addr);
+                let _ = server_side.send_to(&d[..d.len() - 1], server_addr);
+                let mut flipped = d.clone();
+                let bit = rng.random_range(0..flipped.len() * 8);
+                flipped[bit / 8] ^= 1 << (bit % 8);
+                let _ = server_side.send_to(&flipped, server_addr);
+                let _ = foreign.send_to(d, server_addr);
+                n.truncated_short += 1;
+                n.truncated_len += 1;
+                n.flipped += 1;
+                n.foreign += 1;
+            }
+            if i % 10 == 0 {
+                step(&mut slave, Vec3::new(0.01, 0.0, 0.0));
+            }
+        }
+        for _ in 0..50 {
+            let len = rng.random_range(1..=MAX_DATAGRAM);
+            let junk: Vec<u8> = (0..len).map(|_| rng.random()).collect();
+            let _ = server_side.send_to(&junk, server_addr);
+            let _ = foreign.send_to(&junk, server_addr);
+            n.random += 1;
+            n.random_long += u64::from(len >= 64);
+            n.foreign += 1;
+        }
+        // Forged with the wrong key: current session, far-ahead sequence number. Accepted, it
+        // would lock the real client out (its sequence numbers would all look stale).
+        let wrong = Key::from_bytes([0x42; 32]);
+        for k in 0..20u64 {
+            let mut buf = [0u8; MAX_DATAGRAM];
+            let mut h = Header::new(MessageKind::Command, link.session_id(), (1 << 40) + k, 1);
+            let msg = CommandMsg { master: None, slave: Some(track(Vec3::new(-0.05, 0.0, 0.0))) };
+            let len = seal(&wrong, &mut h, &msg, &mut buf).unwrap();
+            let _ = server_side.send_to(&buf[..len], server_addr);
+            n.wrong_key += 1;
+        }
+        // The real peer goes on.
+        let fin = Vec3::new(0.0, 0.02, 0.0);
+        for _ in 0..100 {
+            step(&mut slave, fin);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+        let state = slave.read().unwrap();
+        assert!(!link.is_lost());
+        let st = link.stats();
+        assert!(st.states > 150, "{}", st.link);
+        let _ = state;
+        n
+    });
+
+    let server = server.stop().unwrap();
+    let st = server.stats();
+    println!("server after the attacks: {}\ninjected: {injected:?}", st.link);
+    let r = &st.link.rejected;
+    assert_eq!(st.watchdog_trips, 0);
+    assert_eq!(r.get(RejectReason::ReplayedHello), injected.replayed_hello);
+    assert!(
+        st.link.duplicate + st.link.late + r.get(RejectReason::Stale) >= injected.replayed - injected.replayed_hello,
+        "every in-session replay dropped"
+    );
+    assert!(r.get(RejectReason::TooShort) >= injected.truncated_short);
+    assert!(r.get(RejectReason::BadLength) >= injected.truncated_len);
+    assert!(r.get(RejectReason::BadTag) >= injected.wrong_key, "{}", st.link);
+    // A flipped bit lands in the tag check, or earlier in the magic, reserved or length check.
+    let flip_reasons = [RejectReason::BadTag, RejectReason::BadMagic, RejectReason::Reserved, RejectReason::BadLength];
+    let flip_total: u64 = flip_reasons.iter().map(|x| r.get(*x)).sum();
+    assert!(flip_total >= injected.flipped + injected.wrong_key + injected.truncated_len);
+    assert!(r.get(RejectReason::BadMagic) + r.get(RejectReason::TooShort) >= injected.random);
+    assert_eq!(r.get(RejectReason::ForeignPeer), injected.foreign);
+    // The slave followed the real client's newest command, never a replayed or forged one, up
+    // to the end (then the shutdown of the server put it in hold).
+    let fake = server.slave().unwrap();
+    assert_eq!(fake.previous_command, Some(track(Vec3::new(0.0, 0.02, 0.0))));
+    assert!(matches!(fake.last_command, Some(reprise_hal::SlaveCommand::Impedance(c)) if c.stiffness_n_per_m.x == 500.0));
+}
+
+/// Sets the flag when dropped (so a panicking test still stops the relay thread).
+struct StopOnDrop<'a>(&'a AtomicBool);
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
+#[derive(Debug, Default)]
+struct Injected {
+    replayed: u64,
+    replayed_hello: u64,
+    truncated_short: u64,
+    truncated_len: u64,
+    flipped: u64,
+    random: u64,
+    random_long: u64,
+    wrong_key: u64,
+    foreign: u64,
+}
+
+#[test]
+fn client_with_the_wrong_key_cannot_open_a_session() {
+    let time = MonotonicTime::new();
+    let server = Server::bind(ServerConfig::new(test_key()), None::<FakeMaster>, Some(FakeSlave::new(time.shared())))
+        .unwrap()
+        .spawn()
+        .unwrap();
+    let mut cfg = ClientConfig::new(server.local_addr(), Key::from_bytes([1; 32]), Roles::Slave);
+    cfg.connect_timeout_ns = 300_000_000;
+    let e = NetLink::connect(cfg).unwrap_err();
+    assert!(matches!(e, NetError::ConnectTimeout { .. }), "{e}");
+    assert_eq!(e.kind(), ErrorKind::CommunicationLost);
+    let server = server.stop().unwrap();
+    let st = server.stats();
+    assert!(st.link.rejected.get(RejectReason::BadTag) >= 2, "{}", st.link);
+    assert_eq!(st.sessions_opened, 0);
+}
+
+#[test]
+fn asking_for_a_device_the_server_does_not_have_is_refused() {
+    let time = MonotonicTime::new();
+    let server = Server::bind(ServerConfig::new(test_key()), None::<FakeMaster>, Some(FakeSlave::new(time.shared())))
+        .unwrap()
+        .spawn()
+        .unwrap();
+    let e = NetLink::connect(ClientConfig::new(server.local_addr(), test_key(), Roles::Both)).unwrap_err();
+    assert!(matches!(e, NetError::Rejected(_)), "{e}");
+    assert_eq!(e.kind(), ErrorKind::Unavailable);
+    drop(server);
+}
