@@ -35,7 +35,9 @@ static GLOBAL: Counting = Counting;
 #[test]
 fn steady_state_read_command_and_poll_do_not_allocate() {
     // Impaired both ways, so the delay queue is exercised too.
-    let imp = "loss=0.02,delay=1ms,jitter=500us,duplicate=0.01,corrupt=0.01,seed=3".parse().unwrap();
+    let imp = "loss=0.02,delay=1ms,jitter=500us,duplicate=0.01,corrupt=0.01,seed=3"
+        .parse()
+        .unwrap();
     let mut rig = Rig::new(|s| s.impairment = imp, |c| c.impairment = imp);
     for _ in 0..50 {
         rig.tick(Some(track(Vec3::zeros()))).unwrap();
@@ -45,7 +47,11 @@ fn steady_state_read_command_and_poll_do_not_allocate() {
         let p = Vec3::new(0.01 * (i as f64 * 0.01).sin(), 0.0, 0.0);
         rig.tick(Some(track(p))).unwrap();
         let _ = rig.master.read().unwrap();
-        rig.master.command(&MasterCommand { force_n: Vec3::new(0.1, 0.0, 0.0) }).unwrap();
+        rig.master
+            .command(&MasterCommand {
+                force_n: Vec3::new(0.1, 0.0, 0.0),
+            })
+            .unwrap();
     }
     let after = ALLOCS.load(Ordering::Relaxed);
     assert_eq!(after - before, 0, "allocations in 2000 steady-state ticks");

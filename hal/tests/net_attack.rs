@@ -10,7 +10,9 @@ use rand::{Rng, SeedableRng};
 use reprise_hal::net::codec::{seal, MAX_DATAGRAM};
 use reprise_hal::net::header::Header;
 use reprise_hal::net::message::CommandMsg;
-use reprise_hal::net::{ClientConfig, Key, MessageKind, NetError, NetLink, RejectReason, Roles, ServerConfig};
+use reprise_hal::net::{
+    ClientConfig, Key, MessageKind, NetError, NetLink, RejectReason, Roles, ServerConfig,
+};
 use reprise_hal::{Device, Error, ErrorKind, MonotonicTime, Slave, Vec3};
 use std::net::{SocketAddr, UdpSocket};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,7 +20,13 @@ use std::sync::Mutex;
 use std::time::Duration;
 
 /// Forward client ⇄ server, keeping a copy of everything the client sent.
-fn relay(client_side: &UdpSocket, server_side: &UdpSocket, server: SocketAddr, capture: &Mutex<Vec<Vec<u8>>>, stop: &AtomicBool) {
+fn relay(
+    client_side: &UdpSocket,
+    server_side: &UdpSocket,
+    server: SocketAddr,
+    capture: &Mutex<Vec<Vec<u8>>>,
+    stop: &AtomicBool,
+) {
     let mut client = None;
     let mut buf = [0u8; 2048];
     while !stop.load(Ordering::Acquire) {
@@ -48,15 +56,20 @@ fn nonblocking_socket() -> UdpSocket {
 }
 
 #[test]
-fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_peer_is_still_served() {
+fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_peer_is_still_served()
+{
     let time = MonotonicTime::new();
     let mut scfg = ServerConfig::new(test_key());
     // Generous watchdogs: this test runs on the wall clock of a loaded machine.
     scfg.watchdog_ns = 500_000_000;
-    let server = Server::bind(scfg, Some(FakeMaster::new(time.shared())), Some(FakeSlave::new(time.shared())))
-        .unwrap()
-        .spawn()
-        .unwrap();
+    let server = Server::bind(
+        scfg,
+        Some(FakeMaster::new(time.shared())),
+        Some(FakeSlave::new(time.shared())),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
     let server_addr = server.local_addr();
     let (client_side, server_side) = (nonblocking_socket(), nonblocking_socket());
     let relay_addr = client_side.local_addr().unwrap();
@@ -123,7 +136,10 @@ fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_pe
         for k in 0..20u64 {
             let mut buf = [0u8; MAX_DATAGRAM];
             let mut h = Header::new(MessageKind::Command, link.session_id(), (1 << 40) + k, 1);
-            let msg = CommandMsg { master: None, slave: Some(track(Vec3::new(-0.05, 0.0, 0.0))) };
+            let msg = CommandMsg {
+                master: None,
+                slave: Some(track(Vec3::new(-0.05, 0.0, 0.0))),
+            };
             let len = seal(&wrong, &mut h, &msg, &mut buf).unwrap();
             let _ = server_side.send_to(&buf[..len], server_addr);
             n.wrong_key += 1;
@@ -144,19 +160,32 @@ fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_pe
 
     let server = server.stop().unwrap();
     let st = server.stats();
-    println!("server after the attacks: {}\ninjected: {injected:?}", st.link);
+    println!(
+        "server after the attacks: {}\ninjected: {injected:?}",
+        st.link
+    );
     let r = &st.link.rejected;
     assert_eq!(st.watchdog_trips, 0);
     assert_eq!(r.get(RejectReason::ReplayedHello), injected.replayed_hello);
     assert!(
-        st.link.duplicate + st.link.late + r.get(RejectReason::Stale) >= injected.replayed - injected.replayed_hello,
+        st.link.duplicate + st.link.late + r.get(RejectReason::Stale)
+            >= injected.replayed - injected.replayed_hello,
         "every in-session replay dropped"
     );
     assert!(r.get(RejectReason::TooShort) >= injected.truncated_short);
     assert!(r.get(RejectReason::BadLength) >= injected.truncated_len);
-    assert!(r.get(RejectReason::BadTag) >= injected.wrong_key, "{}", st.link);
+    assert!(
+        r.get(RejectReason::BadTag) >= injected.wrong_key,
+        "{}",
+        st.link
+    );
     // A flipped bit lands in the tag check, or earlier in the magic, reserved or length check.
-    let flip_reasons = [RejectReason::BadTag, RejectReason::BadMagic, RejectReason::Reserved, RejectReason::BadLength];
+    let flip_reasons = [
+        RejectReason::BadTag,
+        RejectReason::BadMagic,
+        RejectReason::Reserved,
+        RejectReason::BadLength,
+    ];
     let flip_total: u64 = flip_reasons.iter().map(|x| r.get(*x)).sum();
     assert!(flip_total >= injected.flipped + injected.wrong_key + injected.truncated_len);
     assert!(r.get(RejectReason::BadMagic) + r.get(RejectReason::TooShort) >= injected.random);
@@ -164,8 +193,13 @@ fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_pe
     // The slave followed the real client's newest command, never a replayed or forged one, up
     // to the end (then the shutdown of the server put it in hold).
     let fake = server.slave().unwrap();
-    assert_eq!(fake.previous_command, Some(track(Vec3::new(0.0, 0.02, 0.0))));
-    assert!(matches!(fake.last_command, Some(reprise_hal::SlaveCommand::Impedance(c)) if c.stiffness_n_per_m.x == 500.0));
+    assert_eq!(
+        fake.previous_command,
+        Some(track(Vec3::new(0.0, 0.02, 0.0)))
+    );
+    assert!(
+        matches!(fake.last_command, Some(reprise_hal::SlaveCommand::Impedance(c)) if c.stiffness_n_per_m.x == 500.0)
+    );
 }
 
 /// Sets the flag when dropped (so a panicking test still stops the relay thread).
@@ -192,10 +226,14 @@ struct Injected {
 #[test]
 fn client_with_the_wrong_key_cannot_open_a_session() {
     let time = MonotonicTime::new();
-    let server = Server::bind(ServerConfig::new(test_key()), None::<FakeMaster>, Some(FakeSlave::new(time.shared())))
-        .unwrap()
-        .spawn()
-        .unwrap();
+    let server = Server::bind(
+        ServerConfig::new(test_key()),
+        None::<FakeMaster>,
+        Some(FakeSlave::new(time.shared())),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
     let mut cfg = ClientConfig::new(server.local_addr(), Key::from_bytes([1; 32]), Roles::Slave);
     cfg.connect_timeout_ns = 300_000_000;
     let e = NetLink::connect(cfg).unwrap_err();
@@ -203,18 +241,31 @@ fn client_with_the_wrong_key_cannot_open_a_session() {
     assert_eq!(e.kind(), ErrorKind::CommunicationLost);
     let server = server.stop().unwrap();
     let st = server.stats();
-    assert!(st.link.rejected.get(RejectReason::BadTag) >= 2, "{}", st.link);
+    assert!(
+        st.link.rejected.get(RejectReason::BadTag) >= 2,
+        "{}",
+        st.link
+    );
     assert_eq!(st.sessions_opened, 0);
 }
 
 #[test]
 fn asking_for_a_device_the_server_does_not_have_is_refused() {
     let time = MonotonicTime::new();
-    let server = Server::bind(ServerConfig::new(test_key()), None::<FakeMaster>, Some(FakeSlave::new(time.shared())))
-        .unwrap()
-        .spawn()
-        .unwrap();
-    let e = NetLink::connect(ClientConfig::new(server.local_addr(), test_key(), Roles::Both)).unwrap_err();
+    let server = Server::bind(
+        ServerConfig::new(test_key()),
+        None::<FakeMaster>,
+        Some(FakeSlave::new(time.shared())),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
+    let e = NetLink::connect(ClientConfig::new(
+        server.local_addr(),
+        test_key(),
+        Roles::Both,
+    ))
+    .unwrap_err();
     assert!(matches!(e, NetError::Rejected(_)), "{e}");
     assert_eq!(e.kind(), ErrorKind::Unavailable);
     drop(server);

@@ -31,8 +31,18 @@ fn sleep(ns: u64) {
 #[test]
 fn fake_devices_pass_the_suite_directly() {
     let time = MonotonicTime::new();
-    master_suite(&mut || FakeMaster::new(time.shared()), &mut sleep, &SuiteConfig::default()).unwrap();
-    slave_suite(&mut || FakeSlave::new(time.shared()), &mut sleep, &SuiteConfig::default()).unwrap();
+    master_suite(
+        &mut || FakeMaster::new(time.shared()),
+        &mut sleep,
+        &SuiteConfig::default(),
+    )
+    .unwrap();
+    slave_suite(
+        &mut || FakeSlave::new(time.shared()),
+        &mut sleep,
+        &SuiteConfig::default(),
+    )
+    .unwrap();
 }
 
 #[test]
@@ -41,10 +51,11 @@ fn network_master_passes_the_conformance_suite() {
     let mut servers: Vec<ServerHandle<FakeMaster, NoDevice>> = Vec::new();
     let report = master_suite(
         &mut || {
-            let h = DeviceServerMaster::master_only(server_config(), FakeMaster::new(time.shared()))
-                .unwrap()
-                .spawn()
-                .unwrap();
+            let h =
+                DeviceServerMaster::master_only(server_config(), FakeMaster::new(time.shared()))
+                    .unwrap()
+                    .spawn()
+                    .unwrap();
             let link = NetLink::connect(client_config(&h.local_addr(), Roles::Master)).unwrap();
             servers.push(h);
             link.master().unwrap()

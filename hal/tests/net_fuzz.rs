@@ -73,20 +73,32 @@ proptest! {
 #[test]
 #[ignore = "long: a million cases; run with --ignored (see the module docs)"]
 fn a_million_fuzz_cases_never_panic_the_decoder() {
-    let cases = std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(1_000_000);
-    let mut runner = TestRunner::new(Config { cases, ..Config::default() });
+    let cases = std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1_000_000);
+    let mut runner = TestRunner::new(Config {
+        cases,
+        ..Config::default()
+    });
     runner
         .run(&proptest::collection::vec(any::<u8>(), 0..1300), |b| {
             raw(&b);
             Ok(())
         })
         .unwrap();
-    let mut runner = TestRunner::new(Config { cases, ..Config::default() });
+    let mut runner = TestRunner::new(Config {
+        cases,
+        ..Config::default()
+    });
     runner
-        .run(&(any::<u8>(), proptest::collection::vec(any::<u8>(), 0..600)), |(k, p)| {
-            authenticated(k, &p);
-            Ok(())
-        })
+        .run(
+            &(any::<u8>(), proptest::collection::vec(any::<u8>(), 0..600)),
+            |(k, p)| {
+                authenticated(k, &p);
+                Ok(())
+            },
+        )
         .unwrap();
     println!("{cases} cases of each property passed");
 }

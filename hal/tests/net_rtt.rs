@@ -33,16 +33,30 @@ fn loopback_round_trip_of_one_sealed_exchange() {
     let key = test_key();
     let server = UdpSocket::bind("127.0.0.1:0").unwrap();
     let client = UdpSocket::bind("127.0.0.1:0").unwrap();
-    server.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
-    client.set_read_timeout(Some(Duration::from_secs(2))).unwrap();
+    server
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .unwrap();
+    client
+        .set_read_timeout(Some(Duration::from_secs(2)))
+        .unwrap();
     let (saddr, n) = (server.local_addr().unwrap(), 20_000);
     let k2 = key.clone();
     let echo = std::thread::spawn(move || {
         let (mut rx, mut tx) = ([0u8; MAX_DATAGRAM + 1], [0u8; MAX_DATAGRAM]);
-        let report = DeviceReport { status: DeviceStatus::Enabled, state: Ok(SlaveState::default()), held: false, command_error: None };
-        let msg = StateMsg { master: None, slave: Some(report) };
+        let report = DeviceReport {
+            status: DeviceStatus::Enabled,
+            state: Ok(SlaveState::default()),
+            held: false,
+            command_error: None,
+        };
+        let msg = StateMsg {
+            master: None,
+            slave: Some(report),
+        };
         for seq in 1..=n {
-            let Ok((len, from)) = server.recv_from(&mut rx) else { return };
+            let Ok((len, from)) = server.recv_from(&mut rx) else {
+                return;
+            };
             let (h, p) = open(&k2, &rx[..len]).unwrap();
             let _c: CommandMsg = decode(p).unwrap();
             let mut out = Header::new(MessageKind::State, 1, seq, 0);
@@ -53,7 +67,10 @@ fn loopback_round_trip_of_one_sealed_exchange() {
     });
     let t = Instant::now();
     let (mut rx, mut tx) = ([0u8; MAX_DATAGRAM + 1], [0u8; MAX_DATAGRAM]);
-    let cmd = CommandMsg { master: None, slave: Some(track(Vec3::zeros())) };
+    let cmd = CommandMsg {
+        master: None,
+        slave: Some(track(Vec3::zeros())),
+    };
     let mut samples = Vec::with_capacity(n as usize);
     for seq in 1..=n {
         let sent = t.elapsed().as_nanos() as u64;
@@ -77,10 +94,14 @@ fn loopback_round_trip_of_one_sealed_exchange() {
 #[ignore = "measurement"]
 fn round_trip_through_server_and_client_at_1khz() {
     let time = MonotonicTime::new();
-    let h = Server::bind(ServerConfig::new(test_key()), None::<FakeMaster>, Some(FakeSlave::new(time.shared())))
-        .unwrap()
-        .spawn()
-        .unwrap();
+    let h = Server::bind(
+        ServerConfig::new(test_key()),
+        None::<FakeMaster>,
+        Some(FakeSlave::new(time.shared())),
+    )
+    .unwrap()
+    .spawn()
+    .unwrap();
     let mut cfg = ClientConfig::new(h.local_addr(), test_key(), Roles::Slave);
     cfg.watchdog_ns = 1_000_000_000;
     let link = NetLink::connect(cfg).unwrap();
@@ -108,7 +129,10 @@ fn round_trip_through_server_and_client_at_1khz() {
     }
     let st = link.stats();
     println!("client: {}", st.link);
-    summary("1 kHz command→state echo RTT through DeviceServer + NetSlave", samples);
+    summary(
+        "1 kHz command→state echo RTT through DeviceServer + NetSlave",
+        samples,
+    );
     let server = h.stop().unwrap();
     println!("server: {}", server.stats().link);
 }

@@ -8,7 +8,9 @@ mod net_support;
 use net_support::{track, Rig};
 use reprise_hal::net::impair::Cut;
 use reprise_hal::net::{Impairment, NetError, Target, DEFAULT_WATCHDOG_NS};
-use reprise_hal::{Device, DeviceStatus, Error, ErrorKind, ImpedanceCommand, Slave, SlaveCommand, Vec3};
+use reprise_hal::{
+    Device, DeviceStatus, Error, ErrorKind, ImpedanceCommand, Slave, SlaveCommand, Vec3,
+};
 
 const TICK_NS: u64 = 1_000_000;
 
@@ -46,18 +48,29 @@ fn cut_of_the_link_holds_the_slave_within_watchdog_plus_one_tick() {
         TICK_NS / TICK_NS,
         (held_at - t0) / TICK_NS
     );
-    assert!(silence > DEFAULT_WATCHDOG_NS && silence <= DEFAULT_WATCHDOG_NS + TICK_NS, "{silence}");
+    assert!(
+        silence > DEFAULT_WATCHDOG_NS && silence <= DEFAULT_WATCHDOG_NS + TICK_NS,
+        "{silence}"
+    );
     assert_eq!(stats.watchdog_trips, 1);
 
     // The slave holds where it was measured, with the configured hold gains.
     let fake = rig.server.slave().unwrap();
-    let SlaveCommand::Impedance(hold) = fake.last_command.unwrap() else { panic!("not an impedance hold") };
-    assert_eq!(hold, ImpedanceCommand::hold(fake.position_m, Vec3::repeat(500.0), Vec3::repeat(10.0)));
+    let SlaveCommand::Impedance(hold) = fake.last_command.unwrap() else {
+        panic!("not an impedance hold")
+    };
+    assert_eq!(
+        hold,
+        ImpedanceCommand::hold(fake.position_m, Vec3::repeat(500.0), Vec3::repeat(10.0))
+    );
     // The master's force was zeroed too (it was never commanded, so it is not watched: no trip).
     assert!(!rig.server.is_held(Target::Master));
 
     // The client sees the hold: the slave reports a fault and refuses commands.
-    assert_eq!(rig.slave.status(), DeviceStatus::Fault(ErrorKind::CommunicationLost));
+    assert_eq!(
+        rig.slave.status(),
+        DeviceStatus::Fault(ErrorKind::CommunicationLost)
+    );
     let e = rig.slave.command(&track(target)).unwrap_err();
     assert!(matches!(e, NetError::Held) && e.kind() == ErrorKind::CommunicationLost);
 
@@ -73,7 +86,10 @@ fn cut_of_the_link_holds_the_slave_within_watchdog_plus_one_tick() {
     for _ in 0..5 {
         rig.tick(Some(track(target))).unwrap();
     }
-    assert_eq!(rig.server.slave().unwrap().last_command, Some(track(target)));
+    assert_eq!(
+        rig.server.slave().unwrap().last_command,
+        Some(track(target))
+    );
 }
 
 #[test]
@@ -98,7 +114,10 @@ fn client_reports_the_link_lost_after_the_watchdog_time_and_stays_lost_until_ree
     let lost_after = lost_after.expect("the client never noticed");
     // The state of the last poll is seen by the first silent read (1 ms later); the link is lost
     // at the first read more than the watchdog time after that.
-    println!("client reported the link lost {} ms after the last state it saw", lost_after - 1);
+    println!(
+        "client reported the link lost {} ms after the last state it saw",
+        lost_after - 1
+    );
     assert_eq!(lost_after, 1 + DEFAULT_WATCHDOG_NS / TICK_NS + 1);
     assert!(rig.link.is_lost());
     // States flow again, but the loss is latched.
@@ -106,7 +125,10 @@ fn client_reports_the_link_lost_after_the_watchdog_time_and_stays_lost_until_ree
         let r = rig.tick(None);
         assert!(matches!(r, Err(NetError::LinkLost)));
     }
-    assert_eq!(rig.slave.status(), DeviceStatus::Fault(ErrorKind::CommunicationLost));
+    assert_eq!(
+        rig.slave.status(),
+        DeviceStatus::Fault(ErrorKind::CommunicationLost)
+    );
     assert!(rig.slave.command(&SlaveCommand::Idle).is_err());
     // Re-engage.
     rig.pumped(|_, s| s.enable()).unwrap();
@@ -119,7 +141,10 @@ fn client_reports_the_link_lost_after_the_watchdog_time_and_stays_lost_until_ree
 
 #[test]
 fn server_that_hears_nothing_for_the_session_timeout_ends_the_session_and_reconnect_recovers() {
-    let mut rig = Rig::new(|s| s.session_timeout_ns = 50 * TICK_NS, |c| c.heartbeat_ns = u64::MAX);
+    let mut rig = Rig::new(
+        |s| s.session_timeout_ns = 50 * TICK_NS,
+        |c| c.heartbeat_ns = u64::MAX,
+    );
     for _ in 0..5 {
         rig.tick(Some(track(Vec3::zeros()))).unwrap();
     }
@@ -129,7 +154,10 @@ fn server_that_hears_nothing_for_the_session_timeout_ends_the_session_and_reconn
         rig.server.poll_once(rig.now());
     }
     assert_eq!(rig.server.peer(), None);
-    assert!(rig.server.is_held(Target::Slave), "commanded slave held when the session ended");
+    assert!(
+        rig.server.is_held(Target::Slave),
+        "commanded slave held when the session ended"
+    );
     let e = rig.slave.read().unwrap_err();
     assert!(matches!(e, NetError::SessionEnded(_)), "{e:?}");
     let link = rig.link.clone();

@@ -144,7 +144,12 @@ pub struct Devices {
 /// uneven speeds, the fourth aborted half way, with pauses between them.
 pub fn default_script() -> Vec<Action> {
     let take = |start_hole, speed, abort_at| {
-        Action::Take(TakeSpec { start_hole, cycles: 1, abort_at, speed })
+        Action::Take(TakeSpec {
+            start_hole,
+            cycles: 1,
+            abort_at,
+            speed,
+        })
     };
     vec![
         Action::Idle(1.0),
@@ -195,7 +200,9 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
             if let (true, AnySlave::Sim(s)) = (with_operator, &slave) {
                 let mut table = cfg.simulation.operator.clone();
                 let script = match table.remove("script") {
-                    Some(v) => v.try_into::<Vec<Action>>().context("invalid [simulation.operator] script")?,
+                    Some(v) => v
+                        .try_into::<Vec<Action>>()
+                        .context("invalid [simulation.operator] script")?,
                     None => default_script(),
                 };
                 let ocfg: OperatorConfig = table_to(&table, "simulation.operator")?;
@@ -203,11 +210,17 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
                 truth = Some(op.truth());
                 m = m.with_driver(Box::new(op));
             } else if with_operator {
-                bail!("the simulated operator needs the simulated slave ([slave] backend = \"sim\")");
+                bail!(
+                    "the simulated operator needs the simulated slave ([slave] backend = \"sim\")"
+                );
             }
             (AnyMaster::Sim(Box::new(m)), truth)
         }
         Backend::Net | Backend::Openhaptics => return Err(not_available("master", &cfg.master)),
     };
-    Ok(Devices { master, slave, truth })
+    Ok(Devices {
+        master,
+        slave,
+        truth,
+    })
 }

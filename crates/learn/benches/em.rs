@@ -12,7 +12,10 @@ fn curve_data(n: usize, d: usize) -> Vec<f64> {
     for i in 0..n {
         let s = std::f64::consts::TAU * i as f64 / n as f64;
         for j in 0..d - 1 {
-            out.push(((j + 1) as f64 * s).sin() + 0.05 * ((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0);
+            out.push(
+                ((j + 1) as f64 * s).sin()
+                    + 0.05 * ((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0,
+            );
         }
         out.push(s);
     }
@@ -27,7 +30,17 @@ fn bench(c: &mut Criterion) {
             let data = curve_data(n, d);
             let mut circ = vec![false; d];
             circ[d - 1] = true;
-            let (init, _) = fit(&data, d, &circ, 20, &FitOptions { max_iterations: 5, ..FitOptions::default() }).unwrap();
+            let (init, _) = fit(
+                &data,
+                d,
+                &circ,
+                20,
+                &FitOptions {
+                    max_iterations: 5,
+                    ..FitOptions::default()
+                },
+            )
+            .unwrap();
             let one = FitOptions {
                 max_iterations: 1,
                 tolerance: 0.0,

@@ -12,7 +12,10 @@ fn curve_data(n: usize) -> Vec<f64> {
     for i in 0..n {
         let s = std::f64::consts::TAU * i as f64 / n as f64;
         for j in 0..6 {
-            out.push(((j + 1) as f64 * s).sin() + 0.01 * ((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0);
+            out.push(
+                ((j + 1) as f64 * s).sin()
+                    + 0.01 * ((i * 7919 + j * 104_729) % 1000) as f64 / 1000.0,
+            );
         }
         out.push(s);
     }
@@ -23,7 +26,17 @@ fn bench(c: &mut Criterion) {
     let data = curve_data(4000);
     let mut circ = vec![false; 7];
     circ[6] = true;
-    let (gmm, _) = fit(&data, 7, &circ, 20, &FitOptions { max_iterations: 50, ..FitOptions::default() }).unwrap();
+    let (gmm, _) = fit(
+        &data,
+        7,
+        &circ,
+        20,
+        &FitOptions {
+            max_iterations: 50,
+            ..FitOptions::default()
+        },
+    )
+    .unwrap();
     let q = GmrQuery::new(&gmm, 6, &[0, 1, 2, 3, 4, 5]).unwrap();
     let mut out = [0.0; 6];
     let mut s = 0.0;

@@ -5,7 +5,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_learn::synth::{draw_takes, evaluate, sample_takes, SynthOptions};
-use reprise_learn::{learn, ComponentChoice, GlobalAlignment, LearnOptions, ModelForm, PhaseUpdate};
+use reprise_learn::{
+    learn, ComponentChoice, GlobalAlignment, LearnOptions, ModelForm, PhaseUpdate,
+};
 
 fn variants() -> Vec<(&'static str, LearnOptions)> {
     let ours = LearnOptions::default();
@@ -13,9 +15,13 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     let mut per_dof = ours.clone();
     per_dof.em.model = ModelForm::PerDof;
     let mut per_sample = ours.clone();
-    per_sample.em.update = PhaseUpdate::Expectation { monotone_projection: false };
+    per_sample.em.update = PhaseUpdate::Expectation {
+        monotone_projection: false,
+    };
     let mut per_sample_proj = ours.clone();
-    per_sample_proj.em.update = PhaseUpdate::Expectation { monotone_projection: true };
+    per_sample_proj.em.update = PhaseUpdate::Expectation {
+        monotone_projection: true,
+    };
     let mut no_align = ours.clone();
     no_align.em.alignment = GlobalAlignment::None;
     let mut k20 = ours.clone();
@@ -32,7 +38,10 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
 }
 
 fn main() {
-    let seeds: u64 = std::env::args().nth(1).and_then(|s| s.parse().ok()).unwrap_or(5);
+    let seeds: u64 = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5);
     println!("| variant | phase RMS, rad (median over {seeds} seeds) | worst seed | reproduction RMS, mm (median) | K |");
     println!("|---|---|---|---|---|");
     for (name, opts) in variants() {

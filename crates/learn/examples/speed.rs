@@ -16,14 +16,20 @@ fn main() {
     let takes = draw_takes(&so, 1);
     let demos = sample_takes(&takes, 1000.0, 1).unwrap();
     let csv: Vec<String> = demos.iter().map(Demonstration::to_csv).collect();
-    println!("{} takes, {:?} rows", demos.len(), demos.iter().map(|d| d.len()).collect::<Vec<_>>());
+    println!(
+        "{} takes, {:?} rows",
+        demos.len(),
+        demos.iter().map(|d| d.len()).collect::<Vec<_>>()
+    );
     let mut times = Vec::new();
     for _ in 0..5 {
         let t0 = Instant::now();
         let parsed: Vec<Demonstration> = csv
             .iter()
             .enumerate()
-            .map(|(i, c)| Demonstration::from_csv_bytes(format!("take{i}.csv"), c.as_bytes()).unwrap())
+            .map(|(i, c)| {
+                Demonstration::from_csv_bytes(format!("take{i}.csv"), c.as_bytes()).unwrap()
+            })
             .collect();
         let t1 = Instant::now();
         let l = learn(&parsed, &LearnOptions::default(), &mut |_| {}).unwrap();

@@ -86,7 +86,10 @@ mod tests {
     fn wrap_pi_takes_the_short_way_across_the_seam() {
         assert!((wrap_pi(0.1 - (TAU - 0.1)) - 0.2).abs() < 1e-12);
         assert!((wrap_pi((TAU - 0.1) - 0.1) + 0.2).abs() < 1e-12);
-        assert!((wrap_pi(PI) + PI).abs() < 1e-12, "π maps to -π (half-open interval)");
+        assert!(
+            (wrap_pi(PI) + PI).abs() < 1e-12,
+            "π maps to -π (half-open interval)"
+        );
         assert!(wrap_2pi(-1e-18) < TAU);
         assert!((wrap_2pi(-0.5) - (TAU - 0.5)).abs() < 1e-12);
     }
@@ -113,6 +116,9 @@ mod tests {
         let mut a = [6.0, 6.2, 0.1, 0.3, 6.25];
         unwrap_in_place(&mut a);
         assert!((a[2] - (0.1 + TAU)).abs() < 1e-12);
-        assert!((a[4] - 6.25).abs() < 1e-12, "went back across the seam: {a:?}");
+        assert!(
+            (a[4] - 6.25).abs() < 1e-12,
+            "went back across the seam: {a:?}"
+        );
     }
 }

@@ -81,19 +81,36 @@ impl Demonstration {
                 return Err(demo_err(
                     &file,
                     0,
-                    format!("column `{}` has {} samples, `t` has {}", dof_names[d], c.len(), t_s.len()),
+                    format!(
+                        "column `{}` has {} samples, `t` has {}",
+                        dof_names[d],
+                        c.len(),
+                        t_s.len()
+                    ),
                 ));
             }
             if let Some(i) = c.iter().position(|v| !v.is_finite()) {
-                return Err(demo_err(&file, 0, format!("sample {i} of `{}` is not finite", dof_names[d])));
+                return Err(demo_err(
+                    &file,
+                    0,
+                    format!("sample {i} of `{}` is not finite", dof_names[d]),
+                ));
             }
         }
         for i in 0..t_s.len() {
             if !t_s[i].is_finite() {
-                return Err(demo_err(&file, 0, format!("time of sample {i} is not finite")));
+                return Err(demo_err(
+                    &file,
+                    0,
+                    format!("time of sample {i} is not finite"),
+                ));
             }
             if i > 0 && t_s[i] <= t_s[i - 1] {
-                return Err(demo_err(&file, 0, format!("time does not increase at sample {i}")));
+                return Err(demo_err(
+                    &file,
+                    0,
+                    format!("time does not increase at sample {i}"),
+                ));
             }
         }
         Ok(Self {
@@ -121,7 +138,10 @@ impl Demonstration {
         let text = match std::str::from_utf8(bytes) {
             Ok(t) => t,
             Err(e) => {
-                let line = 1 + bytes[..e.valid_up_to()].iter().filter(|&&b| b == b'\n').count();
+                let line = 1 + bytes[..e.valid_up_to()]
+                    .iter()
+                    .filter(|&&b| b == b'\n')
+                    .count();
                 return Err(demo_err(file, line, "not UTF-8 text: is this a CSV file?"));
             }
         };
@@ -135,7 +155,11 @@ impl Demonstration {
             .next()
             .ok_or_else(|| demo_err(file, 0, "empty file: expected a header row `t,<dof>...`"))?;
         let names: Vec<String> = header.split(',').map(|s| s.trim().to_string()).collect();
-        if names.first().map(|s| s.parse::<f64>().is_ok()).unwrap_or(false) {
+        if names
+            .first()
+            .map(|s| s.parse::<f64>().is_ok())
+            .unwrap_or(false)
+        {
             return Err(demo_err(
                 file,
                 header_line,
@@ -157,10 +181,18 @@ impl Demonstration {
         }
         for (i, n) in names.iter().enumerate() {
             if n.is_empty() {
-                return Err(demo_err(file, header_line, format!("header column {} is empty", i + 1)));
+                return Err(demo_err(
+                    file,
+                    header_line,
+                    format!("header column {} is empty", i + 1),
+                ));
             }
             if names[..i].contains(n) {
-                return Err(demo_err(file, header_line, format!("header column `{n}` appears twice")));
+                return Err(demo_err(
+                    file,
+                    header_line,
+                    format!("header column `{n}` appears twice"),
+                ));
             }
         }
         let dof = names.len() - 1;
@@ -175,7 +207,11 @@ impl Demonstration {
                 }
                 let field = field.trim();
                 let v: f64 = field.parse().map_err(|_| {
-                    demo_err(file, line, format!("column `{}`: `{field}` is not a number", names[j]))
+                    demo_err(
+                        file,
+                        line,
+                        format!("column `{}`: `{field}` is not a number", names[j]),
+                    )
                 })?;
                 if !v.is_finite() {
                     return Err(demo_err(
@@ -347,7 +383,11 @@ mod tests {
         assert!(err_of("t,x,x\n").contains("appears twice"));
         let mut s = good(12);
         s.push_str("0.5,NaN,1,1\n");
-        assert!(err_of(&s).contains("d.csv:14: column `x`: NaN is not finite"), "{}", err_of(&s));
+        assert!(
+            err_of(&s).contains("d.csv:14: column `x`: NaN is not finite"),
+            "{}",
+            err_of(&s)
+        );
         let mut s = good(12);
         s.push_str("0.5,inf,1,1\n");
         assert!(err_of(&s).contains("d.csv:14"));

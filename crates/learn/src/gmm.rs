@@ -84,7 +84,12 @@ impl Gmm {
         circular: Vec<bool>,
     ) -> Result<Self> {
         let k = weights.len();
-        if dim == 0 || k == 0 || means.len() != k * dim || covs.len() != k * dim * dim || circular.len() != dim {
+        if dim == 0
+            || k == 0
+            || means.len() != k * dim
+            || covs.len() != k * dim * dim
+            || circular.len() != dim
+        {
             return Err(LearnError::Numerical(format!(
                 "GMM shapes inconsistent: dim {dim}, {k} weights, {} mean entries, {} covariance entries, {} circular flags",
                 means.len(),
@@ -107,14 +112,20 @@ impl Gmm {
     pub fn validate(&self) -> Result<()> {
         let d = self.dim;
         if self.weights.iter().any(|w| !(w.is_finite() && *w >= 0.0)) {
-            return Err(LearnError::Numerical("GMM weight negative or not finite".into()));
+            return Err(LearnError::Numerical(
+                "GMM weight negative or not finite".into(),
+            ));
         }
         let s: f64 = self.weights.iter().sum();
         if (s - 1.0).abs() > 1e-6 {
-            return Err(LearnError::Numerical(format!("GMM weights sum to {s}, not 1")));
+            return Err(LearnError::Numerical(format!(
+                "GMM weights sum to {s}, not 1"
+            )));
         }
         if self.means.iter().chain(&self.covs).any(|v| !v.is_finite()) {
-            return Err(LearnError::Numerical("GMM mean or covariance not finite".into()));
+            return Err(LearnError::Numerical(
+                "GMM mean or covariance not finite".into(),
+            ));
         }
         let mut l = vec![0.0; d * d];
         for k in 0..self.k() {
@@ -171,7 +182,9 @@ impl Gmm {
         for k in 0..self.k() {
             let l = &mut chol[k * d * d..(k + 1) * d * d];
             if !cholesky(self.cov(k), d, l) {
-                return Err(LearnError::Numerical(format!("component {k} covariance not PD")));
+                return Err(LearnError::Numerical(format!(
+                    "component {k} covariance not PD"
+                )));
             }
             lognorm[k] = self.weights[k].ln() - 0.5 * (d as f64 * LN_2PI + log_det(l, d));
         }
@@ -181,7 +194,11 @@ impl Gmm {
     /// `ln p(x) = ln Σ_k π_k N(x; μ_k, Σ_k)` (log-sum-exp).
     pub fn log_pdf(&self, x: &[f64]) -> Result<f64> {
         if x.len() != self.dim {
-            return Err(LearnError::Usage(format!("point of {} dims for a {}-dim GMM", x.len(), self.dim)));
+            return Err(LearnError::Usage(format!(
+                "point of {} dims for a {}-dim GMM",
+                x.len(),
+                self.dim
+            )));
         }
         let (chol, lognorm) = self.factors()?;
         let mut z = vec![0.0; self.dim];
@@ -209,7 +226,14 @@ impl Gmm {
     }
 
     #[inline]
-    fn component_log(&self, k: usize, x: &[f64], chol: &[f64], lognorm: &[f64], z: &mut [f64]) -> f64 {
+    fn component_log(
+        &self,
+        k: usize,
+        x: &[f64],
+        chol: &[f64],
+        lognorm: &[f64],
+        z: &mut [f64],
+    ) -> f64 {
         let d = self.dim;
         let mu = self.mean(k);
         for j in 0..d {
@@ -223,7 +247,9 @@ impl Gmm {
     /// selected.
     pub fn marginal(&self, indices: &[usize]) -> Result<Gmm> {
         if indices.is_empty() || indices.iter().any(|&i| i >= self.dim) {
-            return Err(LearnError::Usage(format!("marginal indices {indices:?} out of range")));
+            return Err(LearnError::Usage(format!(
+                "marginal indices {indices:?} out of range"
+            )));
         }
         let m = indices.len();
         let mut means = Vec::with_capacity(self.k() * m);
@@ -267,14 +293,22 @@ fn check_data(data: &[f64], d: usize, circular: &[bool]) -> Result<usize> {
         )));
     }
     if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        return Err(LearnError::Numerical(format!("data value {i} is not finite")));
+        return Err(LearnError::Numerical(format!(
+            "data value {i} is not finite"
+        )));
     }
     Ok(data.len() / d)
 }
 
 /// Fits a `k`-component GMM to `n × d` row-major `data` by EM from a seeded k-means++
 /// initialisation. `k` is clamped to `1..=n`.
-pub fn fit(data: &[f64], d: usize, circular: &[bool], k: usize, opts: &FitOptions) -> Result<(Gmm, FitReport)> {
+pub fn fit(
+    data: &[f64],
+    d: usize,
+    circular: &[bool],
+    k: usize,
+    opts: &FitOptions,
+) -> Result<(Gmm, FitReport)> {
     let n = check_data(data, d, circular)?;
     let k = k.clamp(1, n);
     let (centres, labels) = kmeans_pp(data, d, k, circular, opts.seed, opts.kmeans_iterations);
@@ -319,7 +353,13 @@ pub(crate) struct Em {
 }
 
 impl Em {
-    pub(crate) fn new(data: &[f64], d: usize, circular: &[bool], k: usize, opts: &FitOptions) -> Result<Self> {
+    pub(crate) fn new(
+        data: &[f64],
+        d: usize,
+        circular: &[bool],
+        k: usize,
+        opts: &FitOptions,
+    ) -> Result<Self> {
         let n = data.len() / d;
         let sp = spreads(data, d, circular);
         let global_var: Vec<f64> = sp.iter().map(|s| s * s).collect();
@@ -328,7 +368,9 @@ impl Em {
             .map(|v| opts.reg_relative.max(0.0) * v + opts.reg_absolute.max(1e-300))
             .collect();
         if floor.iter().chain(&global_var).any(|v| !v.is_finite()) {
-            return Err(LearnError::Numerical("data spread is not finite (values too large?)".into()));
+            return Err(LearnError::Numerical(
+                "data spread is not finite (values too large?)".into(),
+            ));
         }
         Ok(Self {
             d,
@@ -437,7 +479,11 @@ impl Em {
             }
             let mut s = 0.0;
             for v in r.iter_mut() {
-                *v = if *v < m - PRUNE_NATS { 0.0 } else { (*v - m).exp() };
+                *v = if *v < m - PRUNE_NATS {
+                    0.0
+                } else {
+                    (*v - m).exp()
+                };
                 s += *v;
             }
             for v in r.iter_mut() {
@@ -556,7 +602,9 @@ impl Em {
             ll = self.e_step(data);
             iterations += 1;
             if !ll.is_finite() {
-                return Err(LearnError::Numerical("log-likelihood became non-finite".into()));
+                return Err(LearnError::Numerical(
+                    "log-likelihood became non-finite".into(),
+                ));
             }
             if (ll - prev).abs() <= self.opts.tolerance * ll.abs().max(1.0) {
                 converged = true;
@@ -657,7 +705,11 @@ mod tests {
                 ..FitOptions::default()
             };
             let (_, r) = fit(&data, 2, &[false, false], 3, &o).unwrap();
-            assert!(r.log_likelihood >= last - 1e-6, "iteration {it}: {} < {last}", r.log_likelihood);
+            assert!(
+                r.log_likelihood >= last - 1e-6,
+                "iteration {it}: {} < {last}",
+                r.log_likelihood
+            );
             last = r.log_likelihood;
         }
     }

@@ -35,7 +35,9 @@ impl Gmm {
         }
         let outputs: Vec<usize> = (0..d).filter(|j| !inputs.contains(j)).collect();
         if outputs.is_empty() {
-            return Err(LearnError::Usage("conditioning on every dimension leaves nothing".into()));
+            return Err(LearnError::Usage(
+                "conditioning on every dimension leaves nothing".into(),
+            ));
         }
         let (ni, no) = (inputs.len(), outputs.len());
         let mut logw = Vec::with_capacity(self.k());
@@ -55,13 +57,18 @@ impl Gmm {
                 diff[a] = self.diff(ia, x[a], mu[ia]);
             }
             if !cholesky(&sii, ni, &mut l) {
-                return Err(LearnError::Numerical(format!("component {k}: input block not PD")));
+                return Err(LearnError::Numerical(format!(
+                    "component {k}: input block not PD"
+                )));
             }
             let mut z = diff.clone();
             forward_solve(&l, ni, &mut z);
             logw.push(
                 self.weights()[k].ln()
-                    - 0.5 * (ni as f64 * LN_2PI + log_det(&l, ni) + z.iter().map(|v| v * v).sum::<f64>()),
+                    - 0.5
+                        * (ni as f64 * LN_2PI
+                            + log_det(&l, ni)
+                            + z.iter().map(|v| v * v).sum::<f64>()),
             );
             // Σ_II⁻¹ (x_I − μ_I)
             let mut alpha = diff.clone();
@@ -82,7 +89,9 @@ impl Gmm {
             }
             for (o1, &i1) in outputs.iter().enumerate() {
                 for &i2 in &outputs {
-                    let corr: f64 = (0..ni).map(|a| gains[o1 * ni + a] * c[inputs[a] * d + i2]).sum();
+                    let corr: f64 = (0..ni)
+                        .map(|a| gains[o1 * ni + a] * c[inputs[a] * d + i2])
+                        .sum();
                     covs.push(c[i1 * d + i2] - corr);
                 }
             }
@@ -98,7 +107,9 @@ impl Gmm {
         }
         let lse = log_sum_exp(&logw);
         if !lse.is_finite() {
-            return Err(LearnError::Numerical("conditioning point has zero density".into()));
+            return Err(LearnError::Numerical(
+                "conditioning point has zero density".into(),
+            ));
         }
         let weights: Vec<f64> = logw.iter().map(|v| (v - lse).exp()).collect();
         let circ = outputs.iter().map(|&o| self.circular()[o]).collect();
@@ -175,9 +186,12 @@ impl GmrQuery {
         for c in 0..k {
             let var = gmm.cov(c)[input * d + input];
             if !(var > 0.0 && var.is_finite()) {
-                return Err(LearnError::Numerical(format!("component {c}: input variance {var}")));
+                return Err(LearnError::Numerical(format!(
+                    "component {c}: input variance {var}"
+                )));
             }
-            q.log_w0.push(gmm.weights()[c].ln() - 0.5 * (LN_2PI + var.ln()));
+            q.log_w0
+                .push(gmm.weights()[c].ln() - 0.5 * (LN_2PI + var.ln()));
             q.mu_in.push(gmm.mean(c)[input]);
             q.half_inv_var.push(0.5 / var);
             for &o in outputs {
@@ -293,7 +307,10 @@ mod tests {
         for s in [0.0, 0.3, 3.0, 5.9, 6.2] {
             q.query(s, &mut out);
             let (m, _) = g.regress(&[0], &[s]).unwrap();
-            assert!((out[0] - m[0]).abs() < 1e-9 && (out[1] - m[1]).abs() < 1e-9, "at {s}");
+            assert!(
+                (out[0] - m[0]).abs() < 1e-9 && (out[1] - m[1]).abs() < 1e-9,
+                "at {s}"
+            );
         }
         // Across the seam: 6.2 and 6.2 - 2π are the same phase.
         let mut a = [0.0; 2];

@@ -12,7 +12,7 @@ use rand_chacha::ChaCha8Rng;
 /// Per-dimension spread used to standardise distances: the standard deviation (of wrapped
 /// differences to the circular mean on circular dimensions); 1 where a dimension is constant.
 pub fn spreads(data: &[f64], d: usize, circular: &[bool]) -> Vec<f64> {
-    let n = if d == 0 { 0 } else { data.len() / d };
+    let n = data.len().checked_div(d).unwrap_or(0);
     let mut out = vec![1.0; d];
     if n == 0 {
         return out;
@@ -56,20 +56,24 @@ pub fn kmeans_pp(
     seed: u64,
     lloyd_iterations: usize,
 ) -> (Vec<f64>, Vec<usize>) {
-    let n = if d == 0 { 0 } else { data.len() / d };
+    let n = data.len().checked_div(d).unwrap_or(0);
     if n == 0 {
         return (Vec::new(), Vec::new());
     }
     let k = k.clamp(1, n);
     let scale = spreads(data, d, circular);
-    let circ: Vec<bool> = (0..d).map(|j| circular.get(j).copied().unwrap_or(false)).collect();
+    let circ: Vec<bool> = (0..d)
+        .map(|j| circular.get(j).copied().unwrap_or(false))
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let row = |i: usize| &data[i * d..(i + 1) * d];
 
     let mut centres = Vec::with_capacity(k * d);
     let first = rng.random_range(0..n);
     centres.extend_from_slice(row(first));
-    let mut best: Vec<f64> = (0..n).map(|i| dist2(row(i), row(first), &circ, &scale)).collect();
+    let mut best: Vec<f64> = (0..n)
+        .map(|i| dist2(row(i), row(first), &circ, &scale))
+        .collect();
     for c in 1..k {
         let total: f64 = best.iter().sum();
         let pick = if total > 0.0 && total.is_finite() {

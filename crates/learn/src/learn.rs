@@ -14,9 +14,13 @@ use crate::canonical::{CanonicalSystem, SkillKind};
 use crate::demo::{check_consistent, Demonstration};
 use crate::error::{LearnError, Result};
 use crate::gmm::fit_from;
-use crate::phase_em::{assemble, phase_em, EmProgress, IterationStat, ModelForm, PhaseEmOptions, PhaseSpan};
+use crate::phase_em::{
+    assemble, phase_em, EmProgress, IterationStat, ModelForm, PhaseEmOptions, PhaseSpan,
+};
 use crate::preprocess::{preprocess, Processed, SavitzkyGolay, SmoothOptions, TimeBase};
-use crate::skill::{DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel};
+use crate::skill::{
+    DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel,
+};
 use crate::stepper::StartPhaseMethod;
 use crate::transform::{forcing_target, Gains};
 use serde::{Deserialize, Serialize};
@@ -220,14 +224,26 @@ fn retimed_rows(
     let mut rows = Vec::with_capacity(n * 2 * dofs.len());
     for i in 0..n {
         let (mut sg, mut sgd) = (sigma[i], sigma_dot[i]);
-        if !(sg.is_finite() && sgd.is_finite()) || !(1.0 / 3.0..=3.0).contains(&sg) {
-            sg = if sg.is_finite() { sg.clamp(1.0 / 3.0, 3.0) } else { 1.0 };
+        if !sg.is_finite() || !sgd.is_finite() || !(1.0 / 3.0..=3.0).contains(&sg) {
+            sg = if sg.is_finite() {
+                sg.clamp(1.0 / 3.0, 3.0)
+            } else {
+                1.0
+            };
             sgd = 0.0;
         }
         for &d in dofs {
             let xp = p.xd[d][i] / sg;
             let xpp = (p.xdd[d][i] - xp * sgd) / (sg * sg);
-            rows.push(forcing_target(gains, tau, goal[d], amplitude[d], p.x[d][i], xp, xpp));
+            rows.push(forcing_target(
+                gains,
+                tau,
+                goal[d],
+                amplitude[d],
+                p.x[d][i],
+                xp,
+                xpp,
+            ));
         }
         for &d in dofs {
             rows.push(p.x[d][i]);
@@ -238,16 +254,24 @@ fn retimed_rows(
 
 /// Learns a skill from `demos` with `opts`. `progress` is called at each phase-EM stage and
 /// iteration.
-pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn FnMut(&EmProgress)) -> Result<Learned> {
+pub fn learn(
+    demos: &[Demonstration],
+    opts: &LearnOptions,
+    progress: &mut dyn FnMut(&EmProgress),
+) -> Result<Learned> {
     match opts.method {
         Method::EmDmp | Method::EmDmpPaper => {}
-        Method::DtwGmr => return Err(LearnError::MethodUnavailable("dtw-gmr")),
-        Method::DtwDmp => return Err(LearnError::MethodUnavailable("dtw-dmp")),
+        Method::DtwGmr | Method::DtwDmp => {
+            return crate::baselines::learn_baseline(demos, opts, progress)
+        }
     }
     check_consistent(demos)?;
     let r = opts.reference;
     let reference = demos.get(r).ok_or_else(|| {
-        LearnError::InvalidOption(format!("reference {r} but only {} demonstrations", demos.len()))
+        LearnError::InvalidOption(format!(
+            "reference {r} but only {} demonstrations",
+            demos.len()
+        ))
     })?;
     let dof = reference.dof();
     let t_ref = reference.duration_s();
@@ -258,7 +282,10 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
     let pref = &processed[r];
     let period = pref.t_s.last().copied().unwrap_or(0.0);
     if !(period > 0.0) {
-        return Err(LearnError::Inconsistent(format!("{}: reference too short", reference.name)));
+        return Err(LearnError::Inconsistent(format!(
+            "{}: reference too short",
+            reference.name
+        )));
     }
     let tau = 1.0 / period;
     let canonical = match opts.kind {
@@ -282,7 +309,10 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
             match mode {
                 Amplitude::GoalMinusStart => {
                     let a = goal[d] - pref.x[d].first().copied().unwrap_or(0.0);
-                    let scale = pref.x[d].iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
+                    let scale = pref.x[d]
+                        .iter()
+                        .fold(0.0f64, |m, v| m.max(v.abs()))
+                        .max(1e-12);
                     if a.abs() > 1e-6 * scale {
                         a
                     } else {
@@ -300,7 +330,15 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
             let mut rows = Vec::with_capacity(p.len() * 2 * dof);
             for i in 0..p.len() {
                 for d in 0..dof {
-                    rows.push(forcing_target(opts.gains, tau, goal[d], amplitude[d], p.x[d][i], p.xd[d][i], p.xdd[d][i]));
+                    rows.push(forcing_target(
+                        opts.gains,
+                        tau,
+                        goal[d],
+                        amplitude[d],
+                        p.x[d][i],
+                        p.xd[d][i],
+                        p.xdd[d][i],
+                    ));
                 }
                 for d in 0..dof {
                     rows.push(p.x[d][i]);
@@ -323,9 +361,21 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
     for (gi, (dofs, cols)) in group_cols.iter().enumerate() {
         let takes: Vec<Vec<f64>> = features
             .iter()
-            .map(|f| f.chunks_exact(2 * dof).flat_map(|row| cols.iter().map(move |&c| row[c])).collect())
+            .map(|f| {
+                f.chunks_exact(2 * dof)
+                    .flat_map(|row| cols.iter().map(move |&c| row[c]))
+                    .collect()
+            })
             .collect();
-        let mut res = phase_em(&takes, cols.len(), r, canonical, &opts.em, (gi, n_groups), progress)?;
+        let mut res = phase_em(
+            &takes,
+            cols.len(),
+            r,
+            canonical,
+            &opts.em,
+            (gi, n_groups),
+            progress,
+        )?;
         let nd = dofs.len();
         if opts.retime_forcing && demos.len() > 1 {
             // Forcing terms of every take re-timed to the reference's phase rate, then a final
@@ -337,12 +387,26 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
                     if j == r {
                         Ok(takes[j].clone())
                     } else {
-                        retimed_rows(p, &res.progress[j], period, dofs, opts.gains, tau, &goal, &amplitude)
+                        retimed_rows(
+                            p,
+                            &res.progress[j],
+                            period,
+                            dofs,
+                            opts.gains,
+                            tau,
+                            &goal,
+                            &amplitude,
+                        )
                     }
                 })
                 .collect::<Result<_>>()?;
             let data = assemble(&retimed, cols.len(), &res.progress, canonical);
-            res.gmm = fit_from(&res.gmm, &data, &opts.em.fit_options(opts.em.inner_iterations.max(20)))?.0;
+            res.gmm = fit_from(
+                &res.gmm,
+                &data,
+                &opts.em.fit_options(opts.em.inner_iterations.max(20)),
+            )?
+            .0;
         }
         groups.push(ModelGroup {
             gmm: res.gmm.clone(),
@@ -358,7 +422,11 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
         .enumerate()
         .map(|(j, d)| TakeReport {
             name: d.name.clone(),
-            t_s: processed[j].t_s.iter().map(|t| t / processed[j].time_scale).collect(),
+            t_s: processed[j]
+                .t_s
+                .iter()
+                .map(|t| t / processed[j].time_scale)
+                .collect(),
             progress: results.iter().map(|res| res.progress[j].clone()).collect(),
             spans: results.iter().map(|res| res.spans[j]).collect(),
         })
@@ -378,7 +446,10 @@ pub fn learn(demos: &[Demonstration], opts: &LearnOptions, progress: &mut dyn Fn
             .iter()
             .map(|it| it.last().map(|s| s.log_likelihood).unwrap_or(f64::NAN))
             .collect(),
-        spans: results.first().map(|res| res.spans.clone()).unwrap_or_default(),
+        spans: results
+            .first()
+            .map(|res| res.spans.clone())
+            .unwrap_or_default(),
     };
     let skill = Skill {
         kind: opts.kind,

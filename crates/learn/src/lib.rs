@@ -29,7 +29,11 @@
 //! [`skill_file`], [`stepper`] (the 1 kHz executor and start-phase inference).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
+// `!(x > 0.0)` is how numerical code here rejects NaN along with non-positive values, and index
+// loops mirror the equations they implement.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod baselines;
 pub mod canonical;
 pub mod cholesky;
 pub mod circular;
@@ -56,8 +60,8 @@ pub use gmm::{fit, fit_from, FitOptions, FitReport, Gmm};
 pub use gmr::GmrQuery;
 pub use learn::{learn, Amplitude, LearnOptions, LearnReport, Learned, Method, TakeReport};
 pub use phase_em::{
-    ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm, PhaseEmOptions, PhaseSpan, PhaseUpdate,
-    Stage,
+    ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
+    PhaseEmOptions, PhaseSpan, PhaseUpdate, Stage,
 };
 pub use preprocess::{SmoothOptions, TimeBase};
 pub use skill::{DmpParams, Reproduction, RolloutLength, Skill, SkillModel, Trajectory};

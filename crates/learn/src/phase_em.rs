@@ -259,11 +259,16 @@ pub fn phase_em(
         })
     };
     if d_o == 0 || reference >= takes.len() {
-        return Err(LearnError::Usage(format!("reference {reference} of {} takes", takes.len())));
+        return Err(LearnError::Usage(format!(
+            "reference {reference} of {} takes",
+            takes.len()
+        )));
     }
     let lens: Vec<usize> = takes.iter().map(|t| t.len() / d_o).collect();
     if lens.iter().any(|&n| n < 4) {
-        return Err(LearnError::Usage("a take has fewer than 4 samples after preprocessing".into()));
+        return Err(LearnError::Usage(
+            "a take has fewer than 4 samples after preprocessing".into(),
+        ));
     }
     let n_ref = lens[reference];
     let circular = canonical.is_circular();
@@ -313,9 +318,21 @@ pub fn phase_em(
             } => (grid, clip_nats, max_speed),
             PhaseUpdate::Expectation { .. } => (256, 8.0, 3.0),
         };
-        let ref_data = assemble(&takes[reference..=reference], d_o, &prog[reference..=reference], canonical);
+        let ref_data = assemble(
+            &takes[reference..=reference],
+            d_o,
+            &prog[reference..=reference],
+            canonical,
+        );
         let k_align = k.min((n_ref / (2 * d)).max(4));
-        let gmm = fit_group(&ref_data, d, &circ, k_align, opts, &prog[reference..=reference])?;
+        let gmm = fit_group(
+            &ref_data,
+            d,
+            &circ,
+            k_align,
+            opts,
+            &prog[reference..=reference],
+        )?;
         let pm = PathModel::new(&gmm, canonical, grid)?;
         let st = path_settings(grid, clip, speed);
         for j in 0..takes.len() {
@@ -348,7 +365,15 @@ pub fn phase_em(
                     (m, ll)
                 }
                 (None, _) => {
-                    let m = fit_group_capped(&data, d, &circ, k, opts, &prog, opts.inner_iterations.max(1))?;
+                    let m = fit_group_capped(
+                        &data,
+                        d,
+                        &circ,
+                        k,
+                        opts,
+                        &prog,
+                        opts.inner_iterations.max(1),
+                    )?;
                     let ll = m.log_likelihood(&data)?;
                     (m, ll)
                 }
@@ -365,15 +390,30 @@ pub fn phase_em(
                     let pm = PathModel::new(&model, canonical, grid)?;
                     let st = path_settings(grid, clip_nats, max_speed);
                     (0..takes.len())
-                        .map(|j| if j == reference { prog[j].clone() } else { pm.best_path(&takes[j], &st).progress })
+                        .map(|j| {
+                            if j == reference {
+                                prog[j].clone()
+                            } else {
+                                pm.best_path(&takes[j], &st).progress
+                            }
+                        })
                         .collect()
                 }
-                PhaseUpdate::Expectation { monotone_projection } => (0..takes.len())
+                PhaseUpdate::Expectation {
+                    monotone_projection,
+                } => (0..takes.len())
                     .map(|j| {
                         if j == reference {
                             Ok(prog[j].clone())
                         } else {
-                            expected_progress(&model, &takes[j], d_o, &prog[j], canonical, monotone_projection)
+                            expected_progress(
+                                &model,
+                                &takes[j],
+                                d_o,
+                                &prog[j],
+                                canonical,
+                                monotone_projection,
+                            )
                         }
                     })
                     .collect::<Result<_>>()?,
@@ -388,7 +428,11 @@ pub fn phase_em(
                 }
             }
             prog = new_prog;
-            let mean_change = if count > 0 { change / count as f64 } else { 0.0 };
+            let mean_change = if count > 0 {
+                change / count as f64
+            } else {
+                0.0
+            };
             it_total += 1;
             let stat = IterationStat {
                 iteration: it_total,
@@ -410,7 +454,12 @@ pub fn phase_em(
             break;
         }
         bic_pending = false;
-        report(progress, Stage::ChoosingComponents, None, opts.max_iterations);
+        report(
+            progress,
+            Stage::ChoosingComponents,
+            None,
+            opts.max_iterations,
+        );
         let ComponentChoice::Bic { min, max, step } = opts.components else {
             break;
         };
@@ -419,7 +468,15 @@ pub fn phase_em(
         let mut best: Option<(usize, f64, Gmm)> = None;
         let mut cand = min.max(1);
         while cand <= max {
-            let m = fit_group_capped(&data, d, &circ, cand, opts, &prog, opts.inner_iterations.max(1))?;
+            let m = fit_group_capped(
+                &data,
+                d,
+                &circ,
+                cand,
+                opts,
+                &prog,
+                opts.inner_iterations.max(1),
+            )?;
             let ll = m.log_likelihood(&data)?;
             let b = bic(ll, m.k(), d, n);
             bic_table.push((cand, b));
@@ -440,7 +497,9 @@ pub fn phase_em(
     let data = assemble(takes, d_o, &prog, canonical);
     let final_gmm = match gmm {
         Some(g) => match opts.update {
-            PhaseUpdate::MonotonePath { .. } => fit_from(&g, &data, &opts.fit_options(opts.inner_iterations))?.0,
+            PhaseUpdate::MonotonePath { .. } => {
+                fit_from(&g, &data, &opts.fit_options(opts.inner_iterations))?.0
+            }
             PhaseUpdate::Expectation { .. } => g,
         },
         None => fit_group(&data, d, &circ, k, opts, &prog)?,
@@ -485,7 +544,12 @@ fn phase_distance(canonical: CanonicalSystem, a: f64, b: f64) -> f64 {
 }
 
 /// Rows `[o, s]` of every take, `s` from the progress.
-pub(crate) fn assemble(takes: &[Vec<f64>], d_o: usize, prog: &[Vec<f64>], canonical: CanonicalSystem) -> Vec<f64> {
+pub(crate) fn assemble(
+    takes: &[Vec<f64>],
+    d_o: usize,
+    prog: &[Vec<f64>],
+    canonical: CanonicalSystem,
+) -> Vec<f64> {
     let total: usize = takes.iter().map(|t| t.len() / d_o).sum();
     let mut out = Vec::with_capacity(total * (d_o + 1));
     for (t, p) in takes.iter().zip(prog) {
@@ -505,7 +569,14 @@ fn incomplete_rows(lens: &[usize], reference: usize) -> Vec<bool> {
 }
 
 /// Fits a fresh model to `[o, s]` data with the configured initialisation.
-fn fit_group(data: &[f64], d: usize, circ: &[bool], k: usize, opts: &PhaseEmOptions, prog: &[Vec<f64>]) -> Result<Gmm> {
+fn fit_group(
+    data: &[f64],
+    d: usize,
+    circ: &[bool],
+    k: usize,
+    opts: &PhaseEmOptions,
+    prog: &[Vec<f64>],
+) -> Result<Gmm> {
     fit_group_capped(data, d, circ, k, opts, prog, 50)
 }
 
@@ -530,7 +601,14 @@ fn fit_group_capped(
 }
 
 /// Initial model from `k` equal bins of progress (mod 1 for circular phase).
-fn phase_bin_init(data: &[f64], d: usize, circ: &[bool], k: usize, prog: &[f64], reg_relative: f64) -> Result<Gmm> {
+fn phase_bin_init(
+    data: &[f64],
+    d: usize,
+    circ: &[bool],
+    k: usize,
+    prog: &[f64],
+    reg_relative: f64,
+) -> Result<Gmm> {
     let n = data.len() / d;
     let k = k.clamp(1, n.max(1));
     let circular = circ[d - 1];
@@ -542,14 +620,27 @@ fn phase_bin_init(data: &[f64], d: usize, circ: &[bool], k: usize, prog: &[f64],
         (lo, hi.max(lo + 1e-9))
     };
     let bin_of = |u: f64| {
-        let v = if circular { u.rem_euclid(1.0) } else { (u - lo) / (hi - lo) };
+        let v = if circular {
+            u.rem_euclid(1.0)
+        } else {
+            (u - lo) / (hi - lo)
+        };
         ((v * k as f64).floor() as usize).min(k - 1)
     };
     let mut labels = vec![0usize; n];
     for (i, l) in labels.iter_mut().enumerate() {
         *l = bin_of(prog.get(i).copied().unwrap_or(0.0));
     }
-    let mut em = Em::new(data, d, circ, k, &FitOptions { reg_relative, ..FitOptions::default() })?;
+    let mut em = Em::new(
+        data,
+        d,
+        circ,
+        k,
+        &FitOptions {
+            reg_relative,
+            ..FitOptions::default()
+        },
+    )?;
     for (i, &l) in labels.iter().enumerate() {
         em.resp[i * k + l] = 1.0;
     }
@@ -582,7 +673,9 @@ impl MissingPredictor {
                 }
             }
             if !cholesky(&soo, d_o, &mut l) {
-                return Err(LearnError::Numerical(format!("component {c}: observed block not PD")));
+                return Err(LearnError::Numerical(format!(
+                    "component {c}: observed block not PD"
+                )));
             }
             let mut gv: Vec<f64> = (0..d_o).map(|a| cov[a * d + d_o]).collect();
             solve(&l, d_o, &mut gv);
@@ -627,7 +720,13 @@ fn paper_em_step(g: &Gmm, data: &[f64], incomplete: &[bool], opts: &PhaseEmOptio
         let mut nk = 0.0;
         let mut sums = vec![0.0; d];
         let (mut sn, mut cs) = (0.0, 0.0);
-        let miss = |i: usize, row: &[f64]| if incomplete[i] { pred.predict(g, c, row) } else { row[d_o] };
+        let miss = |i: usize, row: &[f64]| {
+            if incomplete[i] {
+                pred.predict(g, c, row)
+            } else {
+                row[d_o]
+            }
+        };
         for i in 0..n {
             let r = em.resp[i * k + c];
             if r < 1e-12 {
@@ -674,7 +773,11 @@ fn paper_em_step(g: &Gmm, data: &[f64], incomplete: &[bool], opts: &PhaseEmOptio
                 diff[a] = row[a] - mu[a];
             }
             let s = miss(i, row);
-            diff[d_o] = if circular { wrap_pi(s - mu[d_o]) } else { s - mu[d_o] };
+            diff[d_o] = if circular {
+                wrap_pi(s - mu[d_o])
+            } else {
+                s - mu[d_o]
+            };
             for a in 0..d {
                 for b in 0..d {
                     cov[a * d + b] += r * diff[a] * diff[b];
@@ -713,7 +816,15 @@ fn expected_progress(
     let mut out = Vec::with_capacity(current.len());
     let mut lp = vec![0.0; g.k()];
     let single: Vec<Gmm> = (0..g.k())
-        .map(|c| Gmm::new(d, vec![1.0], g.mean(c).to_vec(), g.cov(c).to_vec(), g.circular().to_vec()))
+        .map(|c| {
+            Gmm::new(
+                d,
+                vec![1.0],
+                g.mean(c).to_vec(),
+                g.cov(c).to_vec(),
+                g.circular().to_vec(),
+            )
+        })
         .collect::<Result<_>>()?;
     for (o, &u) in take.chunks_exact(d_o).zip(current) {
         row[..d_o].copy_from_slice(o);
@@ -727,7 +838,10 @@ fn expected_progress(
             circular_mean((0..g.k()).map(|c| (pred.predict(g, c, o), w[c]))).unwrap_or(row[d_o])
         } else {
             let tw: f64 = w.iter().sum();
-            (0..g.k()).map(|c| w[c] * pred.predict(g, c, o)).sum::<f64>() / tw
+            (0..g.k())
+                .map(|c| w[c] * pred.predict(g, c, o))
+                .sum::<f64>()
+                / tw
         };
         out.push(match canonical {
             CanonicalSystem::Rhythmic { .. } => s / TAU,
@@ -759,7 +873,10 @@ pub fn isotonic_in_place(y: &mut [f64]) {
             }
             blocks.pop();
             let last = blocks.len() - 1;
-            blocks[last] = ((m1 * n1 as f64 + m2 * n2 as f64) / (n1 + n2) as f64, n1 + n2);
+            blocks[last] = (
+                (m1 * n1 as f64 + m2 * n2 as f64) / (n1 + n2) as f64,
+                n1 + n2,
+            );
         }
     }
     let mut i = 0;
@@ -783,7 +900,10 @@ mod tests {
         for w in y.windows(2) {
             assert!(w[0] <= w[1] + 1e-12);
         }
-        assert!((y.iter().sum::<f64>() - 10.0).abs() < 1e-12, "sum preserved: {y:?}");
+        assert!(
+            (y.iter().sum::<f64>() - 10.0).abs() < 1e-12,
+            "sum preserved: {y:?}"
+        );
         let mut z = [0.0, 1.0, 2.0];
         isotonic_in_place(&mut z);
         assert_eq!(z, [0.0, 1.0, 2.0]);

@@ -70,7 +70,9 @@ impl PathModel {
     pub fn new(gmm: &Gmm, canonical: CanonicalSystem, grid: usize) -> Result<Self> {
         let d = gmm.dim();
         if d < 2 || grid < 4 {
-            return Err(LearnError::Usage(format!("path model needs ≥2 dims and ≥4 grid points (dim {d}, grid {grid})")));
+            return Err(LearnError::Usage(format!(
+                "path model needs ≥2 dims and ≥4 grid points (dim {d}, grid {grid})"
+            )));
         }
         let d_o = d - 1;
         let k = gmm.k();
@@ -88,7 +90,9 @@ impl PathModel {
             let mu = gmm.mean(c);
             let vs = cov[d_o * d + d_o];
             if !(vs > 0.0) {
-                return Err(LearnError::Numerical(format!("component {c}: phase variance {vs}")));
+                return Err(LearnError::Numerical(format!(
+                    "component {c}: phase variance {vs}"
+                )));
             }
             mu_o.extend_from_slice(&mu[..d_o]);
             mu_s[c] = mu[d_o];
@@ -105,7 +109,9 @@ impl PathModel {
                     sc[a * d_o + a] += 1e-9 * cov[a * d + a].abs().max(1e-300);
                 }
                 if !cholesky(&sc, d_o, l) {
-                    return Err(LearnError::Numerical(format!("component {c}: conditional covariance not PD")));
+                    return Err(LearnError::Numerical(format!(
+                        "component {c}: conditional covariance not PD"
+                    )));
                 }
             }
             let cv = &mut cvec[c * d_o..(c + 1) * d_o];
@@ -182,7 +188,11 @@ impl PathModel {
                 }
                 forward_solve(&self.chol[c * d_o * d_o..(c + 1) * d_o * d_o], d_o, &mut z);
                 uu[c] = z.iter().map(|v| v * v).sum();
-                uc[c] = z.iter().zip(&self.c[c * d_o..(c + 1) * d_o]).map(|(a, b)| a * b).sum();
+                uc[c] = z
+                    .iter()
+                    .zip(&self.c[c * d_o..(c + 1) * d_o])
+                    .map(|(a, b)| a * b)
+                    .sum();
             }
             let row = &mut table[t * ng..(t + 1) * ng];
             let mut best = f64::NEG_INFINITY;
@@ -207,7 +217,11 @@ impl PathModel {
                 }
             }
             for v in row.iter_mut() {
-                *v = if best.is_finite() { (*v - best).max(-clip_nats) } else { 0.0 };
+                *v = if best.is_finite() {
+                    (*v - best).max(-clip_nats)
+                } else {
+                    0.0
+                };
             }
         }
         table
@@ -267,10 +281,16 @@ impl PathModel {
             }
             std::mem::swap(&mut prev, &mut cur);
         }
-        let (mut j, score) = prev
-            .iter()
-            .enumerate()
-            .fold((0usize, f64::NEG_INFINITY), |acc, (j, &v)| if v > acc.1 { (j, v) } else { acc });
+        let (mut j, score) =
+            prev.iter()
+                .enumerate()
+                .fold((0usize, f64::NEG_INFINITY), |acc, (j, &v)| {
+                    if v > acc.1 {
+                        (j, v)
+                    } else {
+                        acc
+                    }
+                });
         let mut idx = vec![0usize; n];
         for t in (0..n).rev() {
             idx[t] = j;

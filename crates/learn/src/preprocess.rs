@@ -108,7 +108,9 @@ fn interp(t: &[f64], y: &[f64], tq: f64, hint: &mut usize) -> f64 {
 /// Samples `(t, y)` by linear interpolation at `n` even times `t0 + k·dt`.
 pub fn resample_linear(t: &[f64], y: &[f64], t0: f64, dt: f64, n: usize) -> Vec<f64> {
     let mut hint = 0;
-    (0..n).map(|k| interp(t, y, t0 + k as f64 * dt, &mut hint)).collect()
+    (0..n)
+        .map(|k| interp(t, y, t0 + k as f64 * dt, &mut hint))
+        .collect()
 }
 
 /// Savitzky–Golay filter: for a window of `2m+1` samples, polynomial degree `p`, the weights that
@@ -145,7 +147,9 @@ impl SavitzkyGolay {
         }
         let mut l = vec![0.0; q * q];
         if !cholesky(&ata, q, &mut l) {
-            return Err(LearnError::Numerical("Savitzky–Golay normal matrix singular".into()));
+            return Err(LearnError::Numerical(
+                "Savitzky–Golay normal matrix singular".into(),
+            ));
         }
         let mut pinv = vec![vec![0.0; w]; q];
         let mut col = vec![0.0; q];
@@ -196,7 +200,11 @@ impl SavitzkyGolay {
         }
         let scale = dt.powi(k as i32);
         let s: f64 = if i >= m && i + m < n {
-            centre.iter().zip(&y[i - m..i + m + 1]).map(|(c, v)| c * v).sum()
+            centre
+                .iter()
+                .zip(&y[i - m..i + m + 1])
+                .map(|(c, v)| c * v)
+                .sum()
         } else if i < m {
             let c = self.weights(k, i as f64 - m as f64);
             c.iter().zip(&y[..w]).map(|(c, v)| c * v).sum()
@@ -215,7 +223,9 @@ impl SavitzkyGolay {
     /// Smoothed derivative `k` (0, 1, 2) of evenly spaced `y` with spacing `dt`, at every sample.
     pub fn apply(&self, y: &[f64], k: usize, dt: f64) -> Vec<f64> {
         let c = self.centre_weights(k);
-        (0..y.len()).map(|i| self.apply_at(y, k, dt, i, &c)).collect()
+        (0..y.len())
+            .map(|i| self.apply_at(y, k, dt, i, &c))
+            .collect()
     }
 }
 
@@ -249,7 +259,12 @@ fn smooth_columns(
         let c = sg.centre_weights(k);
         *o = cols
             .iter()
-            .map(|col| (0..n).step_by(stride).map(|i| sg.apply_at(col, k, dt, i, &c)).collect())
+            .map(|col| {
+                (0..n)
+                    .step_by(stride)
+                    .map(|i| sg.apply_at(col, k, dt, i, &c))
+                    .collect()
+            })
             .collect();
     }
     let [x, xd, xdd] = out;
@@ -268,12 +283,17 @@ pub fn preprocess(
     let t0 = t.first().copied().unwrap_or(0.0);
     let dur = demo.duration_s();
     if !(dur > 0.0) {
-        return Err(LearnError::Inconsistent(format!("{}: zero duration", demo.name)));
+        return Err(LearnError::Inconsistent(format!(
+            "{}: zero duration",
+            demo.name
+        )));
     }
     match time_base {
         TimeBase::CommonRate { rate_hz } => {
             if !(rate_hz > 0.0 && rate_hz.is_finite()) {
-                return Err(LearnError::InvalidOption(format!("learning rate {rate_hz} Hz")));
+                return Err(LearnError::InvalidOption(format!(
+                    "learning rate {rate_hz} Hz"
+                )));
             }
             // Even fine grid at (about) the take's own median rate, an integer divisor of the
             // learning period so that learning samples are fine samples.
@@ -298,7 +318,9 @@ pub fn preprocess(
         }
         TimeBase::FixedSamples { n } => {
             if n < 10 {
-                return Err(LearnError::InvalidOption(format!("fixed resampling to {n} samples")));
+                return Err(LearnError::InvalidOption(format!(
+                    "fixed resampling to {n} samples"
+                )));
             }
             let dt = dur / (n - 1) as f64;
             let cols: Vec<Vec<f64>> = demo
@@ -308,7 +330,11 @@ pub fn preprocess(
                 .collect();
             let (x, mut xd, mut xdd) = smooth_columns(&cols, dt, smooth, 1)?;
             // Stretch the time axis to the reference duration: t' = c t.
-            let c = if fixed_n_duration_s > 0.0 { fixed_n_duration_s / dur } else { 1.0 };
+            let c = if fixed_n_duration_s > 0.0 {
+                fixed_n_duration_s / dur
+            } else {
+                1.0
+            };
             for col in &mut xd {
                 col.iter_mut().for_each(|v| *v /= c);
             }
@@ -338,11 +364,20 @@ mod tests {
         let fdd = |t: f64| -6.0 + 3.0 * t;
         let y: Vec<f64> = (0..50).map(|i| f(i as f64 * dt)).collect();
         let sg = SavitzkyGolay::new(6, 3).unwrap();
-        let (a, b, c) = (sg.apply(&y, 0, dt), sg.apply(&y, 1, dt), sg.apply(&y, 2, dt));
+        let (a, b, c) = (
+            sg.apply(&y, 0, dt),
+            sg.apply(&y, 1, dt),
+            sg.apply(&y, 2, dt),
+        );
         for i in 0..50 {
             let t = i as f64 * dt;
             assert!((a[i] - f(t)).abs() < 1e-9, "x at {i}");
-            assert!((b[i] - fd(t)).abs() < 1e-7, "xd at {i}: {} vs {}", b[i], fd(t));
+            assert!(
+                (b[i] - fd(t)).abs() < 1e-7,
+                "xd at {i}: {} vs {}",
+                b[i],
+                fd(t)
+            );
             assert!((c[i] - fdd(t)).abs() < 1e-5, "xdd at {i}");
         }
     }
@@ -350,14 +385,19 @@ mod tests {
     #[test]
     fn uneven_rows_resample_onto_the_learning_grid() {
         // x = sin(t) sampled unevenly at ~1 kHz; derivatives must match cos and -sin.
-        let mut t = vec![0.0];
+        let mut t: Vec<f64> = vec![0.0];
         for i in 1..3000 {
             t.push(t[i - 1] + if i % 3 == 0 { 0.0015 } else { 0.00075 });
         }
         let x: Vec<f64> = t.iter().map(|v| v.sin()).collect();
         let d = Demonstration::new("s", vec!["x".into()], t, vec![x]).unwrap();
-        let p = preprocess(&d, TimeBase::CommonRate { rate_hz: 50.0 }, SmoothOptions::default(), 0.0)
-            .unwrap();
+        let p = preprocess(
+            &d,
+            TimeBase::CommonRate { rate_hz: 50.0 },
+            SmoothOptions::default(),
+            0.0,
+        )
+        .unwrap();
         assert!((p.t_s[1] - 0.02).abs() < 1e-12);
         for i in 5..p.len() - 5 {
             let tt = p.t_s[i];
@@ -372,10 +412,18 @@ mod tests {
         let t: Vec<f64> = (0..200).map(|i| i as f64 * 0.01).collect(); // 1.99 s
         let x: Vec<f64> = t.iter().map(|v| 3.0 * v).collect();
         let d = Demonstration::new("s", vec!["x".into()], t, vec![x]).unwrap();
-        let p = preprocess(&d, TimeBase::FixedSamples { n: 100 }, SmoothOptions::default(), 3.98)
-            .unwrap();
+        let p = preprocess(
+            &d,
+            TimeBase::FixedSamples { n: 100 },
+            SmoothOptions::default(),
+            3.98,
+        )
+        .unwrap();
         assert_eq!(p.len(), 100);
         assert!((p.t_s[99] - 3.98).abs() < 1e-9);
-        assert!((p.xd[0][50] - 1.5).abs() < 1e-9, "slope halves when time doubles");
+        assert!(
+            (p.xd[0][50] - 1.5).abs() < 1e-9,
+            "slope halves when time doubles"
+        );
     }
 }

@@ -201,8 +201,11 @@ impl Skill {
         {
             return bad("per-DOF arrays of the wrong length".into());
         }
-        if !(self.dmp.tau > 0.0 && self.dmp.tau.is_finite()) || !(self.reference_period_s > 0.0) {
-            return bad(format!("tau {} / period {}", self.dmp.tau, self.reference_period_s));
+        if !self.dmp.tau.is_finite() || self.dmp.tau <= 0.0 || !(self.reference_period_s > 0.0) {
+            return bad(format!(
+                "tau {} / period {}",
+                self.dmp.tau, self.reference_period_s
+            ));
         }
         let finite = self
             .dmp
@@ -220,7 +223,11 @@ impl Skill {
             g.gmm.validate()?;
             let dim = g.gmm.dim();
             let dims_ok = |v: &Option<Vec<usize>>| {
-                v.as_ref().map(|v| v.len() == g.dofs.len() && v.iter().all(|&i| i < dim && i != g.phase_dim)).unwrap_or(true)
+                v.as_ref()
+                    .map(|v| {
+                        v.len() == g.dofs.len() && v.iter().all(|&i| i < dim && i != g.phase_dim)
+                    })
+                    .unwrap_or(true)
             };
             if g.phase_dim >= dim || !dims_ok(&g.forcing_dims) || !dims_ok(&g.position_dims) {
                 return bad(format!("group {gi}: dimension indices out of range"));
@@ -230,7 +237,9 @@ impl Skill {
                 Reproduction::PositionGmr => g.position_dims.is_some(),
             };
             if !needed {
-                return bad(format!("group {gi} lacks the outputs its reproduction needs"));
+                return bad(format!(
+                    "group {gi} lacks the outputs its reproduction needs"
+                ));
             }
             for &dof in &g.dofs {
                 if dof >= d {
@@ -248,9 +257,16 @@ impl Skill {
     /// Pure DMP rollout, no devices. From `start` (positions; velocity zero, phase inferred with
     /// the skill's start-phase method) or, with `None`, from where and how the reference started.
     /// Integrates at [`ROLLOUT_INTERNAL_RATE_HZ`] (or faster) and samples at `rate_hz`.
-    pub fn rollout(&self, start: Option<&[f64]>, length: RolloutLength, rate_hz: f64) -> Result<Trajectory> {
+    pub fn rollout(
+        &self,
+        start: Option<&[f64]>,
+        length: RolloutLength,
+        rate_hz: f64,
+    ) -> Result<Trajectory> {
         if !(rate_hz > 0.0 && rate_hz.is_finite() && rate_hz <= 1e6) {
-            return Err(LearnError::Usage(format!("rollout rate {rate_hz} Hz must be in (0, 1e6]")));
+            return Err(LearnError::Usage(format!(
+                "rollout rate {rate_hz} Hz must be in (0, 1e6]"
+            )));
         }
         let d = self.dof();
         let mut stepper = SkillStepper::new(self)?;
@@ -267,7 +283,11 @@ impl Skill {
                 let s0 = stepper.infer_start_phase(x0, None, self.start_phase_method);
                 stepper.reset(s0, x0, &zeros)?;
             }
-            None => stepper.reset(self.reference_start_phase, &self.reference_start, &self.reference_start_velocity)?,
+            None => stepper.reset(
+                self.reference_start_phase,
+                &self.reference_start,
+                &self.reference_start_velocity,
+            )?,
         }
         let duration_s = match length {
             RolloutLength::Duration(s) if s > 0.0 && s.is_finite() => s,
@@ -283,12 +303,18 @@ impl Skill {
                     ((1.0 - u0).max(0.0) + (c - 1.0).max(0.0)) * self.reference_period_s
                 }
             },
-            other => return Err(LearnError::Usage(format!("rollout length {other:?} must be positive and finite"))),
+            other => {
+                return Err(LearnError::Usage(format!(
+                    "rollout length {other:?} must be positive and finite"
+                )))
+            }
         };
         let duration_s = duration_s.max(0.0);
         let n_out = (duration_s * rate_hz).round() as usize + 1;
         if n_out > 50_000_000 {
-            return Err(LearnError::Usage(format!("rollout of {n_out} samples is too long")));
+            return Err(LearnError::Usage(format!(
+                "rollout of {n_out} samples is too long"
+            )));
         }
         let out_dt = 1.0 / rate_hz;
         let sub = (ROLLOUT_INTERNAL_RATE_HZ / rate_hz).ceil().max(1.0) as usize;

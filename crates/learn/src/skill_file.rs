@@ -72,7 +72,8 @@ pub fn encode(skill: &Skill, format: Format) -> Result<Vec<u8>> {
                 format_version: FORMAT_VERSION,
                 skill: skill.clone(),
             };
-            let mut s = serde_json::to_vec_pretty(&f).map_err(|e| LearnError::Numerical(format!("cannot encode skill: {e}")))?;
+            let mut s = serde_json::to_vec_pretty(&f)
+                .map_err(|e| LearnError::Numerical(format!("cannot encode skill: {e}")))?;
             s.push(b'\n');
             Ok(s)
         }
@@ -83,15 +84,22 @@ pub fn encode(skill: &Skill, format: Format) -> Result<Vec<u8>> {
 pub fn decode(path: &Path, bytes: &[u8]) -> Result<Skill> {
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace()).copied();
     let skill = if first == Some(b'{') {
-        let f: JsonFile = serde_json::from_slice(bytes).map_err(|e| err(path, format!("not a valid JSON skill file: {e}")))?;
+        let f: JsonFile = serde_json::from_slice(bytes)
+            .map_err(|e| err(path, format!("not a valid JSON skill file: {e}")))?;
         if f.magic != JSON_MAGIC {
-            return Err(err(path, format!("JSON magic `{}` is not `{JSON_MAGIC}`", f.magic)));
+            return Err(err(
+                path,
+                format!("JSON magic `{}` is not `{JSON_MAGIC}`", f.magic),
+            ));
         }
         check_version(path, f.format_version)?;
         f.skill
     } else {
         if bytes.len() < 20 || &bytes[..8] != MAGIC {
-            return Err(err(path, "not a skill file (bad magic); expected one written by `reprise learn`"));
+            return Err(err(
+                path,
+                "not a skill file (bad magic); expected one written by `reprise learn`",
+            ));
         }
         let version = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]);
         check_version(path, version)?;
@@ -99,22 +107,35 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Skill> {
         lb.copy_from_slice(&bytes[12..20]);
         let len = u64::from_le_bytes(lb);
         if len > MAX_PAYLOAD {
-            return Err(err(path, format!("payload length {len} is implausible: corrupt file")));
+            return Err(err(
+                path,
+                format!("payload length {len} is implausible: corrupt file"),
+            ));
         }
         let len = len as usize;
         let need = 20 + len + 32;
         if bytes.len() < need {
-            return Err(err(path, format!("truncated: {} bytes, header says {need}", bytes.len())));
+            return Err(err(
+                path,
+                format!("truncated: {} bytes, header says {need}", bytes.len()),
+            ));
         }
         if bytes.len() > need {
-            return Err(err(path, format!("{} trailing bytes after the checksum: corrupt file", bytes.len() - need)));
+            return Err(err(
+                path,
+                format!(
+                    "{} trailing bytes after the checksum: corrupt file",
+                    bytes.len() - need
+                ),
+            ));
         }
         let payload = &bytes[20..20 + len];
         if blake3::hash(payload).as_bytes() != &bytes[20 + len..need] {
             return Err(err(path, "checksum mismatch: the file is corrupt"));
         }
-        let (skill, used): (Skill, usize) = bincode::serde::decode_from_slice(payload, bincode::config::standard())
-            .map_err(|e| err(path, format!("payload does not decode: {e}")))?;
+        let (skill, used): (Skill, usize) =
+            bincode::serde::decode_from_slice(payload, bincode::config::standard())
+                .map_err(|e| err(path, format!("payload does not decode: {e}")))?;
         if used != len {
             return Err(err(path, "payload has trailing bytes: corrupt file"));
         }
@@ -152,7 +173,11 @@ pub fn save(skill: &Skill, path: impl AsRef<Path>, format: Format) -> Result<()>
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
-    let name = path.file_name().ok_or_else(|| err(path, "not a file path"))?.to_string_lossy().to_string();
+    let name = path
+        .file_name()
+        .ok_or_else(|| err(path, "not a file path"))?
+        .to_string_lossy()
+        .to_string();
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
     let io = |e: std::io::Error| err(path, format!("cannot write: {e}"));
     let result = (|| -> std::io::Result<()> {

@@ -150,9 +150,12 @@ impl SkillStepper {
                 for c in 0..k {
                     let l = &mut chol[c * dm * dm..(c + 1) * dm * dm];
                     if !cholesky(m.cov(c), dm, l) {
-                        return Err(LearnError::Numerical(format!("component {c}: position marginal not PD")));
+                        return Err(LearnError::Numerical(format!(
+                            "component {c}: position marginal not PD"
+                        )));
                     }
-                    lognorm[c] = m.weights()[c].max(1e-300).ln() - 0.5 * (dm as f64 * LN_2PI + log_det(l, dm));
+                    lognorm[c] = m.weights()[c].max(1e-300).ln()
+                        - 0.5 * (dm as f64 * LN_2PI + log_det(l, dm));
                     mu.extend_from_slice(m.mean(c));
                 }
                 posterior.push(Posterior {
@@ -208,7 +211,9 @@ impl SkillStepper {
             )));
         }
         if !phase.is_finite() || x.iter().chain(xdot).any(|v| !v.is_finite()) {
-            return Err(LearnError::Usage("reset with a non-finite phase or state".into()));
+            return Err(LearnError::Usage(
+                "reset with a non-finite phase or state".into(),
+            ));
         }
         self.x.copy_from_slice(x);
         self.xd.copy_from_slice(xdot);
@@ -238,7 +243,15 @@ impl SkillStepper {
                 let s = self.phase();
                 self.forcing_at(s);
                 for i in 0..self.x.len() {
-                    let a = acceleration(self.gains, self.tau, self.goal[i], self.amplitude[i], self.x[i], self.xd[i], self.f[i]);
+                    let a = acceleration(
+                        self.gains,
+                        self.tau,
+                        self.goal[i],
+                        self.amplitude[i],
+                        self.x[i],
+                        self.xd[i],
+                        self.f[i],
+                    );
                     self.xdd[i] = a;
                     self.xd[i] += a * dt;
                     self.x[i] += self.xd[i] * dt;
@@ -305,7 +318,9 @@ impl SkillStepper {
     /// reached its end value (progress 1), else 0.
     pub fn cycles_completed(&self) -> u64 {
         match self.kind {
-            SkillKind::Rhythmic => ((self.phase - self.start_phase) / TAU + 1e-9).floor().max(0.0) as u64,
+            SkillKind::Rhythmic => ((self.phase - self.start_phase) / TAU + 1e-9)
+                .floor()
+                .max(0.0) as u64,
             SkillKind::Discrete => u64::from(self.phase <= self.s_end * (1.0 + 1e-9)),
         }
     }
@@ -327,7 +342,9 @@ impl SkillStepper {
     fn grid_phase(&self, i: usize) -> f64 {
         match self.kind {
             SkillKind::Rhythmic => TAU * i as f64 / START_PHASE_GRID as f64,
-            SkillKind::Discrete => self.canonical.phase_of_progress(i as f64 / (START_PHASE_GRID - 1) as f64),
+            SkillKind::Discrete => self
+                .canonical
+                .phase_of_progress(i as f64 / (START_PHASE_GRID - 1) as f64),
         }
     }
 
@@ -335,14 +352,23 @@ impl SkillStepper {
     /// other method when the chosen one is unavailable (no position model for the posterior; no
     /// DMP for least acceleration). Does not allocate. `x` must have [`SkillStepper::dof`]
     /// entries; otherwise the initial phase is returned.
-    pub fn infer_start_phase(&mut self, x: &[f64], xdot: Option<&[f64]>, method: StartPhaseMethod) -> f64 {
+    pub fn infer_start_phase(
+        &mut self,
+        x: &[f64],
+        xdot: Option<&[f64]>,
+        method: StartPhaseMethod,
+    ) -> f64 {
         let d = self.dof();
         if x.len() != d || xdot.map(|v| v.len() != d).unwrap_or(false) {
             return self.canonical.initial_phase();
         }
         let method = match method {
-            StartPhaseMethod::Posterior if self.posterior.is_empty() => StartPhaseMethod::LeastAcceleration,
-            StartPhaseMethod::LeastAcceleration if self.reproduction != Reproduction::Dmp => StartPhaseMethod::Posterior,
+            StartPhaseMethod::Posterior if self.posterior.is_empty() => {
+                StartPhaseMethod::LeastAcceleration
+            }
+            StartPhaseMethod::LeastAcceleration if self.reproduction != Reproduction::Dmp => {
+                StartPhaseMethod::Posterior
+            }
             m => m,
         };
         if method == StartPhaseMethod::Posterior && self.posterior.is_empty() {
@@ -352,13 +378,26 @@ impl SkillStepper {
         for i in 0..START_PHASE_GRID {
             let s = self.grid_phase(i);
             let score = match method {
-                StartPhaseMethod::Posterior => self.posterior.iter_mut().map(|p| p.log_joint(x, s)).sum::<f64>(),
+                StartPhaseMethod::Posterior => self
+                    .posterior
+                    .iter_mut()
+                    .map(|p| p.log_joint(x, s))
+                    .sum::<f64>(),
                 StartPhaseMethod::LeastAcceleration => {
                     self.forcing_at(s);
                     -(0..d)
                         .map(|j| {
                             let v = xdot.map(|v| v[j]).unwrap_or(0.0);
-                            acceleration(self.gains, self.tau, self.goal[j], self.amplitude[j], x[j], v, self.f[j]).abs()
+                            acceleration(
+                                self.gains,
+                                self.tau,
+                                self.goal[j],
+                                self.amplitude[j],
+                                x[j],
+                                v,
+                                self.f[j],
+                            )
+                            .abs()
                         })
                         .sum::<f64>()
                 }

@@ -40,7 +40,10 @@ fn smoothstep5(v: f64) -> f64 {
 /// Centre `(x, z)` of hole `q` (mod 4), m.
 pub fn hole(q: usize) -> (f64, f64) {
     let a = PI / 4.0 + (q % 4) as f64 * FRAC_PI_2;
-    (HALF_SIDE_M * 2f64.sqrt() * a.cos(), HALF_SIDE_M * 2f64.sqrt() * a.sin())
+    (
+        HALF_SIDE_M * 2f64.sqrt() * a.cos(),
+        HALF_SIDE_M * 2f64.sqrt() * a.sin(),
+    )
 }
 
 /// The nominal cycle at phase `phi` (any real; taken mod 2π): `[x, y, z]`, m.
@@ -56,7 +59,11 @@ pub fn nominal(phi: f64) -> [f64; 3] {
         let (nx, nz) = hole(q + 1);
         let v = (u - 0.5) / 0.5;
         let w = smoothstep5(v);
-        [hx + (nx - hx) * w, HOVER_Y_M + 0.005 * bump(v), hz + (nz - hz) * w]
+        [
+            hx + (nx - hx) * w,
+            HOVER_Y_M + 0.005 * bump(v),
+            hz + (nz - hz) * w,
+        ]
     }
 }
 
@@ -122,7 +129,11 @@ impl Take {
     pub fn sample(&self, name: &str, rate_hz: f64, rng: &mut impl Rng) -> Result<Demonstration> {
         let n = (self.duration_s * rate_hz).floor() as usize + 1;
         let mut t = Vec::with_capacity(n);
-        let mut cols = vec![Vec::with_capacity(n), Vec::with_capacity(n), Vec::with_capacity(n)];
+        let mut cols = vec![
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+        ];
         for i in 0..n {
             let ts = i as f64 / rate_hz;
             let p = self.position_at(ts);
@@ -178,7 +189,9 @@ pub fn draw_takes(opts: &SynthOptions, seed: u64) -> Vec<Take> {
     (0..opts.takes.max(1))
         .map(|j| {
             let reference = j == 0;
-            let clipped = !reference && !opts.clipped.is_empty() && opts.clipped[(j - 1) % opts.clipped.len()];
+            let clipped = !reference
+                && !opts.clipped.is_empty()
+                && opts.clipped[(j - 1) % opts.clipped.len()];
             let span = if clipped {
                 opts.clip_range.0 + (opts.clip_range.1 - opts.clip_range.0) * rng.random::<f64>()
             } else {
@@ -190,9 +203,12 @@ pub fn draw_takes(opts: &SynthOptions, seed: u64) -> Vec<Take> {
                 // Above hole 1, 2 or 3, with a little offset.
                 (1 + (j - 1) % 3) as f64 * FRAC_PI_2 + 0.05 * (2.0 * rng.random::<f64>() - 1.0)
             };
-            let speed = opts.speed_range.0 + (opts.speed_range.1 - opts.speed_range.0) * rng.random::<f64>();
+            let speed = opts.speed_range.0
+                + (opts.speed_range.1 - opts.speed_range.0) * rng.random::<f64>();
             let scale = if reference { 0.5 } else { 1.0 };
-            let warp = (0..3).map(|_| scale * opts.warp * (2.0 * rng.random::<f64>() - 1.0) * 0.7 / 1.0).collect::<Vec<_>>();
+            let warp = (0..3)
+                .map(|_| scale * opts.warp * (2.0 * rng.random::<f64>() - 1.0) * 0.7 / 1.0)
+                .collect::<Vec<_>>();
             let warp = {
                 let s: f64 = warp.iter().map(|a: &f64| a.abs()).sum();
                 if s > 0.7 {
@@ -246,7 +262,10 @@ mod tests {
         }
         for q in 0..4 {
             let p = nominal(q as f64 * FRAC_PI_2 + 0.25 * FRAC_PI_2);
-            assert!((p[1] - (HOVER_Y_M - DIP_DEPTH_M)).abs() < 1e-9, "bottom of dip {q}");
+            assert!(
+                (p[1] - (HOVER_Y_M - DIP_DEPTH_M)).abs() < 1e-9,
+                "bottom of dip {q}"
+            );
             let (hx, hz) = hole(q);
             assert!((p[0] - hx).abs() < 1e-12 && (p[2] - hz).abs() < 1e-12);
         }

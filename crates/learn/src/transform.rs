@@ -41,14 +41,30 @@ impl Default for Gains {
 
 /// Physical acceleration `ẍ = τ² (α_x (β_x (g − x) − ẋ/τ) + a F)` of one DOF.
 #[inline]
-pub fn acceleration(gains: Gains, tau: f64, goal: f64, amplitude: f64, x: f64, xdot: f64, f: f64) -> f64 {
+pub fn acceleration(
+    gains: Gains,
+    tau: f64,
+    goal: f64,
+    amplitude: f64,
+    x: f64,
+    xdot: f64,
+    f: f64,
+) -> f64 {
     tau * tau * (gains.alpha_x * (gains.beta_x * (goal - x) - xdot / tau) + amplitude * f)
 }
 
 /// Forcing-term target from a demonstrated sample (paper III-B, the DMP equation rearranged):
 /// `F = v̇/(τ a) − α_x (β_x (g − x) − v)/a` with `v = ẋ/τ`, `v̇ = ẍ/τ`.
 #[inline]
-pub fn forcing_target(gains: Gains, tau: f64, goal: f64, amplitude: f64, x: f64, xdot: f64, xddot: f64) -> f64 {
+pub fn forcing_target(
+    gains: Gains,
+    tau: f64,
+    goal: f64,
+    amplitude: f64,
+    x: f64,
+    xdot: f64,
+    xddot: f64,
+) -> f64 {
     let v = xdot / tau;
     let vdot = xddot / tau;
     vdot / (tau * amplitude) - gains.alpha_x * (gains.beta_x * (goal - x) - v) / amplitude

@@ -131,14 +131,19 @@ impl CommandSocket {
 
     /// Bind `cfg.listen`.
     pub async fn bind(cfg: &CommandSocketConfig) -> Result<TcpListener, CommandSocketError> {
-        let addr: SocketAddr = cfg.listen.parse().map_err(|source| CommandSocketError::Address {
-            addr: cfg.listen.clone(),
-            source,
-        })?;
-        TcpListener::bind(addr).await.map_err(|source| CommandSocketError::Io {
-            addr: cfg.listen.clone(),
-            source,
-        })
+        let addr: SocketAddr =
+            cfg.listen
+                .parse()
+                .map_err(|source| CommandSocketError::Address {
+                    addr: cfg.listen.clone(),
+                    source,
+                })?;
+        TcpListener::bind(addr)
+            .await
+            .map_err(|source| CommandSocketError::Io {
+                addr: cfg.listen.clone(),
+                source,
+            })
     }
 
     /// Serve connections on `listener` until the task is dropped. Each connection is its own
@@ -149,10 +154,14 @@ impl CommandSocket {
             .map_or_else(|_| "?".to_owned(), |a| a.to_string());
         tracing::info!(%addr, "command socket: listening");
         loop {
-            let (stream, peer) = listener.accept().await.map_err(|source| CommandSocketError::Io {
-                addr: addr.clone(),
-                source,
-            })?;
+            let (stream, peer) =
+                listener
+                    .accept()
+                    .await
+                    .map_err(|source| CommandSocketError::Io {
+                        addr: addr.clone(),
+                        source,
+                    })?;
             let me = self.clone();
             tokio::spawn(async move {
                 if let Err(e) = me.connection(stream).await {
@@ -256,7 +265,11 @@ async fn read_line_bounded<R: tokio::io::AsyncBufRead + Unpin>(
     loop {
         let chunk = rd.fill_buf().await?;
         if chunk.is_empty() {
-            return Ok(if bytes.is_empty() && !too_long { None } else { Some(!too_long && finish(buf, &bytes)) });
+            return Ok(if bytes.is_empty() && !too_long {
+                None
+            } else {
+                Some(!too_long && finish(buf, &bytes))
+            });
         }
         let (take, done) = match chunk.iter().position(|&b| b == b'\n') {
             Some(i) => (i + 1, true),
@@ -290,7 +303,8 @@ fn finish(buf: &mut String, bytes: &[u8]) -> bool {
 }
 
 fn to_line<T: Serialize>(v: &T) -> String {
-    let mut s = serde_json::to_string(v).unwrap_or_else(|e| format!("{{\"ok\":false,\"error\":\"{e}\"}}"));
+    let mut s =
+        serde_json::to_string(v).unwrap_or_else(|e| format!("{{\"ok\":false,\"error\":\"{e}\"}}"));
     s.push('\n');
     s
 }

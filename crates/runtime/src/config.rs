@@ -145,7 +145,9 @@ impl Config {
             safety: &d.safety,
             supervisor: &d.supervisor,
         })
-        .unwrap_or_else(|e| format!("# (could not render the teleop/safety/supervisor defaults: {e})\n"));
+        .unwrap_or_else(|e| {
+            format!("# (could not render the teleop/safety/supervisor defaults: {e})\n")
+        });
         format!("{DEFAULT_TOML_HEAD}\n# Teleoperation coupling, safety limits and supervisor (see their documentation).\n{others}")
     }
 }
@@ -399,18 +401,32 @@ mod tests {
 
     #[test]
     fn unknown_keys_and_bad_values_are_errors_that_name_them() {
-        let e = Config::from_toml_str("[loop]\nrate = 3\n").unwrap_err().to_string();
+        let e = Config::from_toml_str("[loop]\nrate = 3\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("rate"), "{e}");
-        let e = Config::from_toml_str("[loop]\nrate_hz = -1.0\n").unwrap_err().to_string();
+        let e = Config::from_toml_str("[loop]\nrate_hz = -1.0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("rate_hz"), "{e}");
-        let e = Config::from_toml_str("[loop]\npacing = \"fast\"\n").unwrap_err().to_string();
+        let e = Config::from_toml_str("[loop]\npacing = \"fast\"\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("fast"), "{e}");
     }
 
     #[test]
     fn sim_tables_keep_free_form_values() {
-        let cfg = Config::from_toml_str("[simulation]\nseed = 7\n[simulation.operator]\ntakes = 5\n").unwrap();
+        let cfg =
+            Config::from_toml_str("[simulation]\nseed = 7\n[simulation.operator]\ntakes = 5\n")
+                .unwrap();
         assert_eq!(cfg.simulation.seed, 7);
-        assert_eq!(cfg.simulation.operator.get("takes").and_then(|v| v.as_integer()), Some(5));
+        assert_eq!(
+            cfg.simulation
+                .operator
+                .get("takes")
+                .and_then(|v| v.as_integer()),
+            Some(5)
+        );
     }
 }

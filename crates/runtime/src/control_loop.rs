@@ -74,11 +74,17 @@ impl RunLimit {
     }
     /// Run `n` ticks.
     pub fn ticks(n: u64) -> Self {
-        Self { max_ticks: Some(n), max_duration_s: None }
+        Self {
+            max_ticks: Some(n),
+            max_duration_s: None,
+        }
     }
     /// Run for `s` seconds of loop time.
     pub fn duration_s(s: f64) -> Self {
-        Self { max_ticks: None, max_duration_s: Some(s) }
+        Self {
+            max_ticks: None,
+            max_duration_s: Some(s),
+        }
     }
 }
 
@@ -303,11 +309,15 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             self.stats.compute.record(done_ns.saturating_sub(wake_ns));
             self.stats.ticks += 1;
             if self.stats.ticks % live_every == 0 {
-                self.control.live.publish(&LiveSnapshot::of(&self.stats, wake_ns));
+                self.control
+                    .live
+                    .publish(&LiveSnapshot::of(&self.stats, wake_ns));
             }
         }
         let now = self.clock.now_ns();
-        self.control.live.publish(&LiveSnapshot::of(&self.stats, now));
+        self.control
+            .live
+            .publish(&LiveSnapshot::of(&self.stats, now));
         self.stats.clone()
     }
 
@@ -330,11 +340,17 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
                 self.stats.device_timeouts += 1;
                 return r;
             }
-            self.clock.sleep_until(now.saturating_add(poll_ns).min(timeout_at_ns));
+            self.clock
+                .sleep_until(now.saturating_add(poll_ns).min(timeout_at_ns));
         }
     }
 
-    fn one_tick(&mut self, wake_ns: u64, period_ns: u64, paced: Option<Result<SlaveState, S::Error>>) {
+    fn one_tick(
+        &mut self,
+        wake_ns: u64,
+        period_ns: u64,
+        paced: Option<Result<SlaveState, S::Error>>,
+    ) {
         let mut events = Events::default();
         // 2. read
         let master_fresh = match self.master.read() {
@@ -344,7 +360,10 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             }
             Err(e) => {
                 self.stats.master.read_errors += 1;
-                events.push(Event::DeviceError { role: DeviceRole::Master, kind: e.kind() });
+                events.push(Event::DeviceError {
+                    role: DeviceRole::Master,
+                    kind: e.kind(),
+                });
                 false
             }
         };
@@ -359,7 +378,10 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             }
             Err(e) => {
                 self.stats.slave.read_errors += 1;
-                events.push(Event::DeviceError { role: DeviceRole::Slave, kind: e.kind() });
+                events.push(Event::DeviceError {
+                    role: DeviceRole::Slave,
+                    kind: e.kind(),
+                });
                 false
             }
         };
@@ -379,7 +401,10 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             Ok(()) => true,
             Err(e) => {
                 self.stats.slave.write_errors += 1;
-                events.push(Event::DeviceError { role: DeviceRole::Slave, kind: e.kind() });
+                events.push(Event::DeviceError {
+                    role: DeviceRole::Slave,
+                    kind: e.kind(),
+                });
                 false
             }
         };
@@ -387,7 +412,10 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             Ok(()) => true,
             Err(e) => {
                 self.stats.master.write_errors += 1;
-                events.push(Event::DeviceError { role: DeviceRole::Master, kind: e.kind() });
+                events.push(Event::DeviceError {
+                    role: DeviceRole::Master,
+                    kind: e.kind(),
+                });
                 false
             }
         };
@@ -452,9 +480,12 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
     }
 }
 
+/// What a loop thread returns: the loop (devices, handler, probe) and its statistics.
+pub type Finished<M, S, H, P> = (ControlLoop<M, S, H, P>, LoopStats);
+
 /// A loop running on its own thread.
 pub struct LoopThread<M, S, H, P> {
-    handle: std::thread::JoinHandle<(ControlLoop<M, S, H, P>, LoopStats)>,
+    handle: std::thread::JoinHandle<Finished<M, S, H, P>>,
     control: Arc<LoopControl>,
 }
 
@@ -497,7 +528,7 @@ impl<M, S, H, P> LoopThread<M, S, H, P> {
         self.handle.is_finished()
     }
     /// Wait for the loop to return; gives the loop back with its statistics.
-    pub fn join(self) -> Result<(ControlLoop<M, S, H, P>, LoopStats), LoopPanicked> {
+    pub fn join(self) -> Result<Finished<M, S, H, P>, LoopPanicked> {
         self.handle.join().map_err(|_| LoopPanicked)
     }
 }

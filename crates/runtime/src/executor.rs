@@ -29,10 +29,12 @@
 
 mod approach;
 mod circle;
+mod learned;
 mod primitive;
 
 pub use approach::Approach;
 pub use circle::Circle;
+pub use learned::{LearnedSkill, LearnedSkillError};
 pub use primitive::{Primitive, PrimitiveSample};
 
 use crate::controller::{Controller, ControllerOutput};
@@ -87,7 +89,9 @@ impl Default for ExecutorConfig {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ExecutorError {
     /// A gain or time is negative, non-finite or above the device's limit.
-    #[error("supervisor.executor.{field} = {value} must be finite, non-negative and at most {max}")]
+    #[error(
+        "supervisor.executor.{field} = {value} must be finite, non-negative and at most {max}"
+    )]
     Value {
         /// Which key.
         field: &'static str,
@@ -122,8 +126,16 @@ impl ExecutorConfig {
         check("start_time_s", self.start_time_s, 60.0)?;
         check("finish_time_s", self.finish_time_s, 600.0)?;
         check("finish_speed_mps", self.finish_speed_mps, 10.0)?;
-        check("guidance_stiffness_n_per_m", self.guidance_stiffness_n_per_m, master.max_stiffness_n_per_m)?;
-        check("guidance_damping_ns_per_m", self.guidance_damping_ns_per_m, master.max_damping_ns_per_m)?;
+        check(
+            "guidance_stiffness_n_per_m",
+            self.guidance_stiffness_n_per_m,
+            master.max_stiffness_n_per_m,
+        )?;
+        check(
+            "guidance_damping_ns_per_m",
+            self.guidance_damping_ns_per_m,
+            master.max_damping_ns_per_m,
+        )?;
         if let Some(r) = self.rest_m {
             if !r.iter().all(|v| v.is_finite()) {
                 return Err(ExecutorError::Rest);
@@ -319,7 +331,11 @@ impl Controller for SkillExecutor {
                 }
                 ap.at(t)
             }
-            _ => (self.last.position_m, self.last.velocity_mps, self.last.acceleration_mps2),
+            _ => (
+                self.last.position_m,
+                self.last.velocity_mps,
+                self.last.acceleration_mps2,
+            ),
         };
         ControllerOutput {
             slave: SlaveCommand::Impedance(ImpedanceCommand {
@@ -368,8 +384,13 @@ mod tests {
     #[test]
     fn the_executor_runs_the_cycles_asked_for_then_rests_where_it_started() {
         let circle = Circle::horizontal(Vec3::new(0.0, -0.03, 0.0), 0.03, 1.0);
-        let (s, m) = (DeviceInfo::phantom_premium_15a("s", "t"), DeviceInfo::phantom_omni("m", "t"));
-        let mut ex = SkillExecutor::new(&ExecutorConfig::default(), Box::new(circle.clone()), &s, &m).unwrap();
+        let (s, m) = (
+            DeviceInfo::phantom_premium_15a("s", "t"),
+            DeviceInfo::phantom_omni("m", "t"),
+        );
+        let mut ex =
+            SkillExecutor::new(&ExecutorConfig::default(), Box::new(circle.clone()), &s, &m)
+                .unwrap();
         let start = circle.reference(0.5).0;
         ex.set_cycles(Some(2));
         ex.engage(&input(0, start));
@@ -400,8 +421,12 @@ mod tests {
     #[test]
     fn guidance_pulls_the_master_towards_the_inverse_mapped_slave() {
         let circle = Circle::horizontal(Vec3::zeros(), 0.03, 1.0);
-        let (s, m) = (DeviceInfo::phantom_premium_15a("s", "t"), DeviceInfo::phantom_omni("m", "t"));
-        let mut ex = SkillExecutor::new(&ExecutorConfig::default(), Box::new(circle), &s, &m).unwrap();
+        let (s, m) = (
+            DeviceInfo::phantom_premium_15a("s", "t"),
+            DeviceInfo::phantom_omni("m", "t"),
+        );
+        let mut ex =
+            SkillExecutor::new(&ExecutorConfig::default(), Box::new(circle), &s, &m).unwrap();
         ex.set_map(MasterToSlave::default());
         let inp = input(0, Vec3::new(0.015, -0.03, 0.0));
         ex.engage(&inp);
@@ -414,7 +439,10 @@ mod tests {
     #[test]
     fn stop_finishes_at_the_rest_point_from_the_current_state() {
         let circle = Circle::horizontal(Vec3::zeros(), 0.03, 1.0);
-        let (s, m) = (DeviceInfo::phantom_premium_15a("s", "t"), DeviceInfo::phantom_omni("m", "t"));
+        let (s, m) = (
+            DeviceInfo::phantom_premium_15a("s", "t"),
+            DeviceInfo::phantom_omni("m", "t"),
+        );
         let cfg = ExecutorConfig {
             rest_m: Some([0.0, 0.02, 0.0]),
             ..ExecutorConfig::default()

@@ -26,7 +26,11 @@ pub struct FailEvery {
 impl FailEvery {
     /// Fail every `every`-th call with `kind`.
     pub fn new(every: u64, kind: ErrorKind) -> Self {
-        Self { every, kind: Some(kind), calls: 0 }
+        Self {
+            every,
+            kind: Some(kind),
+            calls: 0,
+        }
     }
     fn check(&mut self) -> Result<(), DeviceError> {
         self.calls += 1;
@@ -183,7 +187,10 @@ impl Master for FakeMaster {
         let t = t_ns as f64 * 1e-9;
         let r = 0.02;
         Ok(MasterState {
-            stamp: Stamp { device_time_ns: t_ns, seq: self.seq },
+            stamp: Stamp {
+                device_time_ns: t_ns,
+                seq: self.seq,
+            },
             position_m: Vec3::new(r * (w * t).cos(), r * (w * t).sin(), 0.0),
             velocity_mps: Vec3::new(-r * w * (w * t).sin(), r * w * (w * t).cos(), 0.0),
             force_n: self.last_force_n,
@@ -214,7 +221,10 @@ impl Slave for FakeSlave {
             self.velocity_mps = Vec3::zeros();
         }
         Ok(SlaveState {
-            stamp: Stamp { device_time_ns: self.time.now_ns(), seq: self.seq },
+            stamp: Stamp {
+                device_time_ns: self.time.now_ns(),
+                seq: self.seq,
+            },
             position_m: self.position_m,
             velocity_mps: self.velocity_mps,
             ..SlaveState::default()

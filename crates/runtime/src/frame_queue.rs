@@ -25,7 +25,9 @@ pub struct FrameQueue {
 impl FrameQueue {
     /// A queue of `capacity` frames (at least 1), all allocated now.
     pub fn new(capacity: usize) -> Self {
-        let slots: Vec<Mutex<Frame>> = (0..capacity.max(1)).map(|_| Mutex::new(Frame::default())).collect();
+        let slots: Vec<Mutex<Frame>> = (0..capacity.max(1))
+            .map(|_| Mutex::new(Frame::default()))
+            .collect();
         Self {
             slots: slots.into_boxed_slice(),
             head: AtomicU64::new(0),
@@ -118,7 +120,10 @@ mod tests {
     fn frames_come_out_in_order_and_a_full_queue_counts_drops() {
         let q = FrameQueue::new(3);
         for tick in 0..5 {
-            let f = Frame { tick, ..Frame::default() };
+            let f = Frame {
+                tick,
+                ..Frame::default()
+            };
             assert_eq!(q.try_push(&f), tick < 3);
         }
         assert_eq!(q.dropped(), 2);
@@ -128,7 +133,10 @@ mod tests {
             assert_eq!(out.tick, tick);
         }
         assert!(!q.pop_into(&mut out));
-        assert!(q.try_push(&Frame { tick: 9, ..Frame::default() }));
+        assert!(q.try_push(&Frame {
+            tick: 9,
+            ..Frame::default()
+        }));
         assert!(q.pop_into(&mut out));
         assert_eq!(out.tick, 9);
     }
@@ -161,7 +169,10 @@ mod tests {
             while !q.has_room() {
                 std::thread::yield_now();
             }
-            assert!(q.try_push(&Frame { tick, ..Frame::default() }));
+            assert!(q.try_push(&Frame {
+                tick,
+                ..Frame::default()
+            }));
         }
         assert!(consumer.join().is_ok());
         assert_eq!(q.dropped(), 0);

@@ -119,7 +119,11 @@ impl Histogram {
         if self.count == 0 {
             return 0;
         }
-        let q = if q.is_finite() { q.clamp(0.0, 1.0) } else { 1.0 };
+        let q = if q.is_finite() {
+            q.clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
         let rank = ((q * self.count as f64).ceil() as u64).clamp(1, self.count);
         let mut seen = 0u64;
         for (b, &c) in self.counts.iter().enumerate() {
@@ -191,9 +195,15 @@ mod tests {
             assert!(b < BUCKETS, "{v} -> {b}");
             let hi = bucket_high(b);
             assert!(hi >= v, "{v}: upper edge {hi} below the value");
-            assert!((hi - v) as f64 <= v as f64 / 16.0 + 1.0, "{v}: upper edge {hi} too far");
+            assert!(
+                (hi - v) as f64 <= v as f64 / 16.0 + 1.0,
+                "{v}: upper edge {hi} too far"
+            );
             if b > 0 {
-                assert!(bucket_high(b - 1) < v, "{v} should not fit in the previous bucket");
+                assert!(
+                    bucket_high(b - 1) < v,
+                    "{v} should not fit in the previous bucket"
+                );
             }
         }
     }
@@ -210,7 +220,10 @@ mod tests {
         assert_eq!(s.min_ns, 1000);
         for (q, exact) in [(0.5, 500_000.0), (0.99, 990_000.0), (0.999, 999_000.0)] {
             let got = h.quantile_ns(q) as f64;
-            assert!(got >= exact && got <= exact * (1.0 + 1.0 / 16.0), "q{q}: {got}");
+            assert!(
+                got >= exact && got <= exact * (1.0 + 1.0 / 16.0),
+                "q{q}: {got}"
+            );
         }
         assert!((s.mean_ns - 500_500.0).abs() < 1e-6);
     }

@@ -116,7 +116,10 @@ mod tests {
         let mut h = Hold::new(&HoldConfig::default());
         let mut ev = Events::default();
         h.engage(&input_at(Vec3::new(f64::NAN, 0.0, 0.0)));
-        assert_eq!(h.tick(&input_at(Vec3::zeros()), &mut ev).slave, SlaveCommand::Idle);
+        assert_eq!(
+            h.tick(&input_at(Vec3::zeros()), &mut ev).slave,
+            SlaveCommand::Idle
+        );
         let p = Vec3::new(0.0, 0.01, 0.0);
         h.engage(&input_at(p));
         h.engage(&input_at(Vec3::new(0.0, f64::INFINITY, 0.0)));

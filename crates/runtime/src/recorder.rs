@@ -169,7 +169,9 @@ impl Recorder {
         let file = create_with_header(path, &head)?;
         let queue = Arc::new(FrameQueue::new(cfg.queue_capacity));
         let shared = Arc::new(Shared::default());
-        shared.bytes_flushed.store(head.len() as u64, Ordering::Relaxed);
+        shared
+            .bytes_flushed
+            .store(head.len() as u64, Ordering::Relaxed);
         let (q, s, interval) = (queue.clone(), shared.clone(), cfg.flush_interval);
         let handle = std::thread::Builder::new()
             .name("reprise-log-writer".into())

@@ -69,8 +69,14 @@ pub enum ReplayError {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Phase {
     Idle,
-    Approach { from_m: Vec3, t0_s: f64, duration_s: f64 },
-    Play { t0_s: f64 },
+    Approach {
+        from_m: Vec3,
+        t0_s: f64,
+        duration_s: f64,
+    },
+    Play {
+        t0_s: f64,
+    },
     Done,
 }
 
@@ -144,7 +150,11 @@ impl Replay {
     }
 
     /// A replay of the slave positions of a take's frames.
-    pub fn from_frames(frames: &[Frame], cfg: ReplayConfig, slave: &DeviceInfo) -> Result<Self, ReplayError> {
+    pub fn from_frames(
+        frames: &[Frame],
+        cfg: ReplayConfig,
+        slave: &DeviceInfo,
+    ) -> Result<Self, ReplayError> {
         let t = frames.iter().map(|f| f.time_s()).collect();
         let p = frames.iter().map(|f| f.slave.position_m).collect();
         Self::new(t, p, cfg, slave)
@@ -207,12 +217,25 @@ impl Controller for Replay {
 
     fn tick(&mut self, input: &TickInput, _events: &mut Events) -> ControllerOutput {
         let last = self.p_m.last().copied().unwrap_or(input.slave.position_m);
-        if let Phase::Approach { from_m, t0_s, duration_s } = self.phase {
-            let tau = if duration_s > 0.0 { (input.t_s - t0_s) / duration_s } else { 1.0 };
+        if let Phase::Approach {
+            from_m,
+            t0_s,
+            duration_s,
+        } = self.phase
+        {
+            let tau = if duration_s > 0.0 {
+                (input.t_s - t0_s) / duration_s
+            } else {
+                1.0
+            };
             if tau < 1.0 {
                 let to = self.first_point_m();
                 let (s, ds) = minimum_jerk(tau);
-                let v = if duration_s > 0.0 { (to - from_m) * (ds / duration_s) } else { Vec3::zeros() };
+                let v = if duration_s > 0.0 {
+                    (to - from_m) * (ds / duration_s)
+                } else {
+                    Vec3::zeros()
+                };
                 return ControllerOutput::slave_only(self.command(from_m + (to - from_m) * s, v));
             }
             self.phase = Phase::Play { t0_s: input.t_s };
@@ -227,7 +250,11 @@ impl Controller for Replay {
                 }
                 self.phase = Phase::Done;
             }
-            Phase::Idle => return ControllerOutput::slave_only(self.command(input.slave.position_m, Vec3::zeros())),
+            Phase::Idle => {
+                return ControllerOutput::slave_only(
+                    self.command(input.slave.position_m, Vec3::zeros()),
+                )
+            }
             Phase::Approach { .. } | Phase::Done => {}
         }
         let mut out = ControllerOutput::slave_only(self.command(last, Vec3::zeros()));
@@ -248,7 +275,10 @@ mod tests {
             t_s,
             dt_s: 0.001,
             master: MasterState::default(),
-            slave: SlaveState { position_m: p, ..SlaveState::default() },
+            slave: SlaveState {
+                position_m: p,
+                ..SlaveState::default()
+            },
             master_fresh: true,
             slave_fresh: true,
         }
@@ -274,8 +304,15 @@ mod tests {
     fn the_approach_never_exceeds_its_speed_and_play_follows_the_take_at_double_speed() {
         let info = DeviceInfo::phantom_premium_15a("s", "test");
         let t: Vec<f64> = (0..=100).map(|i| 10.0 + i as f64 * 0.01).collect();
-        let p: Vec<Vec3> = (0..=100).map(|i| Vec3::new(i as f64 * 1e-4, 0.0, 0.0)).collect();
-        let cfg = ReplayConfig { speed: 2.0, approach_speed_mps: 0.05, min_approach_s: 0.1, ..ReplayConfig::default() };
+        let p: Vec<Vec3> = (0..=100)
+            .map(|i| Vec3::new(i as f64 * 1e-4, 0.0, 0.0))
+            .collect();
+        let cfg = ReplayConfig {
+            speed: 2.0,
+            approach_speed_mps: 0.05,
+            min_approach_s: 0.1,
+            ..ReplayConfig::default()
+        };
         let mut r = Replay::new(t, p, cfg, &info).unwrap();
         let start = Vec3::new(0.0, 0.05, 0.0);
         let mut ev = Events::default();
@@ -286,7 +323,11 @@ mod tests {
         let mut t_s = 0.0;
         while t_s < approach - 1e-9 {
             let (_, v) = setpoint(&r.tick(&input(t_s, start), &mut ev));
-            assert!(v.norm() <= 0.05 * (1.0 + 1e-9), "approach speed {}", v.norm());
+            assert!(
+                v.norm() <= 0.05 * (1.0 + 1e-9),
+                "approach speed {}",
+                v.norm()
+            );
             k += 1;
             t_s = k as f64 * 0.001;
         }

@@ -576,7 +576,11 @@ mod tests {
     }
 
     fn imp(p: Vec3, k: f64) -> SlaveCommand {
-        SlaveCommand::Impedance(ImpedanceCommand::hold(p, Vec3::repeat(k), Vec3::repeat(5.0)))
+        SlaveCommand::Impedance(ImpedanceCommand::hold(
+            p,
+            Vec3::repeat(k),
+            Vec3::repeat(5.0),
+        ))
     }
 
     fn setpoint(c: &SlaveCommand) -> Vec3 {
@@ -602,7 +606,12 @@ mod tests {
         let (_, hi) = safety.safety_box_m();
         let mut ev = Events::default();
         let x = Vec3::new(hi.x - 0.001, 0.0, 0.0);
-        let out = safety.filter(imp(Vec3::new(hi.x + 0.01, 0.0, 0.0), 100.0), MasterCommand::zero(), &input(0.0, x), &mut ev);
+        let out = safety.filter(
+            imp(Vec3::new(hi.x + 0.01, 0.0, 0.0), 100.0),
+            MasterCommand::zero(),
+            &input(0.0, x),
+            &mut ev,
+        );
         assert_eq!(setpoint(&out.slave).x, hi.x);
         assert!(clamped(&ev, LIMIT_WORKSPACE));
         assert_eq!(out.trip, None);
@@ -615,8 +624,18 @@ mod tests {
         let (s, m) = infos();
         let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
         let mut ev = Events::default();
-        safety.filter(imp(Vec3::zeros(), 100.0), MasterCommand::zero(), &input(0.0, Vec3::zeros()), &mut ev);
-        let out = safety.filter(imp(Vec3::new(0.01, 0.0, 0.0), 100.0), MasterCommand::zero(), &input(1e-3, Vec3::zeros()), &mut ev);
+        safety.filter(
+            imp(Vec3::zeros(), 100.0),
+            MasterCommand::zero(),
+            &input(0.0, Vec3::zeros()),
+            &mut ev,
+        );
+        let out = safety.filter(
+            imp(Vec3::new(0.01, 0.0, 0.0), 100.0),
+            MasterCommand::zero(),
+            &input(1e-3, Vec3::zeros()),
+            &mut ev,
+        );
         let step = setpoint(&out.slave).norm();
         assert!((step - 0.6 * 1e-3).abs() < 1e-12, "{step}");
         assert!(clamped(&ev, LIMIT_SPEED));
@@ -633,9 +652,18 @@ mod tests {
         let mut ev = Events::default();
         // 3000 N/m × 20 mm = 60 N asked, 8.5 N allowed.
         let inp = input(0.0, Vec3::zeros());
-        let out = safety.filter(imp(Vec3::new(0.0, 0.02, 0.0), 3000.0), MasterCommand::zero(), &inp, &mut ev);
-        let SlaveCommand::Impedance(c) = out.slave else { panic!() };
-        let f = c.force_at(&inp.slave.position_m, &inp.slave.velocity_mps).norm();
+        let out = safety.filter(
+            imp(Vec3::new(0.0, 0.02, 0.0), 3000.0),
+            MasterCommand::zero(),
+            &inp,
+            &mut ev,
+        );
+        let SlaveCommand::Impedance(c) = out.slave else {
+            panic!()
+        };
+        let f = c
+            .force_at(&inp.slave.position_m, &inp.slave.velocity_mps)
+            .norm();
         assert!((f - s.peak_force_n).abs() < 1e-9, "{f}");
         assert_eq!(c.position_m, Vec3::new(0.0, 0.02, 0.0));
         assert!(clamped(&ev, LIMIT_FORCE));
@@ -647,12 +675,31 @@ mod tests {
         let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
         let mut ev = Events::default();
         let p = Vec3::new(0.0, 0.01, 0.0);
-        safety.filter(imp(p, 100.0), MasterCommand::zero(), &input(0.0, p), &mut ev);
-        let out = safety.filter(imp(Vec3::new(f64::NAN, 0.0, 0.0), 100.0), MasterCommand::zero(), &input(1e-3, p), &mut ev);
+        safety.filter(
+            imp(p, 100.0),
+            MasterCommand::zero(),
+            &input(0.0, p),
+            &mut ev,
+        );
+        let out = safety.filter(
+            imp(Vec3::new(f64::NAN, 0.0, 0.0), 100.0),
+            MasterCommand::zero(),
+            &input(1e-3, p),
+            &mut ev,
+        );
         assert_eq!(out.trip, Some(TripReason::NonFinite));
         assert_eq!(setpoint(&out.slave), p);
-        assert!(ev.iter().any(|e| *e == Event::Tripped(TripReason::NonFinite)));
-        let out = safety.filter(SlaveCommand::Idle, MasterCommand { force_n: Vec3::new(f64::INFINITY, 0.0, 0.0) }, &input(2e-3, p), &mut ev);
+        assert!(ev
+            .iter()
+            .any(|e| *e == Event::Tripped(TripReason::NonFinite)));
+        let out = safety.filter(
+            SlaveCommand::Idle,
+            MasterCommand {
+                force_n: Vec3::new(f64::INFINITY, 0.0, 0.0),
+            },
+            &input(2e-3, p),
+            &mut ev,
+        );
         assert_eq!(out.trip, Some(TripReason::NonFinite));
         assert_eq!(out.master, MasterCommand::zero());
     }
@@ -662,7 +709,12 @@ mod tests {
         let (s, m) = infos();
         let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
         let mut ev = Events::default();
-        let out = safety.filter(imp(Vec3::new(0.0, 0.06, 0.0), 100.0), MasterCommand::zero(), &input(0.0, Vec3::zeros()), &mut ev);
+        let out = safety.filter(
+            imp(Vec3::new(0.0, 0.06, 0.0), 100.0),
+            MasterCommand::zero(),
+            &input(0.0, Vec3::zeros()),
+            &mut ev,
+        );
         assert_eq!(out.trip, Some(TripReason::TrackingError));
         assert!(out.slave.validate(&s).is_ok());
     }
@@ -676,14 +728,21 @@ mod tests {
         for k in 0..100u32 {
             let mut inp = input(f64::from(k) * 1e-3, Vec3::zeros());
             inp.slave_fresh = k < 10;
-            if safety.check_input(&inp, true, &mut ev) == Some(TripReason::Watchdog) && first.is_none() {
+            if safety.check_input(&inp, true, &mut ev) == Some(TripReason::Watchdog)
+                && first.is_none()
+            {
                 first = Some(k);
             }
         }
         // Silent from tick 10; the first tick more than 20 ms later is tick 31.
         assert_eq!(first, Some(31));
         assert_eq!(safety.stats().trips, 1);
-        assert_eq!(ev.iter().filter(|e| **e == Event::Tripped(TripReason::Watchdog)).count(), 1);
+        assert_eq!(
+            ev.iter()
+                .filter(|e| **e == Event::Tripped(TripReason::Watchdog))
+                .count(),
+            1
+        );
     }
 
     #[test]
@@ -698,7 +757,10 @@ mod tests {
         }
         let mut inp = input(0.06, Vec3::zeros());
         inp.master_fresh = false;
-        assert_eq!(safety.check_input(&inp, true, &mut ev), Some(TripReason::Watchdog));
+        assert_eq!(
+            safety.check_input(&inp, true, &mut ev),
+            Some(TripReason::Watchdog)
+        );
     }
 
     #[test]
@@ -707,15 +769,27 @@ mod tests {
         let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
         let mut ev = Events::default();
         let mut inp = input(0.0, Vec3::new(0.0, 1.0, 0.0));
-        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::Workspace));
+        assert_eq!(
+            safety.check_input(&inp, false, &mut ev),
+            Some(TripReason::Workspace)
+        );
         inp.slave.position_m = Vec3::zeros();
         inp.slave.velocity_mps = Vec3::new(2.0, 0.0, 0.0);
-        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::Speed));
+        assert_eq!(
+            safety.check_input(&inp, false, &mut ev),
+            Some(TripReason::Speed)
+        );
         inp.slave.velocity_mps = Vec3::zeros();
         inp.slave.contact_force_n = Vec3::new(0.0, 20.0, 0.0);
-        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::Force));
+        assert_eq!(
+            safety.check_input(&inp, false, &mut ev),
+            Some(TripReason::Force)
+        );
         inp.slave.contact_force_n = Vec3::new(0.0, f64::NAN, 0.0);
-        assert_eq!(safety.check_input(&inp, false, &mut ev), Some(TripReason::NonFinite));
+        assert_eq!(
+            safety.check_input(&inp, false, &mut ev),
+            Some(TripReason::NonFinite)
+        );
         inp.slave.contact_force_n = Vec3::zeros();
         assert_eq!(safety.check_input(&inp, false, &mut ev), None);
         assert_eq!(safety.stats().trips, 4);
@@ -726,12 +800,24 @@ mod tests {
         let (s, m) = infos();
         let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
         let mut ev = Events::default();
-        let push = MasterCommand { force_n: Vec3::new(0.0, 0.0, 10.0) };
-        let first = safety.filter(SlaveCommand::Idle, push, &input(0.0, Vec3::zeros()), &mut ev);
+        let push = MasterCommand {
+            force_n: Vec3::new(0.0, 0.0, 10.0),
+        };
+        let first = safety.filter(
+            SlaveCommand::Idle,
+            push,
+            &input(0.0, Vec3::zeros()),
+            &mut ev,
+        );
         assert!((first.master.force_n.norm() - m.peak_force_n).abs() < 1e-9);
         let mut last = first;
         for k in 1..60_000u32 {
-            last = safety.filter(SlaveCommand::Idle, push, &input(f64::from(k) * 1e-3, Vec3::zeros()), &mut ev);
+            last = safety.filter(
+                SlaveCommand::Idle,
+                push,
+                &input(f64::from(k) * 1e-3, Vec3::zeros()),
+                &mut ev,
+            );
             ev.clear();
         }
         assert!((last.master.force_n.norm() - m.continuous_force_n).abs() < 0.02);
@@ -744,7 +830,10 @@ mod tests {
             workspace_min_m: Some([0.5, 0.0, 0.0]),
             ..SafetyConfig::default()
         };
-        assert!(matches!(Safety::new(&cfg, &s, &m), Err(SafetyError::EmptyBox { axis: 0, .. })));
+        assert!(matches!(
+            Safety::new(&cfg, &s, &m),
+            Err(SafetyError::EmptyBox { axis: 0, .. })
+        ));
         let cfg = SafetyConfig {
             max_speed_mps: f64::NAN,
             ..SafetyConfig::default()

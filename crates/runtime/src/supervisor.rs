@@ -227,7 +227,11 @@ fn check_gains(field: &'static str, v: &[f64; 3], max: f64) -> Result<(), Superv
 impl Supervisor {
     /// A supervisor for the master `master` and slave `slave` with the `[teleop]`, `[safety]`
     /// and `[supervisor]` sections of `cfg`. No skill is loaded ([`Supervisor::set_skill`]).
-    pub fn new(cfg: &Config, master: &DeviceInfo, slave: &DeviceInfo) -> Result<Self, SupervisorError> {
+    pub fn new(
+        cfg: &Config,
+        master: &DeviceInfo,
+        slave: &DeviceInfo,
+    ) -> Result<Self, SupervisorError> {
         let s = &cfg.supervisor;
         if !(s.transfer_blend_s.is_finite() && (0.0..=10.0).contains(&s.transfer_blend_s)) {
             return Err(SupervisorError::Value {
@@ -243,8 +247,16 @@ impl Supervisor {
                 expected: "positive",
             });
         }
-        check_gains("hold.stiffness_n_per_m", &s.hold.stiffness_n_per_m, slave.max_stiffness_n_per_m)?;
-        check_gains("hold.damping_ns_per_m", &s.hold.damping_ns_per_m, slave.max_damping_ns_per_m)?;
+        check_gains(
+            "hold.stiffness_n_per_m",
+            &s.hold.stiffness_n_per_m,
+            slave.max_stiffness_n_per_m,
+        )?;
+        check_gains(
+            "hold.damping_ns_per_m",
+            &s.hold.damping_ns_per_m,
+            slave.max_damping_ns_per_m,
+        )?;
         s.executor.validate(slave, master)?;
         let inbox = CommandInbox::new(s.inbox_capacity);
         Ok(Self {
@@ -272,8 +284,16 @@ impl Supervisor {
     }
 
     /// Load the skill to run on `start` (replacing any loaded one). Refused while it runs.
-    pub fn set_skill(&mut self, primitive: Box<dyn Primitive + Send>) -> Result<(), SupervisorError> {
-        let ex = SkillExecutor::new(&self.cfg.executor, primitive, &self.slave_info, &self.master_info)?;
+    pub fn set_skill(
+        &mut self,
+        primitive: Box<dyn Primitive + Send>,
+    ) -> Result<(), SupervisorError> {
+        let ex = SkillExecutor::new(
+            &self.cfg.executor,
+            primitive,
+            &self.slave_info,
+            &self.master_info,
+        )?;
         if self.active != ActiveController::Executor {
             self.executor = Some(ex);
             self.status.skill_loaded = true;
@@ -282,7 +302,10 @@ impl Supervisor {
     }
 
     /// [`Supervisor::set_skill`], by value.
-    pub fn with_skill(mut self, primitive: Box<dyn Primitive + Send>) -> Result<Self, SupervisorError> {
+    pub fn with_skill(
+        mut self,
+        primitive: Box<dyn Primitive + Send>,
+    ) -> Result<Self, SupervisorError> {
         self.set_skill(primitive)?;
         Ok(self)
     }
@@ -411,7 +434,8 @@ impl Supervisor {
             self.blend.cancel();
             self.safety.reseed();
         } else {
-            self.blend.start(self.last_slave, input.t_s, self.cfg.transfer_blend_s);
+            self.blend
+                .start(self.last_slave, input.t_s, self.cfg.transfer_blend_s);
         }
         if self.status.take_active && to_active != ActiveController::Teleop {
             self.status.take_active = false;
@@ -425,7 +449,13 @@ impl Supervisor {
         self.mode_changed(from, cause, events);
     }
 
-    fn apply_command(&mut self, cmd: Command, trip_active: bool, input: &TickInput, events: &mut Events) {
+    fn apply_command(
+        &mut self,
+        cmd: Command,
+        trip_active: bool,
+        input: &TickInput,
+        events: &mut Events,
+    ) {
         use ActiveController as A;
         let accepted = match (cmd, self.active) {
             (Command::Engage, A::Teleop) => true,
@@ -440,14 +470,16 @@ impl Supervisor {
                 self.switch(Target::Disabled, Cause::Command, input, events);
                 true
             }
-            (Command::Start { cycles }, A::Teleop) if !trip_active => match self.executor.as_mut() {
-                Some(ex) => {
-                    ex.set_cycles(cycles);
-                    self.switch(Target::Autonomous, Cause::Command, input, events);
-                    true
+            (Command::Start { cycles }, A::Teleop) if !trip_active => {
+                match self.executor.as_mut() {
+                    Some(ex) => {
+                        ex.set_cycles(cycles);
+                        self.switch(Target::Autonomous, Cause::Command, input, events);
+                        true
+                    }
+                    None => false,
                 }
-                None => false,
-            },
+            }
             (Command::Start { .. }, _) => false,
             (Command::Stop, A::Executor) => {
                 let from = self.mode();
@@ -477,7 +509,11 @@ impl Supervisor {
             self.status.commands_accepted += 1;
         } else {
             self.status.commands_rejected += 1;
-            tracing::info!(command = cmd.as_str(), mode = self.mode().as_str(), "supervisor: command refused");
+            tracing::info!(
+                command = cmd.as_str(),
+                mode = self.mode().as_str(),
+                "supervisor: command refused"
+            );
         }
     }
 
@@ -495,7 +531,10 @@ impl Supervisor {
             } else {
                 Event::TakeStopped
             });
-            tracing::info!(take_active = self.status.take_active, "supervisor: take toggled");
+            tracing::info!(
+                take_active = self.status.take_active,
+                "supervisor: take toggled"
+            );
         }
         let from = self.mode();
         match self.teleop.phase() {
@@ -561,7 +600,9 @@ impl TickHandler for Supervisor {
             match self.cfg.startup {
                 Startup::Disabled => {}
                 Startup::Hold => self.switch(Target::Hold, Cause::Startup, input, events),
-                Startup::Teleop => self.switch(Target::TeleopAligning, Cause::Startup, input, events),
+                Startup::Teleop => {
+                    self.switch(Target::TeleopAligning, Cause::Startup, input, events)
+                }
             }
         }
 
@@ -576,7 +617,10 @@ impl TickHandler for Supervisor {
         }
 
         // The measured state.
-        let watch_master = matches!(self.active, ActiveController::Teleop | ActiveController::Executor);
+        let watch_master = matches!(
+            self.active,
+            ActiveController::Teleop | ActiveController::Executor
+        );
         let trip = if self.active == ActiveController::None {
             None
         } else {

@@ -107,7 +107,12 @@ mod tests {
     use super::*;
 
     fn frame(tick: u64, in_take: bool) -> Frame {
-        Frame { tick, time_ns: tick * 1_000_000, in_take, ..Frame::default() }
+        Frame {
+            tick,
+            time_ns: tick * 1_000_000,
+            in_take,
+            ..Frame::default()
+        }
     }
 
     #[test]
@@ -119,9 +124,15 @@ mod tests {
         }
         let takes = s.finish();
         assert_eq!(takes.len(), 2);
-        assert_eq!((takes[0].start_tick, takes[0].end_tick, takes[0].stopped), (1, 3, true));
+        assert_eq!(
+            (takes[0].start_tick, takes[0].end_tick, takes[0].stopped),
+            (1, 3, true)
+        );
         assert!((takes[0].duration_s() - 0.002).abs() < 1e-12);
-        assert_eq!((takes[1].start_tick, takes[1].end_tick, takes[1].stopped), (6, 7, false));
+        assert_eq!(
+            (takes[1].start_tick, takes[1].end_tick, takes[1].stopped),
+            (6, 7, false)
+        );
         assert_eq!(takes[1].index, 1);
     }
 

@@ -101,7 +101,12 @@ pub enum TeleopError {
     },
 }
 
-fn check_gain(field: &'static str, value: f64, max: f64, device: &'static str) -> Result<(), TeleopError> {
+fn check_gain(
+    field: &'static str,
+    value: f64,
+    max: f64,
+    device: &'static str,
+) -> Result<(), TeleopError> {
     if value.is_finite() && value >= 0.0 && value <= max {
         Ok(())
     } else {
@@ -118,7 +123,11 @@ impl TeleopConfig {
     /// The configured map `(R, s, o)`.
     pub fn map(&self) -> MasterToSlave {
         let [r, p, y] = self.rotation_rpy_rad;
-        MasterToSlave::new(UnitQuaternion::from_euler_angles(r, p, y), self.scale, Vec3::from(self.offset_m))
+        MasterToSlave::new(
+            UnitQuaternion::from_euler_angles(r, p, y),
+            self.scale,
+            Vec3::from(self.offset_m),
+        )
     }
 }
 
@@ -148,7 +157,11 @@ pub struct TeleopCoupling {
 
 impl TeleopCoupling {
     /// A coupling with `cfg`, checked against the slave's and master's limits.
-    pub fn new(cfg: &TeleopConfig, slave: &DeviceInfo, master: &DeviceInfo) -> Result<Self, TeleopError> {
+    pub fn new(
+        cfg: &TeleopConfig,
+        slave: &DeviceInfo,
+        master: &DeviceInfo,
+    ) -> Result<Self, TeleopError> {
         let map = cfg.map();
         map.validate().map_err(TeleopError::Map)?;
         for &k in &cfg.stiffness_n_per_m {
@@ -157,9 +170,24 @@ impl TeleopCoupling {
         for &d in &cfg.damping_ns_per_m {
             check_gain("damping_ns_per_m", d, slave.max_damping_ns_per_m, "slave")?;
         }
-        check_gain("tracking_feedback_n_per_m", cfg.tracking_feedback_n_per_m, master.max_stiffness_n_per_m, "master")?;
-        check_gain("master_damping_ns_per_m", cfg.master_damping_ns_per_m, master.max_damping_ns_per_m, "master")?;
-        check_gain("force_feedback_gain", cfg.force_feedback_gain, f64::MAX, "master")?;
+        check_gain(
+            "tracking_feedback_n_per_m",
+            cfg.tracking_feedback_n_per_m,
+            master.max_stiffness_n_per_m,
+            "master",
+        )?;
+        check_gain(
+            "master_damping_ns_per_m",
+            cfg.master_damping_ns_per_m,
+            master.max_damping_ns_per_m,
+            "master",
+        )?;
+        check_gain(
+            "force_feedback_gain",
+            cfg.force_feedback_gain,
+            f64::MAX,
+            "master",
+        )?;
         check_gain("align_speed_mps", cfg.align_speed_mps, f64::MAX, "master")?;
         check_gain("align_time_s", cfg.align_time_s, f64::MAX, "master")?;
         Ok(Self {
@@ -246,7 +274,8 @@ impl TeleopCoupling {
         let s = &input.slave;
         let m = &input.master;
         let contact = self.map.force_to_master(&s.contact_force_n) * self.cfg.force_feedback_gain;
-        let tracking = (self.map.inverse_position(&s.position_m) - m.position_m) * self.cfg.tracking_feedback_n_per_m;
+        let tracking = (self.map.inverse_position(&s.position_m) - m.position_m)
+            * self.cfg.tracking_feedback_n_per_m;
         contact + tracking - m.velocity_mps * self.cfg.master_damping_ns_per_m
     }
 }
@@ -270,7 +299,11 @@ impl Controller for TeleopCoupling {
                 let still = input.master.velocity_mps.norm() < self.cfg.align_speed_mps
                     && !input.master.buttons.secondary()
                     && input.master_fresh;
-                self.still_for_s = if still { self.still_for_s + input.dt_s } else { 0.0 };
+                self.still_for_s = if still {
+                    self.still_for_s + input.dt_s
+                } else {
+                    0.0
+                };
                 self.held()
             }
             TeleopPhase::Clutched => self.held(),
@@ -358,7 +391,10 @@ mod tests {
         let out = t.tick(&input(300, master, slave), &mut ev);
         assert!((setpoint(&out) - slave).norm() < 1e-15);
         // Then master motion maps through s R: 10 mm on the master is 15 mm on the slave.
-        let out = t.tick(&input(301, master + Vec3::new(0.01, 0.0, 0.0), slave), &mut ev);
+        let out = t.tick(
+            &input(301, master + Vec3::new(0.01, 0.0, 0.0), slave),
+            &mut ev,
+        );
         assert!((setpoint(&out) - slave - Vec3::new(0.015, 0.0, 0.0)).norm() < 1e-12);
     }
 
@@ -428,7 +464,17 @@ mod tests {
             stiffness_n_per_m: [5000.0; 3],
             ..TeleopConfig::default()
         };
-        let r = TeleopCoupling::new(&cfg, &DeviceInfo::phantom_premium_15a("s", "t"), &DeviceInfo::phantom_omni("m", "t"));
-        assert!(matches!(r, Err(TeleopError::Gain { field: "stiffness_n_per_m", .. })));
+        let r = TeleopCoupling::new(
+            &cfg,
+            &DeviceInfo::phantom_premium_15a("s", "t"),
+            &DeviceInfo::phantom_omni("m", "t"),
+        );
+        assert!(matches!(
+            r,
+            Err(TeleopError::Gain {
+                field: "stiffness_n_per_m",
+                ..
+            })
+        ));
     }
 }

@@ -9,7 +9,8 @@ use reprise_runtime::export::mcap::{write_mcap, MAGIC as MCAP_MAGIC, TOPICS};
 use reprise_runtime::fake::fake_pair_on;
 use reprise_runtime::log::{read_log, LogHeader, LogReader, StopReason};
 use reprise_runtime::{
-    ControlLoop, Event, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput, TickOutput,
+    ControlLoop, Event, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput,
+    TickOutput,
 };
 use std::path::Path;
 
@@ -26,7 +27,8 @@ impl TickHandler for Follow {
         if i.tick == self.take.1 {
             events.push(Event::TakeStopped);
         }
-        let cmd = ImpedanceCommand::hold(i.master.position_m, Vec3::repeat(300.0), Vec3::repeat(3.0));
+        let cmd =
+            ImpedanceCommand::hold(i.master.position_m, Vec3::repeat(300.0), Vec3::repeat(3.0));
         TickOutput {
             slave: SlaveCommand::Impedance(cmd),
             master: MasterCommand::zero(),
@@ -47,9 +49,15 @@ fn record(path: &Path, ticks: u64, take: (u64, u64)) {
     );
     header.aux_names[0] = "slave-x".into();
     let (rec, sink) = Recorder::create(path, &header, &RecorderConfig::default()).unwrap();
-    let mut lp = ControlLoop::new(m, s, Follow { take }, Box::new(VirtualClock::with_time(time)), LoopConfig::default())
-        .with_recorder(sink)
-        .with_probe(|i: &TickInput, _: &TickOutput| [i.slave.position_m.x, 0.0, 0.0, 0.0]);
+    let mut lp = ControlLoop::new(
+        m,
+        s,
+        Follow { take },
+        Box::new(VirtualClock::with_time(time)),
+        LoopConfig::default(),
+    )
+    .with_recorder(sink)
+    .with_probe(|i: &TickInput, _: &TickOutput| [i.slave.position_m.x, 0.0, 0.0, 0.0]);
     let stats = lp.run(RunLimit::duration_s(ticks as f64 / 1000.0));
     assert_eq!(stats.ticks, ticks);
     rec.finish(Some(stats.summary())).unwrap();
@@ -65,18 +73,28 @@ fn a_recorded_run_reads_back_every_tick_with_its_take_and_statistics() {
     assert_eq!(log.frames.len(), 2_000);
     for (k, f) in log.frames.iter().enumerate() {
         assert_eq!(f.tick, k as u64);
-        assert_eq!(f.time_ns, k as u64 * 1_000_000, "virtual time is exactly one period per tick");
+        assert_eq!(
+            f.time_ns,
+            k as u64 * 1_000_000,
+            "virtual time is exactly one period per tick"
+        );
         assert!(f.master_fresh && f.slave_fresh && f.slave_cmd_ok);
         assert_eq!(f.aux[0].to_bits(), f.slave.position_m.x.to_bits());
     }
     assert_eq!(log.takes.len(), 1);
     let t = &log.takes[0];
-    assert_eq!((t.start_tick, t.end_tick, t.stopped, t.frames_missing), (100, 599, true, 0));
+    assert_eq!(
+        (t.start_tick, t.end_tick, t.stopped, t.frames_missing),
+        (100, 599, true, 0)
+    );
     assert!((t.duration_s() - 0.499).abs() < 1e-12);
     let trailer = log.trailer.unwrap();
     assert_eq!(trailer.frames_written, 2_000);
     let stats = trailer.stats.unwrap();
-    assert_eq!((stats.ticks, stats.overruns, stats.frames_dropped), (2_000, 0, 0));
+    assert_eq!(
+        (stats.ticks, stats.overruns, stats.frames_dropped),
+        (2_000, 0, 0)
+    );
     assert_eq!(stats.period.max_ns, 1_000_000);
     assert_eq!(log.header.aux_names[0], "slave-x");
 }
@@ -95,7 +113,10 @@ fn a_file_cut_at_any_byte_gives_back_every_complete_frame_and_counts_the_rest() 
         ends.push(r.recovery().bytes_valid);
     }
     assert_eq!(ends.len(), 51, "50 frames and the trailer");
-    for cut in (header_len as usize..bytes.len()).step_by(7).chain([bytes.len() - 1]) {
+    for cut in (header_len as usize..bytes.len())
+        .step_by(7)
+        .chain([bytes.len() - 1])
+    {
         let mut r = LogReader::new(&bytes[..cut]).unwrap();
         let mut frames = 0;
         while let Some(rec) = r.next_record().unwrap() {
@@ -108,7 +129,11 @@ fn a_file_cut_at_any_byte_gives_back_every_complete_frame_and_counts_the_rest() 
         let rec = r.recovery();
         assert_eq!(rec.bytes_valid + rec.bytes_dropped, cut as u64);
         let at_boundary = cut as u64 == header_len || ends.contains(&(cut as u64));
-        assert_eq!(rec.stop == StopReason::End, at_boundary, "cut at {cut}: {rec:?}");
+        assert_eq!(
+            rec.stop == StopReason::End,
+            at_boundary,
+            "cut at {cut}: {rec:?}"
+        );
         if !at_boundary {
             assert_eq!(rec.stop, StopReason::Truncated);
         }
@@ -162,7 +187,10 @@ fn an_exported_take_is_a_demonstration_the_learner_reads_back_exactly() {
     assert!((demo.t_s[499] - 0.499).abs() < 1e-12);
     for (i, f) in frames.iter().enumerate() {
         for d in 0..3 {
-            assert_eq!(demo.columns[d][i].to_bits(), f.slave.position_m[d].to_bits());
+            assert_eq!(
+                demo.columns[d][i].to_bits(),
+                f.slave.position_m[d].to_bits()
+            );
         }
     }
     assert!(log.take_frames(1).is_err());
@@ -180,7 +208,11 @@ fn the_mcap_export_is_a_well_formed_record_stream_with_a_consistent_summary() {
     let mut out = Vec::new();
     let report = write_mcap(std::fs::File::open(&path).unwrap(), &mut out).unwrap();
     assert_eq!(report.frames, 300);
-    assert_eq!(report.messages, 300 * 5 + 2, "5 topics per frame plus 2 ticks with take events");
+    assert_eq!(
+        report.messages,
+        300 * 5 + 2,
+        "5 topics per frame plus 2 ticks with take events"
+    );
     assert_eq!(&out[..8], &MCAP_MAGIC);
     assert_eq!(&out[out.len() - 8..], &MCAP_MAGIC);
     // Walk the records: every length must land exactly on the next opcode.
@@ -208,7 +240,8 @@ fn the_mcap_export_is_a_well_formed_record_stream_with_a_consistent_summary() {
     // A message body is JSON after its 22-byte prefix.
     let (_, first_msg) = ops.iter().find(|(op, _)| *op == 0x05).unwrap();
     let len = u64_at(&out, first_msg + 1) as usize;
-    let v: serde_json::Value = serde_json::from_slice(&out[first_msg + 9 + 22..first_msg + 9 + len]).unwrap();
+    let v: serde_json::Value =
+        serde_json::from_slice(&out[first_msg + 9 + 22..first_msg + 9 + len]).unwrap();
     assert_eq!(v["tick"], 0);
     assert_eq!(TOPICS[0], "/reprise/master");
 }

@@ -9,7 +9,10 @@ use reprise_runtime::clock::MonotonicClock;
 use reprise_runtime::config::{LoopConfig, Pacing};
 use reprise_runtime::fake::fake_pair_on;
 use reprise_runtime::log::{read_log, LogHeader};
-use reprise_runtime::{ControlLoop, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput, TickOutput};
+use reprise_runtime::{
+    ControlLoop, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput,
+    TickOutput,
+};
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -19,14 +22,20 @@ const CHILD_ENV: &str = "REPRISE_SIGKILL_CHILD_LOG";
 struct Idle;
 impl TickHandler for Idle {
     fn tick(&mut self, _: &TickInput, _: &mut Events) -> TickOutput {
-        TickOutput { slave: SlaveCommand::Idle, master: MasterCommand::zero(), mode: Mode::Disabled }
+        TickOutput {
+            slave: SlaveCommand::Idle,
+            master: MasterCommand::zero(),
+            mode: Mode::Disabled,
+        }
     }
 }
 
 /// The child: record until killed (at most 30 s), reporting flushed frames on stdout.
 #[test]
 fn sigkill_child() {
-    let Ok(path) = std::env::var(CHILD_ENV) else { return };
+    let Ok(path) = std::env::var(CHILD_ENV) else {
+        return;
+    };
     let (m, s) = fake_pair_on(&VirtualTime::new());
     let header = LogHeader::new(
         DeviceInfo::phantom_omni("m", "fake"),
@@ -34,10 +43,17 @@ fn sigkill_child() {
         1000.0,
         "sleep",
     );
-    let cfg = RecorderConfig { flush_interval: Duration::from_millis(20), queue_capacity: 4096 };
+    let cfg = RecorderConfig {
+        flush_interval: Duration::from_millis(20),
+        queue_capacity: 4096,
+    };
     let (rec, sink) = Recorder::create(std::path::Path::new(&path), &header, &cfg).unwrap();
-    let loop_cfg = LoopConfig { pacing: Pacing::Sleep, ..LoopConfig::default() };
-    let lp = ControlLoop::new(m, s, Idle, Box::new(MonotonicClock::new(0)), loop_cfg).with_recorder(sink);
+    let loop_cfg = LoopConfig {
+        pacing: Pacing::Sleep,
+        ..LoopConfig::default()
+    };
+    let lp = ControlLoop::new(m, s, Idle, Box::new(MonotonicClock::new(0)), loop_cfg)
+        .with_recorder(sink);
     let th = lp.spawn(RunLimit::duration_s(30.0)).unwrap();
     let mut last = 0;
     while !th.is_finished() {
@@ -55,7 +71,12 @@ fn a_recording_killed_with_sigkill_keeps_every_flushed_frame() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("killed.rlog");
     let mut child = Command::new(std::env::current_exe().unwrap())
-        .args(["--exact", "sigkill_child", "--nocapture", "--test-threads=1"])
+        .args([
+            "--exact",
+            "sigkill_child",
+            "--nocapture",
+            "--test-threads=1",
+        ])
         .env(CHILD_ENV, &path)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -89,5 +110,8 @@ fn a_recording_killed_with_sigkill_keeps_every_flushed_frame() {
     for (k, f) in log.frames.iter().enumerate() {
         assert_eq!(f.tick, k as u64, "frames are contiguous from tick 0");
     }
-    assert_eq!(log.recovery.bytes_valid + log.recovery.bytes_dropped, std::fs::metadata(&path).unwrap().len());
+    assert_eq!(
+        log.recovery.bytes_valid + log.recovery.bytes_dropped,
+        std::fs::metadata(&path).unwrap().len()
+    );
 }

@@ -9,7 +9,8 @@ use reprise_runtime::config::LoopConfig;
 use reprise_runtime::fake::{fake_pair_on, FailEvery};
 use reprise_runtime::log::read_log;
 use reprise_runtime::{
-    ControlLoop, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput, TickOutput,
+    ControlLoop, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput,
+    TickOutput,
 };
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -69,10 +70,16 @@ impl TickHandler for Follow {
         if input.tick % 500 == 0 {
             events.push(reprise_runtime::Event::Clamped { limit: 1 });
         }
-        let cmd = ImpedanceCommand::hold(input.master.position_m, Vec3::repeat(300.0), Vec3::repeat(3.0));
+        let cmd = ImpedanceCommand::hold(
+            input.master.position_m,
+            Vec3::repeat(300.0),
+            Vec3::repeat(3.0),
+        );
         TickOutput {
             slave: SlaveCommand::Impedance(cmd),
-            master: MasterCommand { force_n: Vec3::new(0.1, 0.0, 0.0) },
+            master: MasterCommand {
+                force_n: Vec3::new(0.1, 0.0, 0.0),
+            },
             mode: Mode::TeleopEngaged,
         }
     }
@@ -93,12 +100,28 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
         1000.0,
         "virtual",
     );
-    let cfg = RecorderConfig { queue_capacity: 256, ..RecorderConfig::default() };
+    let cfg = RecorderConfig {
+        queue_capacity: 256,
+        ..RecorderConfig::default()
+    };
     let (recorder, sink) = Recorder::create(&path, &header, &cfg).unwrap();
     let ticks = 20_000u64;
-    let mut lp = ControlLoop::new(master, slave, Follow { from: 1_000 }, Box::new(clock), LoopConfig::default())
-        .with_recorder(sink)
-        .with_probe(|i: &TickInput, o: &TickOutput| [i.t_s, i.slave.position_m.x, f64::from(o.mode == Mode::TeleopEngaged), 0.0]);
+    let mut lp = ControlLoop::new(
+        master,
+        slave,
+        Follow { from: 1_000 },
+        Box::new(clock),
+        LoopConfig::default(),
+    )
+    .with_recorder(sink)
+    .with_probe(|i: &TickInput, o: &TickOutput| {
+        [
+            i.t_s,
+            i.slave.position_m.x,
+            f64::from(o.mode == Mode::TeleopEngaged),
+            0.0,
+        ]
+    });
     let control = lp.control();
     control.request_take_start();
     let stats = lp.run(RunLimit::ticks(ticks / 2));
@@ -114,7 +137,10 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
     assert!(stats2.master.read_errors > 0 && stats2.slave.write_errors > 0);
     assert_eq!(stats2.frames_dropped, 0);
     assert_eq!(report.frames_written, ticks);
-    assert_eq!(allocs, 0, "{allocs} allocations on the loop thread in steady state");
+    assert_eq!(
+        allocs, 0,
+        "{allocs} allocations on the loop thread in steady state"
+    );
     let log = read_log(&path).unwrap();
     assert_eq!(log.frames.len() as u64, ticks);
     assert_eq!(log.takes.len(), 1);

@@ -39,7 +39,10 @@ fn no_tick_allocates_through_a_whole_session() {
     let mut plant = Plant::new(Vec3::new(0.01, -0.03, 0.0), Vec3::zeros());
     let mut ev = Events::default();
     let mut ticks = 0u64;
-    let mut tick = |sup: &mut reprise_runtime::supervisor::Supervisor, plant: &mut Plant, n: u32, follow: bool| {
+    let mut tick = |sup: &mut reprise_runtime::supervisor::Supervisor,
+                    plant: &mut Plant,
+                    n: u32,
+                    follow: bool| {
         for _ in 0..n {
             if follow {
                 let p = sup.teleop().map().inverse_position(&plant.slave.position_m);
@@ -74,5 +77,9 @@ fn no_tick_allocates_through_a_whole_session() {
     tx.send(Command::Disengage).unwrap();
     tick(&mut sup, &mut plant, 10, false);
     assert!(sup.status().takeovers >= 1 && sup.status().trips >= 1);
-    assert_eq!(ALLOCS.load(Ordering::SeqCst), 0, "allocations in {ticks} ticks");
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst),
+        0,
+        "allocations in {ticks} ticks"
+    );
 }

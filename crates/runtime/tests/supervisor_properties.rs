@@ -74,7 +74,9 @@ fn expected_active(mode: Mode) -> ActiveController {
     match mode {
         Mode::Disabled => ActiveController::None,
         Mode::Hold => ActiveController::Hold,
-        Mode::TeleopAligning | Mode::TeleopEngaged | Mode::TeleopClutched => ActiveController::Teleop,
+        Mode::TeleopAligning | Mode::TeleopEngaged | Mode::TeleopClutched => {
+            ActiveController::Teleop
+        }
         Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing => ActiveController::Executor,
         Mode::Replay => ActiveController::Replay,
     }
@@ -83,7 +85,8 @@ fn expected_active(mode: Mode) -> ActiveController {
 fn run(actions: Vec<(Action, u32)>) -> Result<Vec<Mode>, TestCaseError> {
     let mut visited = Vec::new();
     let (master_info, slave_info) = infos();
-    let mut sup = supervisor_with_circle(&Config::default(), Vec3::new(0.0, -0.04, 0.0), 0.025, 1.2);
+    let mut sup =
+        supervisor_with_circle(&Config::default(), Vec3::new(0.0, -0.04, 0.0), 0.025, 1.2);
     let mut plant = Plant::new(Vec3::new(0.0, -0.03, 0.0), Vec3::zeros());
     let (lo, hi) = sup.safety().safety_box_m();
     let f_max = sup.safety().max_force_n();
@@ -99,13 +102,17 @@ fn run(actions: Vec<(Action, u32)>) -> Result<Vec<Mode>, TestCaseError> {
             match action {
                 Action::Move(x, y, z) => {
                     let p = plant.master.position_m + Vec3::new(x, y, z) * plant.dt_s;
-                    let p = p.sup(&master_info.workspace_min_m).inf(&master_info.workspace_max_m);
+                    let p = p
+                        .sup(&master_info.workspace_min_m)
+                        .inf(&master_info.workspace_max_m);
                     plant.move_master_to(p);
                 }
                 Action::Buttons(b) => plant.set_buttons(b),
                 _ => {
                     let p = map.inverse_position(&plant.slave.position_m);
-                    let p = p.sup(&master_info.workspace_min_m).inf(&master_info.workspace_max_m);
+                    let p = p
+                        .sup(&master_info.workspace_min_m)
+                        .inf(&master_info.workspace_max_m);
                     plant.move_master_to(p);
                 }
             }
@@ -129,10 +136,18 @@ fn run(actions: Vec<(Action, u32)>) -> Result<Vec<Mode>, TestCaseError> {
             prop_assert_eq!(out.mode, sup.mode());
             // Limits.
             prop_assert!(out.slave.validate(&slave_info).is_ok(), "{:?}", out.slave);
-            prop_assert!(out.master.validate(&master_info).is_ok(), "{:?}", out.master);
+            prop_assert!(
+                out.master.validate(&master_info).is_ok(),
+                "{:?}",
+                out.master
+            );
             if let SlaveCommand::Impedance(c) = out.slave {
                 let p = c.position_m;
-                prop_assert!((0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]), "setpoint {:?} outside the box", p);
+                prop_assert!(
+                    (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i]),
+                    "setpoint {:?} outside the box",
+                    p
+                );
                 let (x, v) = (input.slave.position_m, input.slave.velocity_mps);
                 if x.iter().chain(v.iter()).all(|a| a.is_finite()) {
                     let f = c.force_at(&x, &v).norm();
@@ -145,7 +160,11 @@ fn run(actions: Vec<(Action, u32)>) -> Result<Vec<Mode>, TestCaseError> {
             }
             // Hold is left only by an engage (sent just before this tick).
             if prev_mode == Mode::Hold && out.mode != Mode::Hold {
-                prop_assert!(engage_sent && k == 0, "left Hold for {:?} without an engage", out.mode);
+                prop_assert!(
+                    engage_sent && k == 0,
+                    "left Hold for {:?} without an engage",
+                    out.mode
+                );
             }
             prev_mode = out.mode;
             if !visited.contains(&out.mode) {
@@ -185,7 +204,16 @@ fn a_long_fixed_sequence_visits_every_mode_with_the_invariants_intact() {
         (Action::Send(Command::Disengage), 10),
     ];
     let visited = run(seq).unwrap();
-    for m in [Mode::TeleopAligning, Mode::TeleopEngaged, Mode::TeleopClutched, Mode::AutoStarting, Mode::AutoRunning, Mode::AutoFinishing, Mode::Hold, Mode::Disabled] {
+    for m in [
+        Mode::TeleopAligning,
+        Mode::TeleopEngaged,
+        Mode::TeleopClutched,
+        Mode::AutoStarting,
+        Mode::AutoRunning,
+        Mode::AutoFinishing,
+        Mode::Hold,
+        Mode::Disabled,
+    ] {
         assert!(visited.contains(&m), "{m:?} not visited: {visited:?}");
     }
 }

@@ -12,7 +12,11 @@ use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 
 #[test]
 fn commands_and_status_go_through_the_socket() {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().unwrap();
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .unwrap();
     let mut sup = supervisor_with_circle(&Config::default(), Vec3::new(0.0, -0.04, 0.0), 0.02, 1.0);
     let mut plant = Plant::new(Vec3::new(0.0, -0.03, 0.0), Vec3::zeros());
     assert!(run_until(&mut sup, &mut plant, Mode::TeleopEngaged, 500));
@@ -20,7 +24,11 @@ fn commands_and_status_go_through_the_socket() {
         listen: "127.0.0.1:0".into(),
         status_interval_ms: 10,
     };
-    let server = CommandSocket::new(sup.command_sender(), sup.status_board(), cfg.status_interval_ms);
+    let server = CommandSocket::new(
+        sup.command_sender(),
+        sup.status_board(),
+        cfg.status_interval_ms,
+    );
     let listener = rt.block_on(CommandSocket::bind(&cfg)).unwrap();
     let addr = listener.local_addr().unwrap();
     rt.spawn(server.serve(listener));
@@ -59,13 +67,19 @@ fn commands_and_status_go_through_the_socket() {
     // A subscriber sees the status change.
     let r = ask(r#"{"cmd":"subscribe"}"#);
     assert_eq!(r["subscribed"], true);
+    let map = *sup.teleop().map();
     for _ in 0..300 {
+        // The hand follows the guidance (otherwise the operator would be taking over).
+        plant.move_master_to(map.inverse_position(&plant.slave.position_m));
         step(&mut sup, &mut plant);
     }
     // The stream sends the latest status whenever it changed; the newest soon says running.
     let seen_running = rt.block_on(async {
         for _ in 0..10 {
-            let line: serde_json::Value = serde_json::from_str(&rd.next_line().await.unwrap().unwrap()).unwrap();
+            let next =
+                tokio::time::timeout(std::time::Duration::from_secs(5), rd.next_line()).await;
+            let Ok(next) = next else { return false };
+            let line: serde_json::Value = serde_json::from_str(&next.unwrap().unwrap()).unwrap();
             if line["status"]["mode"] == "AutoRunning" {
                 return true;
             }

@@ -22,18 +22,37 @@ fn startup_aligns_then_engages_without_moving_the_slave() {
     let mut plant = Plant::new(slave0, Vec3::new(-0.03, 0.01, 0.0));
     let (out, ev) = step(&mut sup, &mut plant);
     assert_eq!(out.mode, Mode::TeleopAligning);
-    assert!(ev.iter().any(|e| matches!(e, Event::ModeChanged { from: Mode::Disabled, to: Mode::TeleopAligning, cause: Cause::Startup })));
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        Event::ModeChanged {
+            from: Mode::Disabled,
+            to: Mode::TeleopAligning,
+            cause: Cause::Startup
+        }
+    )));
     let mut engaged_at = None;
     for k in 0..300 {
         let (out, ev) = step(&mut sup, &mut plant);
         assert!((setpoint(&out).unwrap().0 - slave0).norm() < 1e-9);
-        if ev.iter().any(|e| matches!(e, Event::ModeChanged { to: Mode::TeleopEngaged, cause: Cause::Aligned, .. })) {
+        if ev.iter().any(|e| {
+            matches!(
+                e,
+                Event::ModeChanged {
+                    to: Mode::TeleopEngaged,
+                    cause: Cause::Aligned,
+                    ..
+                }
+            )
+        }) {
             engaged_at = Some(k);
             break;
         }
     }
     // align_time_s = 0.1 s of a still master.
-    assert!(engaged_at.is_some_and(|k| (99..=102).contains(&k)), "{engaged_at:?}");
+    assert!(
+        engaged_at.is_some_and(|k| (99..=102).contains(&k)),
+        "{engaged_at:?}"
+    );
 }
 
 #[test]
@@ -46,7 +65,14 @@ fn the_clutch_freezes_the_slave_and_reindexes_on_release() {
     plant.set_buttons(Buttons::SECONDARY);
     let (out, ev) = step(&mut sup, &mut plant);
     assert_eq!(out.mode, Mode::TeleopClutched);
-    assert!(ev.iter().any(|e| matches!(e, Event::ModeChanged { to: Mode::TeleopClutched, cause: Cause::Button, .. })));
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        Event::ModeChanged {
+            to: Mode::TeleopClutched,
+            cause: Cause::Button,
+            ..
+        }
+    )));
     // Re-position the master 30 mm back while clutched.
     for k in 0..100 {
         plant.move_master_to(p0 + Vec3::new(0.01 - 0.0003 * f64::from(k), 0.0, 0.0));
@@ -57,7 +83,10 @@ fn the_clutch_freezes_the_slave_and_reindexes_on_release() {
     plant.master.velocity_mps = Vec3::zeros();
     let (out, _) = step(&mut sup, &mut plant);
     assert_eq!(out.mode, Mode::TeleopEngaged);
-    assert!((setpoint(&out).unwrap().0 - before).norm() < 1e-12, "no jump at release");
+    assert!(
+        (setpoint(&out).unwrap().0 - before).norm() < 1e-12,
+        "no jump at release"
+    );
     let m = plant.master.position_m;
     plant.move_master_to(m + Vec3::new(0.0, 0.0, 0.0002));
     let (out, _) = step(&mut sup, &mut plant);
@@ -88,7 +117,13 @@ fn hold_is_left_only_by_an_engage() {
     let (mut sup, mut plant) = engaged();
     sup.submit(Command::Hold).unwrap();
     step(&mut sup, &mut plant);
-    for cmd in [Command::Disengage, Command::Start { cycles: Some(1) }, Command::Stop, Command::Replay, Command::Hold] {
+    for cmd in [
+        Command::Disengage,
+        Command::Start { cycles: Some(1) },
+        Command::Stop,
+        Command::Replay,
+        Command::Hold,
+    ] {
         sup.submit(cmd).unwrap();
         let (out, _) = step(&mut sup, &mut plant);
         assert_eq!(out.mode, Mode::Hold, "{cmd:?}");
@@ -102,7 +137,14 @@ fn hold_is_left_only_by_an_engage() {
     sup.submit(Command::Engage).unwrap();
     let (out, ev) = step(&mut sup, &mut plant);
     assert_eq!(out.mode, Mode::TeleopAligning);
-    assert!(ev.iter().any(|e| matches!(e, Event::ModeChanged { from: Mode::Hold, to: Mode::TeleopAligning, cause: Cause::Command })));
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        Event::ModeChanged {
+            from: Mode::Hold,
+            to: Mode::TeleopAligning,
+            cause: Cause::Command
+        }
+    )));
     assert_eq!(sup.status().commands_rejected, 3);
 }
 
@@ -113,7 +155,10 @@ fn a_watchdog_trip_goes_to_hold_and_an_engage_is_refused_while_the_slave_is_sile
     let mut tripped_at = None;
     for k in 0..100 {
         let (out, ev) = step(&mut sup, &mut plant);
-        if ev.iter().any(|e| *e == Event::Tripped(TripReason::Watchdog)) {
+        if ev
+            .iter()
+            .any(|e| *e == Event::Tripped(TripReason::Watchdog))
+        {
             assert_eq!(out.mode, Mode::Hold);
             tripped_at = Some(k);
             break;
@@ -121,7 +166,10 @@ fn a_watchdog_trip_goes_to_hold_and_an_engage_is_refused_while_the_slave_is_sile
     }
     // 20 ms deadline: the 21st silent tick trips.
     assert_eq!(tripped_at, Some(21));
-    assert_eq!(sup.status().hold_cause, Some(Cause::Trip(TripReason::Watchdog)));
+    assert_eq!(
+        sup.status().hold_cause,
+        Some(Cause::Trip(TripReason::Watchdog))
+    );
     sup.submit(Command::Engage).unwrap();
     assert_eq!(step(&mut sup, &mut plant).0.mode, Mode::Hold);
     plant.slave_fresh = true;
@@ -135,7 +183,9 @@ fn a_non_finite_master_trips_teleop_to_hold_in_the_same_tick() {
     plant.master.position_m.x = f64::NAN;
     let (out, ev) = step(&mut sup, &mut plant);
     assert_eq!(out.mode, Mode::Hold);
-    assert!(ev.iter().any(|e| *e == Event::Tripped(TripReason::NonFinite)));
+    assert!(ev
+        .iter()
+        .any(|e| *e == Event::Tripped(TripReason::NonFinite)));
     assert!(out.slave.validate(&infos().1).is_ok());
 }
 
@@ -166,7 +216,15 @@ fn start_needs_teleop_and_a_skill_and_the_skill_ends_back_in_teleop() {
             break;
         }
     }
-    assert_eq!(seen, [Mode::AutoStarting, Mode::AutoRunning, Mode::AutoFinishing, Mode::TeleopAligning]);
+    assert_eq!(
+        seen,
+        [
+            Mode::AutoStarting,
+            Mode::AutoRunning,
+            Mode::AutoFinishing,
+            Mode::TeleopAligning
+        ]
+    );
     assert!(sup.status().cycles_completed >= 1.0 - 1e-9);
 }
 
@@ -187,7 +245,14 @@ fn stop_finishes_at_the_rest_point_and_hold_on_finish_holds() {
     sup.submit(Command::Stop).unwrap();
     let (out, ev) = step(&mut sup, &mut plant);
     assert_eq!(out.mode, Mode::AutoFinishing);
-    assert!(ev.iter().any(|e| matches!(e, Event::ModeChanged { to: Mode::AutoFinishing, cause: Cause::Command, .. })));
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        Event::ModeChanged {
+            to: Mode::AutoFinishing,
+            cause: Cause::Command,
+            ..
+        }
+    )));
     for _ in 0..5000 {
         plant.move_master_to(map.inverse_position(&plant.slave.position_m));
         if step(&mut sup, &mut plant).0.mode == Mode::Hold {
@@ -211,10 +276,18 @@ fn takeover_is_honoured_within_three_ticks_of_the_threshold() {
     // The operator grabs the stylus and pulls 20 mm away at once (beyond the 12 mm threshold).
     let mut latency = None;
     for k in 1..=20 {
-        plant.move_master_to(map.inverse_position(&plant.slave.position_m) + Vec3::new(0.0, 0.02, 0.0));
+        plant.move_master_to(
+            map.inverse_position(&plant.slave.position_m) + Vec3::new(0.0, 0.02, 0.0),
+        );
         let (out, ev) = step(&mut sup, &mut plant);
         if out.mode == Mode::TeleopEngaged {
-            assert!(ev.iter().any(|e| matches!(e, Event::ModeChanged { cause: Cause::Takeover, .. })));
+            assert!(ev.iter().any(|e| matches!(
+                e,
+                Event::ModeChanged {
+                    cause: Cause::Takeover,
+                    ..
+                }
+            )));
             latency = Some(k);
             break;
         }

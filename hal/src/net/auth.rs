@@ -22,7 +22,10 @@ pub fn verify(key: &Key, authenticated: &[u8], claimed: &[u8]) -> bool {
         return false;
     }
     let expected = tag(key, authenticated);
-    let diff = expected.iter().zip(claimed).fold(0u8, |acc, (a, b)| acc | (a ^ b));
+    let diff = expected
+        .iter()
+        .zip(claimed)
+        .fold(0u8, |acc, (a, b)| acc | (a ^ b));
     diff == 0
 }
 

@@ -16,8 +16,8 @@ use super::header::{Header, MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
 use super::key::{os_random, Key};
 use super::message::{
-    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply, LifecycleRequest,
-    Reject, RefuseReason, Roles, StateMsg, Target, Welcome,
+    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply,
+    LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
 };
 use super::stats::{LinkStats, RejectReason};
 use super::transport::{bind_udp, Link, Recv, DEFAULT_SOCKET_BUFFER};
@@ -25,7 +25,9 @@ use super::watchdog::{Watchdog, DEFAULT_WATCHDOG_NS};
 use crate::device::{Device, Master, Slave};
 use crate::error::{DeviceError, ErrorKind};
 use crate::time::{MonotonicTime, SharedTime};
-use crate::types::{DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState};
+use crate::types::{
+    DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState,
+};
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::path::Path;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -85,7 +87,11 @@ impl ClientConfig {
 
     /// Defaults for `server` and `roles`, with the key read from `key_file` (see
     /// [`Key::from_file`]).
-    pub fn from_key_file(server: SocketAddr, key_file: &Path, roles: Roles) -> Result<Self, NetError> {
+    pub fn from_key_file(
+        server: SocketAddr,
+        key_file: &Path,
+        roles: Roles,
+    ) -> Result<Self, NetError> {
         Ok(Self::new(server, Key::from_file(key_file)?, roles))
     }
 }
@@ -200,7 +206,8 @@ impl Core {
     }
 
     fn has_states(&self) -> bool {
-        (!self.cfg.roles.master() || self.master.is_some()) && (!self.cfg.roles.slave() || self.slave.is_some())
+        (!self.cfg.roles.master() || self.master.is_some())
+            && (!self.cfg.roles.slave() || self.slave.is_some())
     }
 
     /// Drain the socket during the handshake: a Welcome or Reject for `nonce`.
@@ -213,12 +220,16 @@ impl Core {
             };
             match kind {
                 MessageKind::Reject => {
-                    let Some(r) = self.link.decode::<Reject>() else { continue };
+                    let Some(r) = self.link.decode::<Reject>() else {
+                        continue;
+                    };
                     if r.nonce != nonce && r.nonce != 0 {
                         self.link.stats.reject(RejectReason::Unexpected);
                         continue;
                     }
-                    if header.version != PROTOCOL_VERSION || r.reason == RefuseReason::VersionMismatch {
+                    if header.version != PROTOCOL_VERSION
+                        || r.reason == RefuseReason::VersionMismatch
+                    {
                         return Err(NetError::VersionMismatch {
                             server: header.version,
                             ours: PROTOCOL_VERSION,
@@ -226,10 +237,18 @@ impl Core {
                     }
                     return Err(NetError::Rejected(r.reason));
                 }
-                _ if header.version != PROTOCOL_VERSION => self.link.stats.reject(RejectReason::BadVersion),
+                _ if header.version != PROTOCOL_VERSION => {
+                    self.link.stats.reject(RejectReason::BadVersion)
+                }
                 MessageKind::Welcome => {
-                    let Some(w) = self.link.decode::<Welcome>() else { continue };
-                    if w.nonce != nonce || w.session == 0 || w.session != header.session || w.roles != self.cfg.roles {
+                    let Some(w) = self.link.decode::<Welcome>() else {
+                        continue;
+                    };
+                    if w.nonce != nonce
+                        || w.session == 0
+                        || w.session != header.session
+                        || w.roles != self.cfg.roles
+                    {
                         self.link.stats.reject(RejectReason::Unexpected);
                         continue;
                     }
@@ -259,7 +278,16 @@ impl Core {
         if self.session != 0
             && self.ended.is_none()
             && now.saturating_sub(self.link.last_send_ns()) >= self.cfg.heartbeat_ns
-            && self.link.send(now, server, MessageKind::Heartbeat, self.session, &Heartbeat).is_ok()
+            && self
+                .link
+                .send(
+                    now,
+                    server,
+                    MessageKind::Heartbeat,
+                    self.session,
+                    &Heartbeat,
+                )
+                .is_ok()
         {
             self.stats.heartbeats += 1;
         }
@@ -281,8 +309,12 @@ impl Core {
                 }
                 match kind {
                     MessageKind::State => {
-                        let Some(s) = self.link.decode::<StateMsg>() else { return };
-                        if s.master.is_some() != self.cfg.roles.master() || s.slave.is_some() != self.cfg.roles.slave() {
+                        let Some(s) = self.link.decode::<StateMsg>() else {
+                            return;
+                        };
+                        if s.master.is_some() != self.cfg.roles.master()
+                            || s.slave.is_some() != self.cfg.roles.slave()
+                        {
                             self.link.stats.reject(RejectReason::Unexpected);
                             return;
                         }
@@ -326,7 +358,13 @@ impl Core {
 
     fn send_command(&mut self, msg: &CommandMsg) -> Result<(), NetError> {
         let now = self.now();
-        self.link.send(now, self.cfg.server, MessageKind::Command, self.session, msg)
+        self.link.send(
+            now,
+            self.cfg.server,
+            MessageKind::Command,
+            self.session,
+            msg,
+        )
     }
 
     fn lifecycle(&mut self, target: Target, op: LifecycleOp) -> Result<(), NetError> {
@@ -348,7 +386,13 @@ impl Core {
             let wall = Instant::now();
             let now = self.now();
             if wall >= next_send {
-                self.link.send(now, self.cfg.server, MessageKind::LifecycleRequest, self.session, &req)?;
+                self.link.send(
+                    now,
+                    self.cfg.server,
+                    MessageKind::LifecycleRequest,
+                    self.session,
+                    &req,
+                )?;
                 sends += 1;
                 next_send = wall + retransmit;
             }
@@ -386,7 +430,10 @@ impl Core {
             self.watchdog.rearm();
             self.watchdog.feed(self.now());
         }
-        reply.result.map_err(|kind| NetError::Remote { op: op_name(op), kind })
+        reply.result.map_err(|kind| NetError::Remote {
+            op: op_name(op),
+            kind,
+        })
     }
 
     fn stats(&self) -> ClientStats {
@@ -404,7 +451,9 @@ impl Drop for Core {
             let bye = Bye {
                 reason: ByeReason::ClientClosed,
             };
-            let _ = self.link.send(now, self.cfg.server, MessageKind::Bye, self.session, &bye);
+            let _ = self
+                .link
+                .send(now, self.cfg.server, MessageKind::Bye, self.session, &bye);
             self.link.flush(u64::MAX, self.cfg.server);
         }
     }
@@ -493,7 +542,10 @@ impl NetLink {
     /// The master of this session.
     pub fn master(&self) -> Result<NetMaster, NetError> {
         let c = lock(&self.core);
-        let mut info = c.master_info.clone().ok_or(NetError::RoleNotServed(Target::Master))?;
+        let mut info = c
+            .master_info
+            .clone()
+            .ok_or(NetError::RoleNotServed(Target::Master))?;
         info.backend = "net".into();
         Ok(NetMaster {
             core: self.core.clone(),
@@ -504,7 +556,10 @@ impl NetLink {
     /// The slave of this session.
     pub fn slave(&self) -> Result<NetSlave, NetError> {
         let c = lock(&self.core);
-        let mut info = c.slave_info.clone().ok_or(NetError::RoleNotServed(Target::Slave))?;
+        let mut info = c
+            .slave_info
+            .clone()
+            .ok_or(NetError::RoleNotServed(Target::Slave))?;
         info.backend = "net".into();
         Ok(NetSlave {
             core: self.core.clone(),
@@ -570,12 +625,16 @@ pub struct NetSlave {
 
 impl std::fmt::Debug for NetMaster {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("NetMaster").field("name", &self.info.name).finish_non_exhaustive()
+        f.debug_struct("NetMaster")
+            .field("name", &self.info.name)
+            .finish_non_exhaustive()
     }
 }
 impl std::fmt::Debug for NetSlave {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("NetSlave").field("name", &self.info.name).finish_non_exhaustive()
+        f.debug_struct("NetSlave")
+            .field("name", &self.info.name)
+            .finish_non_exhaustive()
     }
 }
 
@@ -641,7 +700,8 @@ impl Master for NetMaster {
         c.pump(now);
         c.usable()?;
         let r = c.master.ok_or(NetError::NoState)?;
-        r.state.map_err(|kind| NetError::Remote { op: "read", kind })
+        r.state
+            .map_err(|kind| NetError::Remote { op: "read", kind })
     }
 
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), NetError> {
@@ -667,7 +727,8 @@ impl Slave for NetSlave {
         c.pump(now);
         c.usable()?;
         let r = c.slave.ok_or(NetError::NoState)?;
-        r.state.map_err(|kind| NetError::Remote { op: "read", kind })
+        r.state
+            .map_err(|kind| NetError::Remote { op: "read", kind })
     }
 
     fn command(&mut self, cmd: &SlaveCommand) -> Result<(), NetError> {

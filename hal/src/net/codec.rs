@@ -50,8 +50,17 @@ pub fn config() -> impl bincode::config::Config {
 
 /// Encode `payload` after `header`, authenticate, and return the datagram length. The header's
 /// `payload_len` is set here.
-pub fn seal<T: Serialize>(key: &Key, header: &mut Header, payload: &T, out: &mut Datagram) -> Result<usize, EncodeError> {
-    let n = bincode::serde::encode_into_slice(payload, &mut out[HEADER_LEN..HEADER_LEN + MAX_PAYLOAD], config())?;
+pub fn seal<T: Serialize>(
+    key: &Key,
+    header: &mut Header,
+    payload: &T,
+    out: &mut Datagram,
+) -> Result<usize, EncodeError> {
+    let n = bincode::serde::encode_into_slice(
+        payload,
+        &mut out[HEADER_LEN..HEADER_LEN + MAX_PAYLOAD],
+        config(),
+    )?;
     // n <= MAX_PAYLOAD < u16::MAX.
     header.payload_len = u16::try_from(n).unwrap_or(u16::MAX);
     let mut h = [0u8; HEADER_LEN];
@@ -119,6 +128,29 @@ mod tests {
         assert_eq!(decode::<CommandMsg>(p), Some(msg));
         // Wrong type or trailing garbage is malformed, not a panic.
         assert_eq!(decode::<StateMsg>(&[0xff; 3]), None);
+    }
+
+    #[test]
+    fn payload_layout_is_the_one_docs_protocol_md_describes() {
+        // Vec3: three little-endian f64, no length prefix.
+        let mut buf = [0u8; 64];
+        let n = bincode::serde::encode_into_slice(Vec3::new(1.0, 2.0, 3.0), &mut buf, config())
+            .unwrap();
+        let mut want = Vec::new();
+        for x in [1.0f64, 2.0, 3.0] {
+            want.extend_from_slice(&x.to_le_bytes());
+        }
+        assert_eq!(&buf[..n], &want[..]);
+        // Option + enum variant index + varint: Some(SlaveCommand::Idle) in a CommandMsg.
+        let m = CommandMsg {
+            master: None,
+            slave: Some(crate::types::SlaveCommand::Idle),
+        };
+        let n = bincode::serde::encode_into_slice(m, &mut buf, config()).unwrap();
+        assert_eq!(&buf[..n], &[0, 1, 0]);
+        // u64 varint: < 251 one byte, else 251 + u16, 252 + u32, 253 + u64.
+        let n = bincode::serde::encode_into_slice(300u64, &mut buf, config()).unwrap();
+        assert_eq!(&buf[..n], &[251, 0x2c, 0x01]);
     }
 
     #[test]

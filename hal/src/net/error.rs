@@ -12,7 +12,7 @@ use std::net::SocketAddr;
 #[non_exhaustive]
 pub enum NetError {
     /// The socket could not be made or bound.
-    #[error("binding a UDP socket to {addr}: {source}")]
+    #[error("binding a UDP socket to {addr}")]
     Bind {
         /// The address.
         addr: SocketAddr,
@@ -20,7 +20,7 @@ pub enum NetError {
         source: std::io::Error,
     },
     /// A socket operation failed.
-    #[error("socket {op}: {source}")]
+    #[error("socket {op}")]
     Io {
         /// The operation.
         op: &'static str,
@@ -53,7 +53,9 @@ pub enum NetError {
         ours: u8,
     },
     /// No answer to a lifecycle request.
-    #[error("no answer from the device server to {op:?} on the {target:?} within the request timeout")]
+    #[error(
+        "no answer from the device server to {op:?} on the {target:?} within the request timeout"
+    )]
     RequestTimeout {
         /// The step.
         op: LifecycleOp,
@@ -65,7 +67,9 @@ pub enum NetError {
     #[error("link lost: no state from the device server for more than the watchdog time; re-engage with enable() or reconnect")]
     LinkLost,
     /// The server holds the device after its own watchdog tripped (latched until `enable`).
-    #[error("the device server holds the device after its watchdog tripped; re-engage with enable()")]
+    #[error(
+        "the device server holds the device after its watchdog tripped; re-engage with enable()"
+    )]
     Held,
     /// The session is over.
     #[error("the session ended: {0:?}; reconnect")]
@@ -95,9 +99,10 @@ pub enum NetError {
 impl Error for NetError {
     fn kind(&self) -> ErrorKind {
         match self {
-            NetError::Bind { .. } | NetError::Key(_) | NetError::Rejected(_) | NetError::VersionMismatch { .. } => {
-                ErrorKind::Unavailable
-            }
+            NetError::Bind { .. }
+            | NetError::Key(_)
+            | NetError::Rejected(_)
+            | NetError::VersionMismatch { .. } => ErrorKind::Unavailable,
             NetError::RoleNotServed(_) => ErrorKind::Unavailable,
             NetError::Io { .. }
             | NetError::ConnectTimeout { .. }

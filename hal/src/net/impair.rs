@@ -143,7 +143,7 @@ pub fn parse_duration_ns(v: &str) -> Option<u64> {
         return None;
     };
     let x = num.trim().parse::<f64>().ok()? * scale;
-    (x.is_finite() && x >= 0.0 && x < 1.8e19).then_some(x.round() as u64)
+    (0.0..1.8e19).contains(&x).then_some(x.round() as u64)
 }
 
 fn fmt_duration(ns: u64) -> String {
@@ -170,14 +170,22 @@ impl FromStr for Impairment {
                 item: item.to_owned(),
                 reason,
             };
-            let (k, v) = item.split_once('=').ok_or_else(|| err("expected key=value"))?;
+            let (k, v) = item
+                .split_once('=')
+                .ok_or_else(|| err("expected key=value"))?;
             let (k, v) = (k.trim(), v.trim());
             if seen.contains(&k) {
                 return Err(err("given twice"));
             }
             seen.push(k);
-            let prob = || parse_probability(v).ok_or_else(|| err("expected a probability in [0, 1] or a percentage"));
-            let dur = || parse_duration_ns(v).ok_or_else(|| err("expected a duration with a unit: ns, us, ms or s"));
+            let prob = || {
+                parse_probability(v)
+                    .ok_or_else(|| err("expected a probability in [0, 1] or a percentage"))
+            };
+            let dur = || {
+                parse_duration_ns(v)
+                    .ok_or_else(|| err("expected a duration with a unit: ns, us, ms or s"))
+            };
             match k {
                 "loss" => imp.loss = prob()?,
                 "delay" => imp.delay_ns = dur()?,
@@ -194,7 +202,9 @@ impl FromStr for Impairment {
                 "duplicate" | "dup" => imp.duplicate = prob()?,
                 "corrupt" => imp.corrupt = prob()?,
                 "cut" => {
-                    let (d, at) = v.split_once('@').ok_or_else(|| err("expected DURATION@START, e.g. 100ms@2s"))?;
+                    let (d, at) = v
+                        .split_once('@')
+                        .ok_or_else(|| err("expected DURATION@START, e.g. 100ms@2s"))?;
                     let bad = || err("expected DURATION@START with units, e.g. 100ms@2s");
                     imp.cut = Some(Cut {
                         duration_ns: parse_duration_ns(d.trim()).ok_or_else(bad)?,
@@ -230,7 +240,12 @@ impl fmt::Display for Impairment {
             self.corrupt
         )?;
         if let Some(c) = self.cut {
-            write!(f, ",cut={}@{}", fmt_duration(c.duration_ns), fmt_duration(c.start_ns))?;
+            write!(
+                f,
+                ",cut={}@{}",
+                fmt_duration(c.duration_ns),
+                fmt_duration(c.start_ns)
+            )?;
         }
         write!(f, ",seed={}", self.seed)
     }
@@ -363,7 +378,10 @@ impl Impairer {
         } else {
             1
         };
-        let flip = if self.cfg.corrupt > 0.0 && !datagram.is_empty() && self.rng.random_bool(self.cfg.corrupt) {
+        let flip = if self.cfg.corrupt > 0.0
+            && !datagram.is_empty()
+            && self.rng.random_bool(self.cfg.corrupt)
+        {
             self.stats.corrupted += 1;
             Some(self.rng.random_range(0..datagram.len() * 8))
         } else {
@@ -451,7 +469,14 @@ mod tests {
         assert_eq!(i.seed, 7);
         assert_eq!(i.to_string().parse::<Impairment>().unwrap(), i);
         assert!("none".parse::<Impairment>().unwrap().is_none());
-        for bad in ["loss=2", "delay=5", "jitter=1ms,jitter=2ms", "wobble=1", "cut=1ms", "loss"] {
+        for bad in [
+            "loss=2",
+            "delay=5",
+            "jitter=1ms,jitter=2ms",
+            "wobble=1",
+            "cut=1ms",
+            "loss",
+        ] {
             assert!(bad.parse::<Impairment>().is_err(), "{bad}");
         }
     }
@@ -531,8 +556,14 @@ mod tests {
         let (b, _) = run(cfg, 250, 1_000_000);
         assert_eq!(a, b, "same seed, same run");
         // Expected about 50 reordered, 25 duplicated, 12 corrupted.
-        assert!(sa.reordered > 25 && sa.duplicated > 8 && sa.corrupted > 2, "{sa:?}");
-        assert!(a.windows(2).any(|w| w[1].1 < w[0].1), "something was overtaken");
+        assert!(
+            sa.reordered > 25 && sa.duplicated > 8 && sa.corrupted > 2,
+            "{sa:?}"
+        );
+        assert!(
+            a.windows(2).any(|w| w[1].1 < w[0].1),
+            "something was overtaken"
+        );
         assert_eq!(a.len() as u64, 250 + sa.duplicated);
     }
 }

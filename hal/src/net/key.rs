@@ -26,7 +26,7 @@ impl fmt::Debug for Key {
 #[derive(Debug, thiserror::Error)]
 pub enum KeyError {
     /// The file could not be opened, read or written.
-    #[error("key file {path}: {source}")]
+    #[error("key file {path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -50,8 +50,8 @@ pub enum KeyError {
         mode: u32,
     },
     /// The OS random source failed.
-    #[error("reading the OS random source /dev/urandom: {0}")]
-    Random(std::io::Error),
+    #[error("reading the OS random source /dev/urandom")]
+    Random(#[source] std::io::Error),
 }
 
 impl Key {
@@ -75,6 +75,15 @@ impl Key {
     /// The key as 64 lower-case hex digits.
     pub fn to_hex(&self) -> String {
         self.0.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// A short public name of the key (first 8 bytes of its BLAKE3 hash, hex), to check that two
+    /// machines hold the same key without showing it.
+    pub fn fingerprint(&self) -> String {
+        blake3::hash(&self.0).as_bytes()[..8]
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
     }
 
     /// Parse 64 hex digits (surrounding whitespace ignored).
@@ -178,7 +187,10 @@ mod tests {
         let p = dir.path().join("k");
         Key::from_bytes([7; 32]).write_new_file(&p).unwrap();
         std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o644)).unwrap();
-        assert!(matches!(Key::from_file(&p), Err(KeyError::Permissions { mode: 0o644, .. })));
+        assert!(matches!(
+            Key::from_file(&p),
+            Err(KeyError::Permissions { mode: 0o644, .. })
+        ));
     }
 
     #[cfg(unix)]
@@ -187,14 +199,25 @@ mod tests {
         use std::os::unix::fs::OpenOptionsExt;
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("k");
-        let mut f = std::fs::OpenOptions::new().write(true).create_new(true).mode(0o600).open(&p).unwrap();
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(&p)
+            .unwrap();
         f.write_all(b"abcd").unwrap();
-        assert!(matches!(Key::from_file(&p), Err(KeyError::Format { len: 4, .. })));
+        assert!(matches!(
+            Key::from_file(&p),
+            Err(KeyError::Format { len: 4, .. })
+        ));
     }
 
     #[test]
     fn debug_does_not_leak_the_key() {
         assert_eq!(format!("{:?}", Key::from_bytes([0xab; 32])), "Key(..)");
-        assert_eq!(Key::from_hex(&Key::from_bytes([0xab; 32]).to_hex()), Some(Key::from_bytes([0xab; 32])));
+        assert_eq!(
+            Key::from_hex(&Key::from_bytes([0xab; 32]).to_hex()),
+            Some(Key::from_bytes([0xab; 32]))
+        );
     }
 }

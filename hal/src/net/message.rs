@@ -5,7 +5,9 @@
 //! [`MessageKind`]: super::MessageKind
 
 use crate::error::ErrorKind;
-use crate::types::{DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState};
+use crate::types::{
+    DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState,
+};
 use serde::{Deserialize, Serialize};
 
 /// Which devices a session carries.
@@ -46,7 +48,9 @@ impl std::str::FromStr for Roles {
             "master" => Ok(Roles::Master),
             "slave" => Ok(Roles::Slave),
             "both" => Ok(Roles::Both),
-            other => Err(format!("unknown role `{other}`: expected master, slave or both")),
+            other => Err(format!(
+                "unknown role `{other}`: expected master, slave or both"
+            )),
         }
     }
 }

@@ -37,7 +37,10 @@ pub struct SeqWindow {
 impl SeqWindow {
     /// An empty window (a new session).
     pub const fn new() -> Self {
-        Self { highest: 0, seen: 0 }
+        Self {
+            highest: 0,
+            seen: 0,
+        }
     }
 
     /// The highest sequence number accepted (0: none yet).
@@ -53,7 +56,11 @@ impl SeqWindow {
         if seq > self.highest {
             let shift = seq - self.highest;
             let gap = if self.highest == 0 { 0 } else { shift - 1 };
-            self.seen = if shift >= WINDOW { 0 } else { self.seen << shift };
+            self.seen = if shift >= WINDOW {
+                0
+            } else {
+                self.seen << shift
+            };
             self.seen |= 1;
             self.highest = seq;
             return SeqVerdict::Newer { gap };

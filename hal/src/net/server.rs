@@ -21,8 +21,8 @@ use super::header::{MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
 use super::key::{os_random, Key};
 use super::message::{
-    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply, LifecycleRequest,
-    RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply,
+    LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
 };
 use super::stats::{LinkStats, RejectReason};
 use super::transport::{bind_udp, Link, Recv, DEFAULT_SOCKET_BUFFER};
@@ -31,7 +31,8 @@ use crate::device::{Device, Master, Slave};
 use crate::error::{Error, ErrorKind};
 use crate::time::{MonotonicTime, SharedTime};
 use crate::types::{
-    DeviceInfo, DeviceStatus, ImpedanceCommand, MasterCommand, MasterState, SlaveCommand, SlaveState, Vec3,
+    DeviceInfo, DeviceStatus, ImpedanceCommand, MasterCommand, MasterState, SlaveCommand,
+    SlaveState, Vec3,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -174,7 +175,8 @@ trait Side {
     fn read(dev: &mut Self::Dev) -> Result<Self::State, ErrorKind>;
     fn apply(dev: &mut Self::Dev, c: &Self::Command) -> Result<(), ErrorKind>;
     /// The safe command: master force zero, slave impedance hold at `measured`.
-    fn hold(info: &DeviceInfo, measured: Option<&Self::State>, cfg: &ServerConfig) -> Self::Command;
+    fn hold(info: &DeviceInfo, measured: Option<&Self::State>, cfg: &ServerConfig)
+        -> Self::Command;
 }
 
 struct MasterSide<M>(PhantomData<M>);
@@ -210,9 +212,15 @@ impl<S: Slave> Side for SlaveSide<S> {
             return SlaveCommand::Idle;
         };
         // Inside the workspace box, so the hold itself passes validation.
-        let p = Vec3::from_fn(|i, _| m.position_m[i].clamp(info.workspace_min_m[i], info.workspace_max_m[i]));
-        let k = cfg.hold_stiffness_n_per_m.clamp(0.0, info.max_stiffness_n_per_m);
-        let d = cfg.hold_damping_ns_per_m.clamp(0.0, info.max_damping_ns_per_m);
+        let p = Vec3::from_fn(|i, _| {
+            m.position_m[i].clamp(info.workspace_min_m[i], info.workspace_max_m[i])
+        });
+        let k = cfg
+            .hold_stiffness_n_per_m
+            .clamp(0.0, info.max_stiffness_n_per_m);
+        let d = cfg
+            .hold_damping_ns_per_m
+            .clamp(0.0, info.max_damping_ns_per_m);
         SlaveCommand::Impedance(ImpedanceCommand::hold(p, Vec3::repeat(k), Vec3::repeat(d)))
     }
 }
@@ -278,7 +286,10 @@ impl<X: Side> Served<X> {
         if self.watchdog.check(now_ns) {
             self.held = true;
             stats.watchdog_trips += 1;
-            stats.last_trip_silence_ns = self.watchdog.last_fed_ns().map(|l| now_ns.saturating_sub(l));
+            stats.last_trip_silence_ns = self
+                .watchdog
+                .last_fed_ns()
+                .map(|l| now_ns.saturating_sub(l));
             self.engage_hold(cfg, stats);
         }
         if let Some(c) = self.pending.take() {
@@ -309,7 +320,12 @@ impl<X: Side> Served<X> {
         self.pending = None;
     }
 
-    fn lifecycle(&mut self, op: LifecycleOp, cfg: &ServerConfig, stats: &mut ServerStats) -> Result<(), ErrorKind> {
+    fn lifecycle(
+        &mut self,
+        op: LifecycleOp,
+        cfg: &ServerConfig,
+        stats: &mut ServerStats,
+    ) -> Result<(), ErrorKind> {
         let r = match op {
             LifecycleOp::Open => self.dev.open(),
             LifecycleOp::Calibrate => self.dev.calibrate(),
@@ -451,7 +467,10 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
     /// When the watchdog of `target` tripped (server clock, ns).
     pub fn tripped_at_ns(&self, target: Target) -> Option<u64> {
         match target {
-            Target::Master => self.master.as_ref().and_then(|m| m.watchdog.tripped_at_ns()),
+            Target::Master => self
+                .master
+                .as_ref()
+                .and_then(|m| m.watchdog.tripped_at_ns()),
             Target::Slave => self.slave.as_ref().and_then(|s| s.watchdog.tripped_at_ns()),
         }
     }
@@ -498,11 +517,23 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         if let Some(s) = self.session {
             self.link.flush(now_ns, s.peer);
             let msg = StateMsg {
-                master: self.master.as_ref().filter(|_| s.roles.master()).map(Served::report),
-                slave: self.slave.as_ref().filter(|_| s.roles.slave()).map(Served::report),
+                master: self
+                    .master
+                    .as_ref()
+                    .filter(|_| s.roles.master())
+                    .map(Served::report),
+                slave: self
+                    .slave
+                    .as_ref()
+                    .filter(|_| s.roles.slave())
+                    .map(Served::report),
             };
             // A State always fits (fixed-size types); an encoding error is counted as a send error.
-            if self.link.send(now_ns, s.peer, MessageKind::State, s.id, &msg).is_err() {
+            if self
+                .link
+                .send(now_ns, s.peer, MessageKind::State, s.id, &msg)
+                .is_err()
+            {
                 self.link.stats.send_errors += 1;
             }
             if now_ns.saturating_sub(s.last_heard_ns) > self.cfg.session_timeout_ns {
@@ -519,7 +550,9 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
     fn end_session(&mut self, now_ns: u64, bye: Option<ByeReason>) {
         let Some(s) = self.session.take() else { return };
         if let Some(reason) = bye {
-            let _ = self.link.send(now_ns, s.peer, MessageKind::Bye, s.id, &Bye { reason });
+            let _ = self
+                .link
+                .send(now_ns, s.peer, MessageKind::Bye, s.id, &Bye { reason });
             self.link.flush(u64::MAX, s.peer);
         }
         let (cfg, stats) = (&self.cfg, &mut self.stats);
@@ -532,7 +565,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         self.stats.sessions_ended += 1;
     }
 
-    fn handle(&mut self, now_ns: u64, from: SocketAddr, header: &super::header::Header, kind: MessageKind) {
+    fn handle(
+        &mut self,
+        now_ns: u64,
+        from: SocketAddr,
+        header: &super::header::Header,
+        kind: MessageKind,
+    ) {
         if header.version != PROTOCOL_VERSION {
             if kind == MessageKind::Hello {
                 // The nonce is the first field of every version's Hello.
@@ -544,7 +583,10 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         }
         match kind {
             MessageKind::Hello => self.hello(now_ns, from, header),
-            MessageKind::Command | MessageKind::LifecycleRequest | MessageKind::Bye | MessageKind::Heartbeat => {
+            MessageKind::Command
+            | MessageKind::LifecycleRequest
+            | MessageKind::Bye
+            | MessageKind::Heartbeat => {
                 let Some(mut s) = self.session else {
                     self.link.stats.reject(RejectReason::WrongSession);
                     return;
@@ -567,7 +609,10 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
                     }
                 }
             }
-            MessageKind::Welcome | MessageKind::Reject | MessageKind::State | MessageKind::LifecycleReply => {
+            MessageKind::Welcome
+            | MessageKind::Reject
+            | MessageKind::State
+            | MessageKind::LifecycleReply => {
                 self.link.stats.reject(RejectReason::Unexpected);
             }
         }
@@ -575,7 +620,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
 
     fn refuse(&mut self, now_ns: u64, to: SocketAddr, nonce: u64, reason: RefuseReason) {
         self.stats.hellos_refused += 1;
-        let _ = self.link.send(now_ns, to, MessageKind::Reject, 0, &Reject { nonce, reason });
+        let _ = self.link.send(
+            now_ns,
+            to,
+            MessageKind::Reject,
+            0,
+            &Reject { nonce, reason },
+        );
         self.link.flush(u64::MAX, to);
     }
 
@@ -584,8 +635,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             self.link.stats.reject(RejectReason::WrongSession);
             return;
         }
-        let Some(hello) = self.link.decode::<Hello>() else { return };
-        if let Some(s) = self.session.filter(|s| s.nonce == hello.nonce && s.peer == from) {
+        let Some(hello) = self.link.decode::<Hello>() else {
+            return;
+        };
+        if let Some(s) = self
+            .session
+            .filter(|s| s.nonce == hello.nonce && s.peer == from)
+        {
             if self.link.session_started() {
                 // The client is already in the session: this Hello is a replay.
                 self.link.stats.reject(RejectReason::ReplayedHello);
@@ -604,7 +660,9 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             *slot = hello.nonce;
         }
         self.nonce_next = (self.nonce_next + 1) % NONCE_MEMORY;
-        if (hello.roles.master() && self.master.is_none()) || (hello.roles.slave() && self.slave.is_none()) {
+        if (hello.roles.master() && self.master.is_none())
+            || (hello.roles.slave() && self.slave.is_none())
+        {
             self.refuse(now_ns, from, hello.nonce, RefuseReason::RoleUnavailable);
             return;
         }
@@ -636,13 +694,25 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             nonce: s.nonce,
             session: s.id,
             roles: s.roles,
-            master: self.master.as_ref().filter(|_| s.roles.master()).map(|m| m.info.clone()),
-            slave: self.slave.as_ref().filter(|_| s.roles.slave()).map(|m| m.info.clone()),
+            master: self
+                .master
+                .as_ref()
+                .filter(|_| s.roles.master())
+                .map(|m| m.info.clone()),
+            slave: self
+                .slave
+                .as_ref()
+                .filter(|_| s.roles.slave())
+                .map(|m| m.info.clone()),
             watchdog_ns: self.cfg.watchdog_ns,
             state_period_ns: self.cfg.tick_ns,
             session_timeout_ns: self.cfg.session_timeout_ns,
         };
-        if self.link.send(now_ns, s.peer, MessageKind::Welcome, s.id, &w).is_err() {
+        if self
+            .link
+            .send(now_ns, s.peer, MessageKind::Welcome, s.id, &w)
+            .is_err()
+        {
             // Device descriptions longer than a datagram: counted, the client times out.
             self.link.stats.send_errors += 1;
         }
@@ -650,7 +720,9 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
     }
 
     fn command(&mut self, now_ns: u64, s: Session) {
-        let Some(c) = self.link.decode::<CommandMsg>() else { return };
+        let Some(c) = self.link.decode::<CommandMsg>() else {
+            return;
+        };
         let stats = &mut self.stats;
         let mut unexpected = false;
         if let Some(mc) = c.master {
@@ -671,8 +743,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
     }
 
     fn lifecycle(&mut self, now_ns: u64, mut s: Session) {
-        let Some(req) = self.link.decode::<LifecycleRequest>() else { return };
-        let reply = match s.last_reply.filter(|r| r.id == req.id && r.target == req.target) {
+        let Some(req) = self.link.decode::<LifecycleRequest>() else {
+            return;
+        };
+        let reply = match s
+            .last_reply
+            .filter(|r| r.id == req.id && r.target == req.target)
+        {
             Some(r) => r,
             None => {
                 self.stats.lifecycle_requests += 1;
@@ -699,7 +776,9 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
                 r
             }
         };
-        let _ = self.link.send(now_ns, s.peer, MessageKind::LifecycleReply, s.id, &reply);
+        let _ = self
+            .link
+            .send(now_ns, s.peer, MessageKind::LifecycleReply, s.id, &reply);
         self.link.flush(now_ns, s.peer);
     }
 
@@ -716,7 +795,11 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
     /// before every poll (a simulator steps its world there). Pacing is on the wall clock with
     /// absolute deadlines; a tick that starts more than one period late is counted as an
     /// overrun and the schedule restarts from now (no burst of catch-up ticks).
-    pub fn spawn_with<F>(self, time: SharedTime, mut before_tick: F) -> Result<ServerHandle<M, S>, NetError>
+    pub fn spawn_with<F>(
+        self,
+        time: SharedTime,
+        mut before_tick: F,
+    ) -> Result<ServerHandle<M, S>, NetError>
     where
         M: Send + 'static,
         S: Send + 'static,
@@ -794,8 +877,12 @@ impl<M: Master, S: Slave> ServerHandle<M, S> {
     /// Stop the loop (a Bye to the peer, commanded devices held) and get the server back.
     pub fn stop(mut self) -> Result<DeviceServer<M, S>, NetError> {
         self.stop.store(true, Ordering::Release);
-        let j = self.join.take().ok_or(NetError::Thread("already stopped"))?;
-        j.join().map_err(|_| NetError::Thread("the server thread panicked"))
+        let j = self
+            .join
+            .take()
+            .ok_or(NetError::Thread("already stopped"))?;
+        j.join()
+            .map_err(|_| NetError::Thread("the server thread panicked"))
     }
 }
 

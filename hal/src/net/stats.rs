@@ -99,7 +99,10 @@ impl Rejections {
     }
     /// `(reason, count)` for every reason with a non-zero count.
     pub fn nonzero(&self) -> impl Iterator<Item = (RejectReason, u64)> + '_ {
-        RejectReason::ALL.iter().map(|r| (*r, self.get(*r))).filter(|(_, n)| *n > 0)
+        RejectReason::ALL
+            .iter()
+            .map(|r| (*r, self.get(*r)))
+            .filter(|(_, n)| *n > 0)
     }
 }
 
@@ -152,7 +155,10 @@ impl Default for RttHistogram {
 impl RttHistogram {
     /// Record one round trip.
     pub fn record(&mut self, rtt_ns: u64) {
-        let i = RTT_BOUNDS_NS.iter().position(|b| rtt_ns <= *b).unwrap_or(RTT_BOUNDS_NS.len());
+        let i = RTT_BOUNDS_NS
+            .iter()
+            .position(|b| rtt_ns <= *b)
+            .unwrap_or(RTT_BOUNDS_NS.len());
         if let Some(c) = self.buckets.get_mut(i) {
             *c += 1;
         }
@@ -192,7 +198,13 @@ impl RttHistogram {
         for (i, c) in self.buckets.iter().enumerate() {
             seen += c;
             if seen >= rank {
-                return Some(RTT_BOUNDS_NS.get(i).copied().unwrap_or(self.max_ns).min(self.max_ns));
+                return Some(
+                    RTT_BOUNDS_NS
+                        .get(i)
+                        .copied()
+                        .unwrap_or(self.max_ns)
+                        .min(self.max_ns),
+                );
             }
         }
         Some(self.max_ns)
@@ -244,10 +256,18 @@ impl fmt::Display for LinkStats {
         for (r, n) in self.rejected.nonzero() {
             write!(f, " {}={n}", r.as_str())?;
         }
-        if let (Some(p50), Some(p99), Some(max)) =
-            (self.rtt.quantile_upper_ns(0.5), self.rtt.quantile_upper_ns(0.99), self.rtt.max_ns())
-        {
-            write!(f, " rtt p50<={}us p99<={}us max={}us", p50 / 1000, p99 / 1000, max / 1000)?;
+        if let (Some(p50), Some(p99), Some(max)) = (
+            self.rtt.quantile_upper_ns(0.5),
+            self.rtt.quantile_upper_ns(0.99),
+            self.rtt.max_ns(),
+        ) {
+            write!(
+                f,
+                " rtt p50<={}us p99<={}us max={}us",
+                p50 / 1000,
+                p99 / 1000,
+                max / 1000
+            )?;
         }
         Ok(())
     }

@@ -22,7 +22,8 @@ pub const DEFAULT_SOCKET_BUFFER: usize = 1 << 18;
 /// buffer (the OS may round or cap it).
 pub fn bind_udp(addr: SocketAddr, buffer: usize) -> Result<UdpSocket, NetError> {
     let err = |source| NetError::Bind { addr, source };
-    let socket = Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP)).map_err(err)?;
+    let socket =
+        Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP)).map_err(err)?;
     // Buffer sizes are a request; a capped value is not an error.
     let _ = socket.set_recv_buffer_size(buffer);
     let _ = socket.set_send_buffer_size(buffer);
@@ -121,7 +122,10 @@ impl Link {
 
     /// What the impairer did (zero without impairment).
     pub fn impair_stats(&self) -> ImpairStats {
-        self.impairer.as_ref().map(|i| *i.stats()).unwrap_or_default()
+        self.impairer
+            .as_ref()
+            .map(|i| *i.stats())
+            .unwrap_or_default()
     }
 
     /// The newest round-trip time measured, ns.
@@ -165,7 +169,8 @@ impl Link {
         self.next_seq += 1;
         if self.echo_ns != 0 {
             h.echo_ns = self.echo_ns;
-            h.echo_hold_ns = u32::try_from(now_ns.saturating_sub(self.echo_received_at_ns)).unwrap_or(u32::MAX);
+            h.echo_hold_ns =
+                u32::try_from(now_ns.saturating_sub(self.echo_received_at_ns)).unwrap_or(u32::MAX);
         }
         let n = codec::seal(&self.key, &mut h, payload, &mut self.tx)?;
         self.last_send_ns = now_ns;
@@ -253,7 +258,9 @@ impl Link {
     pub fn decode_prefix<T: DeserializeOwned>(&self) -> Option<T> {
         let (a, b) = self.rx_payload;
         let p = self.rx.get(a..b)?;
-        bincode::serde::decode_from_slice::<T, _>(p, codec::config()).ok().map(|(v, _)| v)
+        bincode::serde::decode_from_slice::<T, _>(p, codec::config())
+            .ok()
+            .map(|(v, _)| v)
     }
 
     /// Check a received header against `session` and the receive window: `true` if it is the
@@ -297,7 +304,10 @@ impl Link {
         self.echo_ns = header.sent_ns;
         self.echo_received_at_ns = now_ns;
         // One RTT sample per echoed timestamp of ours.
-        if header.echo_ns != 0 && header.echo_ns != self.last_rtt_echo_ns && header.echo_ns <= now_ns {
+        if header.echo_ns != 0
+            && header.echo_ns != self.last_rtt_echo_ns
+            && header.echo_ns <= now_ns
+        {
             self.last_rtt_echo_ns = header.echo_ns;
             let rtt = (now_ns - header.echo_ns).saturating_sub(u64::from(header.echo_hold_ns));
             self.stats.rtt.record(rtt);

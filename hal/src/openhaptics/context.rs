@@ -245,9 +245,12 @@ impl HdContext {
         }
         api.start_scheduler();
         s.running = true;
-        let grace = self.grace_ns(s);
         for en in &s.entries {
-            en.servo.grace_until_ns.store(grace, Ordering::Release);
+            // The watchdogs wait 100 ms (on each servo's clock) for the restarted scheduler.
+            en.servo.grace_until_ns.store(
+                en.servo.now_ns().saturating_add(100_000_000),
+                Ordering::Release,
+            );
         }
         if let Some(e) = api.drain_errors() {
             return Err(OhError::Hd {
@@ -258,13 +261,6 @@ impl HdContext {
             });
         }
         Ok(())
-    }
-
-    /// Until when the watchdogs wait after a restart: 100 ms from now on the servos' clock.
-    fn grace_ns(&self, s: &Sched) -> u64 {
-        s.entries
-            .first()
-            .map_or(0, |en| en.servo.now_ns().saturating_add(100_000_000))
     }
 
     /// Whether the scheduler runs (for tests and diagnostics).

@@ -573,7 +573,9 @@ pub struct OpenHapticsMaster {
 }
 
 /// A PHANToM Premium 1.5A (or any HD device used as the slave), driven through OpenHaptics. The
-/// impedance command is closed inside the servo callback.
+/// impedance command is closed inside the servo callback. The Premium has no force sensor:
+/// `contact_force_n` is always zero; joint velocities are differences of `HD_CURRENT_JOINT_ANGLES`
+/// over the servo period.
 #[derive(Debug)]
 pub struct OpenHapticsSlave {
     core: Core,

@@ -214,6 +214,7 @@ fn kind_index(kind: ErrorKind) -> usize {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

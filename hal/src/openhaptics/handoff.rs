@@ -118,6 +118,7 @@ impl<'a, const N: usize> Unpack<'a, N> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use std::sync::atomic::AtomicBool;

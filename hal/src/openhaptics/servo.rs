@@ -418,6 +418,7 @@ pub(crate) unsafe extern "C" fn servo_callback(user: *mut c_void) -> HdCallbackC
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -2,7 +2,9 @@
 //! what they were told, and a rig that steps a server and a client on one virtual clock.
 #![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
 
-use reprise_hal::net::{ClientConfig, DeviceServer, Key, NetLink, NetMaster, NetSlave, Roles, ServerConfig};
+use reprise_hal::net::{
+    ClientConfig, DeviceServer, Key, NetLink, NetMaster, NetSlave, Roles, ServerConfig,
+};
 use reprise_hal::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -22,7 +24,10 @@ impl Life {
             self.status = to;
             Ok(())
         } else {
-            Err(DeviceError::new(ErrorKind::InvalidState, "lifecycle step out of order"))
+            Err(DeviceError::new(
+                ErrorKind::InvalidState,
+                "lifecycle step out of order",
+            ))
         }
     }
 }
@@ -38,16 +43,22 @@ macro_rules! fake_device {
                 self.life.status
             }
             fn open(&mut self) -> Result<(), DeviceError> {
-                self.life.step(&[DeviceStatus::Closed], DeviceStatus::Opened)
+                self.life
+                    .step(&[DeviceStatus::Closed], DeviceStatus::Opened)
             }
             fn calibrate(&mut self) -> Result<(), DeviceError> {
-                self.life.step(&[DeviceStatus::Opened], DeviceStatus::Calibrated)
+                self.life
+                    .step(&[DeviceStatus::Opened], DeviceStatus::Calibrated)
             }
             fn enable(&mut self) -> Result<(), DeviceError> {
-                self.life.step(&[DeviceStatus::Calibrated], DeviceStatus::Enabled)
+                self.life
+                    .step(&[DeviceStatus::Calibrated], DeviceStatus::Enabled)
             }
             fn disable(&mut self) -> Result<(), DeviceError> {
-                if matches!(self.life.status, DeviceStatus::Enabled | DeviceStatus::Fault(_)) {
+                if matches!(
+                    self.life.status,
+                    DeviceStatus::Enabled | DeviceStatus::Fault(_)
+                ) {
                     self.life.status = DeviceStatus::Calibrated;
                 }
                 Ok(())
@@ -125,7 +136,10 @@ impl Master for FakeMaster {
         }
         self.seq += 1;
         Ok(MasterState {
-            stamp: Stamp { device_time_ns: self.time.now_ns(), seq: self.seq },
+            stamp: Stamp {
+                device_time_ns: self.time.now_ns(),
+                seq: self.seq,
+            },
             position_m: self.position_m,
             force_n: self.last_command.map(|c| c.force_n).unwrap_or_default(),
             ..MasterState::default()
@@ -149,7 +163,10 @@ impl Slave for FakeSlave {
         }
         self.seq += 1;
         Ok(SlaveState {
-            stamp: Stamp { device_time_ns: self.time.now_ns(), seq: self.seq },
+            stamp: Stamp {
+                device_time_ns: self.time.now_ns(),
+                seq: self.seq,
+            },
             position_m: self.position_m,
             ..SlaveState::default()
         })
@@ -205,13 +222,20 @@ pub fn with_server_pumped<R>(server: &mut Server, vt: &VirtualTime, f: impl FnOn
 }
 
 impl Rig {
-    pub fn new(tune_server: impl FnOnce(&mut ServerConfig), tune_client: impl FnOnce(&mut ClientConfig)) -> Self {
+    pub fn new(
+        tune_server: impl FnOnce(&mut ServerConfig),
+        tune_client: impl FnOnce(&mut ClientConfig),
+    ) -> Self {
         let vt = VirtualTime::new();
         vt.advance_to(1_000_000_000);
         let mut scfg = ServerConfig::new(test_key());
         tune_server(&mut scfg);
-        let mut server =
-            Server::bind(scfg, Some(FakeMaster::new(vt.shared())), Some(FakeSlave::new(vt.shared()))).unwrap();
+        let mut server = Server::bind(
+            scfg,
+            Some(FakeMaster::new(vt.shared())),
+            Some(FakeSlave::new(vt.shared())),
+        )
+        .unwrap();
         let mut ccfg = ClientConfig::new(server.local_addr(), test_key(), Roles::Both);
         tune_client(&mut ccfg);
         let (link, mut master, mut slave) = with_server_pumped(&mut server, &vt, || {
@@ -224,7 +248,13 @@ impl Rig {
         // Consume the states sent while pumping.
         let _ = master.read();
         let _ = slave.read();
-        Self { vt, server, link, master, slave }
+        Self {
+            vt,
+            server,
+            link,
+            master,
+            slave,
+        }
     }
 
     pub fn now(&self) -> u64 {
@@ -232,7 +262,10 @@ impl Rig {
     }
 
     /// One 1 ms tick: time moves, the client reads and commands (if `command`), the server polls.
-    pub fn tick(&mut self, command: Option<SlaveCommand>) -> Result<SlaveState, reprise_hal::net::NetError> {
+    pub fn tick(
+        &mut self,
+        command: Option<SlaveCommand>,
+    ) -> Result<SlaveState, reprise_hal::net::NetError> {
         self.vt.advance_by(1_000_000);
         let r = self.slave.read();
         if let Some(c) = command {
@@ -244,12 +277,21 @@ impl Rig {
 
     /// Run `f` with the server answering (see [`with_server_pumped`]).
     pub fn pumped<R>(&mut self, f: impl FnOnce(&mut NetMaster, &mut NetSlave) -> R) -> R {
-        let (server, vt, m, s) = (&mut self.server, &self.vt, &mut self.master, &mut self.slave);
+        let (server, vt, m, s) = (
+            &mut self.server,
+            &self.vt,
+            &mut self.master,
+            &mut self.slave,
+        );
         with_server_pumped(server, vt, || f(m, s))
     }
 }
 
 /// A slave command that tracks `p`.
 pub fn track(p: Vec3) -> SlaveCommand {
-    SlaveCommand::Impedance(ImpedanceCommand::hold(p, Vec3::repeat(200.0), Vec3::repeat(2.0)))
+    SlaveCommand::Impedance(ImpedanceCommand::hold(
+        p,
+        Vec3::repeat(200.0),
+        Vec3::repeat(2.0),
+    ))
 }

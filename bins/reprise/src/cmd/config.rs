@@ -7,9 +7,9 @@ use std::path::PathBuf;
 /// Print the default configuration with comments (`--default`), or check a configuration file
 /// and print it with every default filled in (`--check FILE`).
 ///
-/// Examples:
-///   `reprise config --default > cell.toml`
-///   `reprise config --check cell.toml`
+/// Example: `reprise config --default > cell.toml`
+///
+/// Example: `reprise config --check cell.toml`
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// Print the default configuration, commented.
@@ -26,7 +26,9 @@ pub fn run(args: Args) -> Result<()> {
         print!("{}", Config::default_toml());
         return Ok(());
     }
-    let Some(path) = args.check else { bail!("give --default or --check FILE") };
+    let Some(path) = args.check else {
+        bail!("give --default or --check FILE")
+    };
     let cfg = Config::load(&path)?;
     print!("{}", toml::to_string(&cfg)?);
     Ok(())

@@ -10,16 +10,22 @@ use std::path::PathBuf;
 /// from the take's start, slave position in metres unless `--signal` says otherwise), or the
 /// whole log to MCAP (JSON messages, one topic per signal) to open in Foxglove and similar viewers.
 ///
-/// Examples:
-///   `reprise export recordings/record-001.rlog --csv take0.csv --take 0`
-///   `reprise export recordings/record-001.rlog --csv master.csv --take 2 --signal master-position`
-///   `reprise export recordings/record-001.rlog --mcap run.mcap`
+/// Example: `reprise export recordings/record-001.rlog --csv take0.csv --take 0`
+///
+/// Example: `reprise export recordings/record-001.rlog --csv master.csv --take 2 --signal master-position`
+///
+/// Example: `reprise export recordings/record-001.rlog --mcap run.mcap`
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The log file.
     pub log: PathBuf,
     /// Write take `--take` as demonstration CSV to this file.
-    #[arg(long, value_name = "OUT", conflicts_with = "mcap", required_unless_present = "mcap")]
+    #[arg(
+        long,
+        value_name = "OUT",
+        conflicts_with = "mcap",
+        required_unless_present = "mcap"
+    )]
     pub csv: Option<PathBuf>,
     /// Write the whole log as MCAP to this file.
     #[arg(long, value_name = "OUT")]
@@ -46,12 +52,21 @@ fn create(path: &PathBuf, force: bool) -> Result<std::fs::File> {
 /// Run `reprise export`.
 pub fn run(args: Args) -> Result<()> {
     if let Some(out) = &args.mcap {
-        let input = std::fs::File::open(&args.log).with_context(|| format!("cannot open {}", args.log.display()))?;
+        let input = std::fs::File::open(&args.log)
+            .with_context(|| format!("cannot open {}", args.log.display()))?;
         let r = write_mcap(std::io::BufReader::new(input), create(out, args.force)?)?;
-        println!("wrote {} ({} frames, {} messages, {} bytes)", out.display(), r.frames, r.messages, r.bytes);
+        println!(
+            "wrote {} ({} frames, {} messages, {} bytes)",
+            out.display(),
+            r.frames,
+            r.messages,
+            r.bytes
+        );
         return Ok(());
     }
-    let Some(out) = &args.csv else { bail!("give --csv OUT or --mcap OUT") };
+    let Some(out) = &args.csv else {
+        bail!("give --csv OUT or --mcap OUT")
+    };
     let signal: Signal = args.signal.parse()?;
     let log = read_log(&args.log)?;
     let frames = log.take_frames(args.take)?;
@@ -62,7 +77,11 @@ pub fn run(args: Args) -> Result<()> {
         args.take,
         signal.as_str(),
         r.rows,
-        if r.skipped > 0 { format!(", {} idle ticks left out", r.skipped) } else { String::new() }
+        if r.skipped > 0 {
+            format!(", {} idle ticks left out", r.skipped)
+        } else {
+            String::new()
+        }
     );
     Ok(())
 }

@@ -42,13 +42,24 @@ pub fn run(args: Args) -> Result<()> {
         Some(ns) => println!("started   {ns} ns after the Unix epoch"),
         None => println!("started   (not recorded: virtual time)"),
     }
-    println!("master    {} ({:?}, {})", h.master.name, h.master.model, h.master.backend);
-    println!("slave     {} ({:?}, {})", h.slave.name, h.slave.model, h.slave.backend);
+    println!(
+        "master    {} ({:?}, {})",
+        h.master.name, h.master.model, h.master.backend
+    );
+    println!(
+        "slave     {} ({:?}, {})",
+        h.slave.name, h.slave.model, h.slave.backend
+    );
     if !h.notes.is_empty() {
         println!("notes     {}", h.notes);
     }
     let span = match (log.frames.first(), log.frames.last()) {
-        (Some(a), Some(b)) => format!("ticks {}..={}, {:.3} s", a.tick, b.tick, (b.time_ns - a.time_ns) as f64 * 1e-9),
+        (Some(a), Some(b)) => format!(
+            "ticks {}..={}, {:.3} s",
+            a.tick,
+            b.tick,
+            (b.time_ns - a.time_ns) as f64 * 1e-9
+        ),
         _ => "no frame".into(),
     };
     println!("frames    {} ({span})", log.frames.len());
@@ -61,31 +72,61 @@ pub fn run(args: Args) -> Result<()> {
             t.end_tick,
             t.duration_s(),
             t.frames,
-            if t.frames_missing > 0 { format!(", {} missing", t.frames_missing) } else { String::new() },
-            if t.stopped { "" } else { ", not stopped (log ended)" }
+            if t.frames_missing > 0 {
+                format!(", {} missing", t.frames_missing)
+            } else {
+                String::new()
+            },
+            if t.stopped {
+                ""
+            } else {
+                ", not stopped (log ended)"
+            }
         );
     }
     match &log.trailer {
         Some(tr) => {
-            println!("recorder  {} frames written, {} dropped", tr.frames_written, tr.frames_dropped);
+            println!(
+                "recorder  {} frames written, {} dropped",
+                tr.frames_written, tr.frames_dropped
+            );
             if let Some(s) = &tr.stats {
-                println!("loop      {} ticks, {} overruns, {} device-pacing timeouts", s.ticks, s.overruns, s.device_timeouts);
-                for (name, q) in [("period", &s.period), ("compute", &s.compute), ("latency", &s.latency)] {
+                println!(
+                    "loop      {} ticks, {} overruns, {} device-pacing timeouts",
+                    s.ticks, s.overruns, s.device_timeouts
+                );
+                for (name, q) in [
+                    ("period", &s.period),
+                    ("compute", &s.compute),
+                    ("latency", &s.latency),
+                ] {
                     println!(
                         "  {name:<8} p50 {:.1} µs  p99 {:.1} µs  p99.9 {:.1} µs  max {:.1} µs",
-                        us(q.p50_ns), us(q.p99_ns), us(q.p999_ns), us(q.max_ns)
+                        us(q.p50_ns),
+                        us(q.p99_ns),
+                        us(q.p999_ns),
+                        us(q.max_ns)
                     );
                 }
                 println!(
                     "  errors   master read {} write {}, slave read {} write {}; events dropped {}",
-                    s.master.read_errors, s.master.write_errors, s.slave.read_errors, s.slave.write_errors, s.events_dropped
+                    s.master.read_errors,
+                    s.master.write_errors,
+                    s.slave.read_errors,
+                    s.slave.write_errors,
+                    s.events_dropped
                 );
                 println!("  realtime {:?}", s.realtime);
             }
         }
-        None => println!("recorder  no trailer: the run did not end cleanly (killed or still recording)"),
+        None => println!(
+            "recorder  no trailer: the run did not end cleanly (killed or still recording)"
+        ),
     }
     let r = &log.recovery;
-    println!("recovery  {} valid bytes, {} dropped ({:?})", r.bytes_valid, r.bytes_dropped, r.stop);
+    println!(
+        "recovery  {} valid bytes, {} dropped ({:?})",
+        r.bytes_valid, r.bytes_dropped, r.stop
+    );
     Ok(())
 }

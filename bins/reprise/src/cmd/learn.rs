@@ -3,7 +3,8 @@
 use anyhow::Context;
 use clap::ValueEnum;
 use reprise_learn::{
-    learn, read_demonstrations, ComponentChoice, EmProgress, Format, LearnOptions, Method, SkillKind, Stage,
+    learn, read_demonstrations, ComponentChoice, EmProgress, Format, LearnOptions, Method,
+    SkillKind, Stage,
 };
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -129,7 +130,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     let bar = if std::io::stderr().is_terminal() {
         let b = indicatif::ProgressBar::new(opts.em.max_iterations as u64);
-        if let Ok(style) = indicatif::ProgressStyle::with_template("{spinner} {prefix} [{bar:30}] {pos}/{len} {msg}") {
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{spinner} {prefix} [{bar:30}] {pos}/{len} {msg}",
+        ) {
             b.set_style(style.progress_chars("=> "));
         }
         b.enable_steady_tick(std::time::Duration::from_millis(100));
@@ -222,24 +225,39 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             let bic = if report.bic[g].is_empty() {
                 "fixed".to_string()
             } else {
-                format!("chosen by BIC from {:?}", report.bic[g].iter().map(|(k, _)| *k).collect::<Vec<_>>())
+                format!(
+                    "chosen by BIC from {:?}",
+                    report.bic[g].iter().map(|(k, _)| *k).collect::<Vec<_>>()
+                )
             };
             println!(
                 "model {}: K = {} ({bic}), {} iterations{}, log-likelihood {:.1}",
                 g + 1,
                 report.components[g],
                 its.len(),
-                if report.converged[g] { " (converged)" } else { " (iteration cap)" },
+                if report.converged[g] {
+                    " (converged)"
+                } else {
+                    " (iteration cap)"
+                },
                 last.map(|s| s.log_likelihood).unwrap_or(f64::NAN)
             );
         }
-        let unit = if kind == SkillKind::Rhythmic { "cycles" } else { "of the movement" };
+        let unit = if kind == SkillKind::Rhythmic {
+            "cycles"
+        } else {
+            "of the movement"
+        };
         for (j, t) in report.takes.iter().enumerate() {
             let s = t.spans.first();
             println!(
                 "  {}{}: starts at {:.2}, spans {:.2} {unit}",
                 t.name,
-                if j == opts.reference { " (reference)" } else { "" },
+                if j == opts.reference {
+                    " (reference)"
+                } else {
+                    ""
+                },
                 s.map(|s| s.start).unwrap_or(0.0),
                 s.map(|s| s.span).unwrap_or(0.0),
             );

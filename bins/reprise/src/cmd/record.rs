@@ -5,7 +5,9 @@ use anyhow::{Context, Result};
 use reprise_hal::Device;
 use reprise_runtime::log::{read_log, LogHeader};
 use reprise_runtime::supervisor::Supervisor;
-use reprise_runtime::{clock_for, Config, ControlLoop, Recorder, RecorderConfig, RunLimit, TickInput, TickOutput};
+use reprise_runtime::{
+    clock_for, Config, ControlLoop, Recorder, RecorderConfig, RunLimit, TickInput, TickOutput,
+};
 use std::path::{Path, PathBuf};
 
 /// Teleoperate with recording: every tick (states, commands sent, mode, events) goes to a log.
@@ -46,13 +48,18 @@ fn next_log_path(dir: &Path) -> PathBuf {
 
 /// Stop the loop on Ctrl-C (real-time runs).
 fn stop_on_ctrl_c(control: std::sync::Arc<reprise_runtime::LoopControl>) {
-    let _ = std::thread::Builder::new().name("ctrl-c".into()).spawn(move || {
-        if let Ok(rt) = tokio::runtime::Builder::new_current_thread().enable_all().build() {
-            if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
-                control.stop();
+    let _ = std::thread::Builder::new()
+        .name("ctrl-c".into())
+        .spawn(move || {
+            if let Ok(rt) = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+            {
+                if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
+                    control.stop();
+                }
             }
-        }
-    });
+        });
 }
 
 /// Run `reprise record`.
@@ -61,7 +68,10 @@ pub fn run(args: Args) -> Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
-    let dir = args.out.clone().unwrap_or_else(|| cfg.recording.out_dir.clone());
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| cfg.recording.out_dir.clone());
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let path = next_log_path(&dir);
     let clock = clock_for(&cfg.control_loop);
@@ -77,15 +87,34 @@ pub fn run(args: Args) -> Result<()> {
         cfg.control_loop.pacing.as_str(),
     );
     // Virtual runs leave the wall-clock start out so that the same seed gives the same bytes.
-    header.start_time_unix_ns = if is_virtual { None } else { LogHeader::now_unix_ns() };
+    header.start_time_unix_ns = if is_virtual {
+        None
+    } else {
+        LogHeader::now_unix_ns()
+    };
     header.config = serde_json::to_value(&cfg)?;
-    header.notes = args.notes.clone().unwrap_or_else(|| cfg.recording.notes.clone());
+    header.notes = args
+        .notes
+        .clone()
+        .unwrap_or_else(|| cfg.recording.notes.clone());
     if devs.truth.is_some() {
-        header.aux_names = ["operator-phase-rad", "operator-take-in-progress", "operator-take-progress-rad", "operator-action-index"]
-            .map(String::from);
+        header.aux_names = [
+            "operator-phase-rad",
+            "operator-take-in-progress",
+            "operator-take-progress-rad",
+            "operator-action-index",
+        ]
+        .map(String::from);
     }
     let (recorder, sink) = Recorder::create(&path, &header, &RecorderConfig::from(&cfg.recording))?;
-    let lp = ControlLoop::new(devs.master, devs.slave, supervisor, clock, cfg.control_loop.clone()).with_recorder(sink);
+    let lp = ControlLoop::new(
+        devs.master,
+        devs.slave,
+        supervisor,
+        clock,
+        cfg.control_loop.clone(),
+    )
+    .with_recorder(sink);
     let control = lp.control();
     let truth = devs.truth.clone();
     let stop = control.clone();
@@ -96,14 +125,22 @@ pub fn run(args: Args) -> Result<()> {
             if t.finished() {
                 stop.stop();
             }
-            [t.phase_rad(), f64::from(u8::from(t.take_in_progress())), t.take_progress_rad(), t.action_index() as f64]
+            [
+                t.phase_rad(),
+                f64::from(u8::from(t.take_in_progress())),
+                t.take_progress_rad(),
+                t.action_index() as f64,
+            ]
         }
         None => [0.0; 4],
     });
     if !is_virtual {
         stop_on_ctrl_c(control.clone());
     }
-    let limit = RunLimit { max_ticks: None, max_duration_s: args.duration };
+    let limit = RunLimit {
+        max_ticks: None,
+        max_duration_s: args.duration,
+    };
     tracing::info!(path = %path.display(), "recording");
     let (lp, stats) = lp.spawn(limit)?.join()?;
     let (mut master, mut slave, _, _) = lp.into_parts();
@@ -118,10 +155,27 @@ pub fn run(args: Args) -> Result<()> {
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("recorded {} ticks ({:.1} s) to {}", stats.ticks, stats.ticks as f64 / cfg.control_loop.rate_hz, path.display());
-        println!("{} take(s), {} frame(s) dropped, {} overrun(s)", log.takes.len(), report.frames_dropped, stats.overruns);
+        println!(
+            "recorded {} ticks ({:.1} s) to {}",
+            stats.ticks,
+            stats.ticks as f64 / cfg.control_loop.rate_hz,
+            path.display()
+        );
+        println!(
+            "{} take(s), {} frame(s) dropped, {} overrun(s)",
+            log.takes.len(),
+            report.frames_dropped,
+            stats.overruns
+        );
         for t in &log.takes {
-            println!("  take {}: ticks {}..={} ({:.2} s){}", t.index, t.start_tick, t.end_tick, t.duration_s(), if t.stopped { "" } else { ", not stopped" });
+            println!(
+                "  take {}: ticks {}..={} ({:.2} s){}",
+                t.index,
+                t.start_tick,
+                t.end_tick,
+                t.duration_s(),
+                if t.stopped { "" } else { ", not stopped" }
+            );
         }
     }
     Ok(())

@@ -48,18 +48,37 @@ pub fn run(args: Args) -> Result<()> {
     let mut devs = devices::build(&cfg, clock.time_source(), false)?;
     devs.master.start().context("cannot start the master")?;
     devs.slave.start().context("cannot start the slave")?;
-    let rcfg = ReplayConfig { speed: args.speed, approach_speed_mps: args.approach_speed, ..ReplayConfig::default() };
+    let rcfg = ReplayConfig {
+        speed: args.speed,
+        approach_speed_mps: args.approach_speed,
+        ..ReplayConfig::default()
+    };
     let replay = Replay::from_frames(frames, rcfg, devs.slave.info())?;
-    let here = devs.slave.read().context("cannot read the slave")?.position_m;
+    let here = devs
+        .slave
+        .read()
+        .context("cannot read the slave")?
+        .position_m;
     let total_s = replay.approach_duration_s(&here) + replay.play_duration_s() + 1.0;
     let mut supervisor = Supervisor::new(&cfg, devs.master.info(), devs.slave.info())?;
     supervisor.set_replay(Box::new(replay));
-    supervisor.submit(Command::Replay).map_err(|e| anyhow::anyhow!("cannot queue the replay: {e}"))?;
-    let mut lp = ControlLoop::new(devs.master, devs.slave, supervisor, clock, cfg.control_loop.clone());
+    supervisor
+        .submit(Command::Replay)
+        .map_err(|e| anyhow::anyhow!("cannot queue the replay: {e}"))?;
+    let mut lp = ControlLoop::new(
+        devs.master,
+        devs.slave,
+        supervisor,
+        clock,
+        cfg.control_loop.clone(),
+    );
     let mut recorder = None;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir)?;
-        let path = (1..).map(|n| dir.join(format!("replay-{n:03}.rlog"))).find(|p| !p.exists()).unwrap_or_default();
+        let path = (1..)
+            .map(|n| dir.join(format!("replay-{n:03}.rlog")))
+            .find(|p| !p.exists())
+            .unwrap_or_default();
         let mut header = LogHeader::new(
             lp.master_mut().info().clone(),
             lp.slave_mut().info().clone(),
@@ -67,7 +86,12 @@ pub fn run(args: Args) -> Result<()> {
             cfg.control_loop.pacing.as_str(),
         );
         header.config = serde_json::to_value(&cfg)?;
-        header.notes = format!("replay of take {} of {} at speed {}", args.take, args.log.display(), args.speed);
+        header.notes = format!(
+            "replay of take {} of {} at speed {}",
+            args.take,
+            args.log.display(),
+            args.speed
+        );
         let (rec, sink) = Recorder::create(&path, &header, &RecorderConfig::from(&cfg.recording))?;
         lp = lp.with_recorder(sink);
         recorder = Some(rec);
@@ -75,7 +99,10 @@ pub fn run(args: Args) -> Result<()> {
     println!(
         "replaying take {} ({:.2} s at speed {}) from {}",
         args.take,
-        log.takes.get(args.take).map(|t| t.duration_s()).unwrap_or(0.0),
+        log.takes
+            .get(args.take)
+            .map(|t| t.duration_s())
+            .unwrap_or(0.0),
         args.speed,
         args.log.display()
     );
@@ -84,7 +111,12 @@ pub fn run(args: Args) -> Result<()> {
     let (mut master, mut slave, _, _) = lp.into_parts();
     let _ = slave.disable();
     let _ = master.disable();
-    println!("{} ticks, {} overruns, final mode {}", stats.ticks, stats.overruns, mode.as_str());
+    println!(
+        "{} ticks, {} overruns, final mode {}",
+        stats.ticks,
+        stats.overruns,
+        mode.as_str()
+    );
     if let Some(rec) = recorder {
         let r = rec.finish(Some(stats.summary()))?;
         println!("recorded the replay to {}", r.path.display());

@@ -42,7 +42,11 @@ pub struct Args {
 fn parse_start(s: &str, skill: &Skill) -> anyhow::Result<Vec<f64>> {
     let v = s
         .split(',')
-        .map(|f| f.trim().parse::<f64>().with_context(|| format!("--start: `{f}` is not a number")))
+        .map(|f| {
+            f.trim()
+                .parse::<f64>()
+                .with_context(|| format!("--start: `{f}` is not a number"))
+        })
         .collect::<anyhow::Result<Vec<f64>>>()?;
     anyhow::ensure!(
         v.len() == skill.dof(),
@@ -51,21 +55,29 @@ fn parse_start(s: &str, skill: &Skill) -> anyhow::Result<Vec<f64>> {
         skill.dof(),
         skill.dof_names.join(",")
     );
-    anyhow::ensure!(v.iter().all(|x| x.is_finite()), "--start values must be finite");
+    anyhow::ensure!(
+        v.iter().all(|x| x.is_finite()),
+        "--start values must be finite"
+    );
     Ok(v)
 }
 
 /// Runs `reprise reproduce`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let skill = Skill::load(&args.skill)?;
-    let start = args.start.as_deref().map(|s| parse_start(s, &skill)).transpose()?;
+    let start = args
+        .start
+        .as_deref()
+        .map(|s| parse_start(s, &skill))
+        .transpose()?;
     let length = match (args.cycles, args.duration) {
         (_, Some(d)) => RolloutLength::Duration(d),
         (Some(c), None) => RolloutLength::Cycles(c),
         (None, None) => RolloutLength::Cycles(1.0),
     };
     let traj = skill.rollout(start.as_deref(), length, args.rate)?;
-    std::fs::write(&args.out, traj.to_csv()).with_context(|| format!("writing {}", args.out.display()))?;
+    std::fs::write(&args.out, traj.to_csv())
+        .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "wrote {} samples ({:.2} s, start phase {:.3}) to {}",
         traj.t_s.len(),

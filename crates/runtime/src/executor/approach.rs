@@ -27,9 +27,19 @@ pub struct Approach {
 
 impl Approach {
     /// From `(p0, v0)` to `target_m` at rest, lasting `max(min_duration_s, 1.875 |Δ| / max_speed_mps)`.
-    pub fn new(p0: Vec3, v0: Vec3, target_m: Vec3, min_duration_s: f64, max_speed_mps: f64) -> Self {
+    pub fn new(
+        p0: Vec3,
+        v0: Vec3,
+        target_m: Vec3,
+        min_duration_s: f64,
+        max_speed_mps: f64,
+    ) -> Self {
         let d = target_m - p0;
-        let by_speed = if max_speed_mps > 0.0 { 1.875 * d.norm() / max_speed_mps } else { 0.0 };
+        let by_speed = if max_speed_mps > 0.0 {
+            1.875 * d.norm() / max_speed_mps
+        } else {
+            0.0
+        };
         let t = min_duration_s.max(by_speed).max(1e-3);
         Self {
             p0,
@@ -53,8 +63,12 @@ impl Approach {
             return (self.target_m, Vec3::zeros(), Vec3::zeros());
         }
         let t = t_s.max(0.0);
-        let p = self.p0 + self.v0 * t + self.c3 * t.powi(3) + self.c4 * t.powi(4) + self.c5 * t.powi(5);
-        let v = self.v0 + self.c3 * (3.0 * t * t) + self.c4 * (4.0 * t.powi(3)) + self.c5 * (5.0 * t.powi(4));
+        let p =
+            self.p0 + self.v0 * t + self.c3 * t.powi(3) + self.c4 * t.powi(4) + self.c5 * t.powi(5);
+        let v = self.v0
+            + self.c3 * (3.0 * t * t)
+            + self.c4 * (4.0 * t.powi(3))
+            + self.c5 * (5.0 * t.powi(4));
         let a = self.c3 * (6.0 * t) + self.c4 * (12.0 * t * t) + self.c5 * (20.0 * t.powi(3));
         (p, v, a)
     }
@@ -80,7 +94,13 @@ mod tests {
 
     #[test]
     fn from_rest_the_peak_speed_stays_below_the_limit() {
-        let a = Approach::new(Vec3::zeros(), Vec3::zeros(), Vec3::new(0.1, 0.0, 0.0), 0.1, 0.05);
+        let a = Approach::new(
+            Vec3::zeros(),
+            Vec3::zeros(),
+            Vec3::new(0.1, 0.0, 0.0),
+            0.1,
+            0.05,
+        );
         let peak = (0..=1000)
             .map(|i| a.at(a.duration_s() * f64::from(i) / 1000.0).1.norm())
             .fold(0.0, f64::max);

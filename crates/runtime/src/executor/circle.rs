@@ -63,7 +63,11 @@ impl Circle {
         let (s, c) = phi.sin_cos();
         let rel = (self.e1 * c + self.e2 * s) * self.radius_m;
         let vel = (self.e1 * -s + self.e2 * c) * (self.radius_m * self.omega_radps);
-        (self.centre_m + rel, vel, rel * -(self.omega_radps * self.omega_radps))
+        (
+            self.centre_m + rel,
+            vel,
+            rel * -(self.omega_radps * self.omega_radps),
+        )
     }
 
     fn acceleration(&self, phi: f64, x: &Vec3, v: &Vec3) -> Vec3 {

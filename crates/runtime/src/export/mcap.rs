@@ -102,28 +102,46 @@ fn schemas() -> [(&'static str, Value); 6] {
     let v = vec3_schema;
     let num = || json!({"type": "number"});
     [
-        ("reprise.MasterState", json!({"type": "object", "properties": {
+        (
+            "reprise.MasterState",
+            json!({"type": "object", "properties": {
             "tick": num(), "fresh": {"type": "boolean"}, "seq": num(),
             "position_m": v(), "velocity_mps": v(), "force_n": v(),
             "orientation": {"type": "object", "properties": {"x": num(), "y": num(), "z": num(), "w": num()}},
-            "buttons": num(), "in_inkwell": {"type": "boolean"}}})),
-        ("reprise.SlaveState", json!({"type": "object", "properties": {
+            "buttons": num(), "in_inkwell": {"type": "boolean"}}}),
+        ),
+        (
+            "reprise.SlaveState",
+            json!({"type": "object", "properties": {
             "tick": num(), "fresh": {"type": "boolean"}, "seq": num(),
             "position_m": v(), "velocity_mps": v(), "contact_force_n": v(), "applied_force_n": v(),
             "joint_rad": {"type": "array", "items": num()},
             "joint_velocity_radps": {"type": "array", "items": num()},
-            "saturated": {"type": "boolean"}}})),
-        ("reprise.Commands", json!({"type": "object", "properties": {
+            "saturated": {"type": "boolean"}}}),
+        ),
+        (
+            "reprise.Commands",
+            json!({"type": "object", "properties": {
             "tick": num(), "slave_kind": {"type": "string"}, "position_m": v(), "velocity_mps": v(),
             "stiffness_n_per_m": v(), "damping_ns_per_m": v(), "feedforward_n": v(),
-            "master_force_n": v(), "slave_ok": {"type": "boolean"}, "master_ok": {"type": "boolean"}}})),
-        ("reprise.Mode", json!({"type": "object", "properties": {
-            "tick": num(), "mode": {"type": "string"}, "in_take": {"type": "boolean"}}})),
-        ("reprise.Aux", json!({"type": "object", "properties": {
+            "master_force_n": v(), "slave_ok": {"type": "boolean"}, "master_ok": {"type": "boolean"}}}),
+        ),
+        (
+            "reprise.Mode",
+            json!({"type": "object", "properties": {
+            "tick": num(), "mode": {"type": "string"}, "in_take": {"type": "boolean"}}}),
+        ),
+        (
+            "reprise.Aux",
+            json!({"type": "object", "properties": {
             "tick": num(), "values": {"type": "array", "items": num()},
-            "names": {"type": "array", "items": {"type": "string"}}}})),
-        ("reprise.Events", json!({"type": "object", "properties": {
-            "tick": num(), "events": {"type": "array", "items": {"type": "string"}}}})),
+            "names": {"type": "array", "items": {"type": "string"}}}}),
+        ),
+        (
+            "reprise.Events",
+            json!({"type": "object", "properties": {
+            "tick": num(), "events": {"type": "array", "items": {"type": "string"}}}}),
+        ),
     ]
 }
 
@@ -144,15 +162,19 @@ fn messages(f: &Frame, h: &LogHeader) -> [Option<Value>; 6] {
     let cv = |g: fn(&reprise_hal::ImpedanceCommand) -> Vec3| v3(&c.map(g).unwrap_or(zero));
     let events: Vec<String> = f.events.iter().map(|e| format!("{e:?}")).collect();
     [
-        Some(json!({"tick": f.tick, "fresh": f.master_fresh, "seq": m.stamp.seq,
+        Some(
+            json!({"tick": f.tick, "fresh": f.master_fresh, "seq": m.stamp.seq,
             "position_m": v3(&m.position_m), "velocity_mps": v3(&m.velocity_mps), "force_n": v3(&m.force_n),
             "orientation": {"x": q.i, "y": q.j, "z": q.k, "w": q.w},
-            "buttons": m.buttons.0, "in_inkwell": m.in_inkwell})),
-        Some(json!({"tick": f.tick, "fresh": f.slave_fresh, "seq": s.stamp.seq,
+            "buttons": m.buttons.0, "in_inkwell": m.in_inkwell}),
+        ),
+        Some(
+            json!({"tick": f.tick, "fresh": f.slave_fresh, "seq": s.stamp.seq,
             "position_m": v3(&s.position_m), "velocity_mps": v3(&s.velocity_mps),
             "contact_force_n": v3(&s.contact_force_n), "applied_force_n": v3(&s.applied_force_n),
             "joint_rad": s.joint_rad, "joint_velocity_radps": s.joint_velocity_radps,
-            "saturated": s.saturated})),
+            "saturated": s.saturated}),
+        ),
         Some(json!({"tick": f.tick, "slave_kind": kind,
             "position_m": cv(|c| c.position_m), "velocity_mps": cv(|c| c.velocity_mps),
             "stiffness_n_per_m": cv(|c| c.stiffness_n_per_m), "damping_ns_per_m": cv(|c| c.damping_ns_per_m),
@@ -169,7 +191,11 @@ pub fn write_mcap<R: Read, W: Write>(log: R, out: W) -> Result<McapReport, Expor
     let mut reader = LogReader::new(log)?;
     let header = reader.header().clone();
     let base_ns = header.start_time_unix_ns.unwrap_or(0);
-    let mut o = Counted { w: std::io::BufWriter::new(out), n: 0, crc: crc32fast::Hasher::new() };
+    let mut o = Counted {
+        w: std::io::BufWriter::new(out),
+        n: 0,
+        crc: crc32fast::Hasher::new(),
+    };
     o.put(&MAGIC)?;
     let mut hb = Vec::new();
     put_str(&mut hb, "");
@@ -199,13 +225,16 @@ pub fn write_mcap<R: Read, W: Write>(log: R, out: W) -> Result<McapReport, Expor
         last_ns = last_ns.max(t);
         for (i, msg) in messages(&f, &header).into_iter().enumerate() {
             let Some(msg) = msg else { continue };
-            let Some(count) = counts.get_mut(i) else { continue };
+            let Some(count) = counts.get_mut(i) else {
+                continue;
+            };
             body.clear();
             body.extend_from_slice(&((i + 1) as u16).to_le_bytes());
             body.extend_from_slice(&(*count as u32).to_le_bytes());
             body.extend_from_slice(&t.to_le_bytes());
             body.extend_from_slice(&t.to_le_bytes());
-            serde_json::to_writer(&mut body, &msg).map_err(|e| ExportError::Encode(e.to_string()))?;
+            serde_json::to_writer(&mut body, &msg)
+                .map_err(|e| ExportError::Encode(e.to_string()))?;
             o.record(OP_MESSAGE, &body)?;
             *count += 1;
         }
@@ -231,7 +260,11 @@ pub fn write_mcap<R: Read, W: Write>(log: R, out: W) -> Result<McapReport, Expor
     st.extend_from_slice(&0u32.to_le_bytes()); // attachments
     st.extend_from_slice(&0u32.to_le_bytes()); // metadata
     st.extend_from_slice(&0u32.to_le_bytes()); // chunks
-    let (first, last) = if messages_total == 0 { (0, 0) } else { (first_ns, last_ns) };
+    let (first, last) = if messages_total == 0 {
+        (0, 0)
+    } else {
+        (first_ns, last_ns)
+    };
     st.extend_from_slice(&first.to_le_bytes());
     st.extend_from_slice(&last.to_le_bytes());
     st.extend_from_slice(&((TOPICS.len() * 10) as u32).to_le_bytes());
@@ -258,5 +291,9 @@ pub fn write_mcap<R: Read, W: Write>(log: R, out: W) -> Result<McapReport, Expor
     o.put(&summary_crc.to_le_bytes())?;
     o.put(&MAGIC)?;
     o.w.flush()?;
-    Ok(McapReport { frames, messages: messages_total, bytes: o.n })
+    Ok(McapReport {
+        frames,
+        messages: messages_total,
+        bytes: o.n,
+    })
 }

@@ -97,7 +97,10 @@ struct Dec<'a> {
 
 impl Dec<'_> {
     fn take<const N: usize>(&mut self) -> Result<[u8; N], DecodeError> {
-        let s = self.buf.get(self.pos..self.pos + N).ok_or(DecodeError::Short)?;
+        let s = self
+            .buf
+            .get(self.pos..self.pos + N)
+            .ok_or(DecodeError::Short)?;
         self.pos += N;
         let mut a = [0u8; N];
         a.copy_from_slice(s);
@@ -174,7 +177,12 @@ fn trip_of(c: u8) -> Result<TripReason, DecodeError> {
         4 => TripReason::Watchdog,
         5 => TripReason::DeviceFault,
         6 => TripReason::TrackingError,
-        code => return Err(DecodeError::UnknownCode { what: "trip reason", code }),
+        code => {
+            return Err(DecodeError::UnknownCode {
+                what: "trip reason",
+                code,
+            })
+        }
     })
 }
 
@@ -200,7 +208,12 @@ fn cause_of(c: u8, r: u8) -> Result<Cause, DecodeError> {
         4 => Cause::Aligned,
         5 => Cause::Finished,
         6 => Cause::Trip(trip_of(r)?),
-        code => return Err(DecodeError::UnknownCode { what: "cause", code }),
+        code => {
+            return Err(DecodeError::UnknownCode {
+                what: "cause",
+                code,
+            })
+        }
     })
 }
 
@@ -232,7 +245,12 @@ fn kind_of(c: u8) -> Result<ErrorKind, DecodeError> {
         7 => ErrorKind::Unavailable,
         8 => ErrorKind::Timing,
         9 => ErrorKind::Other,
-        code => return Err(DecodeError::UnknownCode { what: "error kind", code }),
+        code => {
+            return Err(DecodeError::UnknownCode {
+                what: "error kind",
+                code,
+            })
+        }
     })
 }
 
@@ -275,11 +293,21 @@ pub fn decode_event(b: [u8; EVENT_LEN]) -> Result<Event, DecodeError> {
             role: match b[1] {
                 0 => DeviceRole::Master,
                 1 => DeviceRole::Slave,
-                code => return Err(DecodeError::UnknownCode { what: "device role", code }),
+                code => {
+                    return Err(DecodeError::UnknownCode {
+                        what: "device role",
+                        code,
+                    })
+                }
             },
             kind: kind_of(b[2])?,
         },
-        code => return Err(DecodeError::UnknownCode { what: "event", code }),
+        code => {
+            return Err(DecodeError::UnknownCode {
+                what: "event",
+                code,
+            })
+        }
     })
 }
 
@@ -366,7 +394,10 @@ pub fn decode_frame(p: &[u8]) -> Result<Frame, DecodeError> {
     let mut d = Dec { buf: p, pos: 0 };
     let kind = d.u8()?;
     if kind != KIND_FRAME {
-        return Err(DecodeError::UnknownCode { what: "record kind", code: kind });
+        return Err(DecodeError::UnknownCode {
+            what: "record kind",
+            code: kind,
+        });
     }
     let flags = d.u8()?;
     let mode = mode_of(d.u8()?)?;
@@ -417,7 +448,12 @@ pub fn decode_frame(p: &[u8]) -> Result<Frame, DecodeError> {
     let slave_cmd = match cmd_kind {
         0 => SlaveCommand::Idle,
         1 => SlaveCommand::Impedance(c),
-        code => return Err(DecodeError::UnknownCode { what: "slave command", code }),
+        code => {
+            return Err(DecodeError::UnknownCode {
+                what: "slave command",
+                code,
+            })
+        }
     };
     let aux = [d.f64()?, d.f64()?, d.f64()?, d.f64()?];
     let mut events = Events::default();
@@ -472,12 +508,14 @@ mod tests {
             ..Frame::default()
         };
         f.master.position_m = Vec3::new(0.01, -0.02, 0.03);
-        f.master.orientation =
-            nalgebra::UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
+        f.master.orientation = nalgebra::UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3);
         f.master.buttons = Buttons(3);
         f.slave.joint_rad = [0.1, 0.2, 0.3];
         f.slave.saturated = true;
-        f.slave.stamp = Stamp { seq: 9, device_time_ns: 123 };
+        f.slave.stamp = Stamp {
+            seq: 9,
+            device_time_ns: 123,
+        };
         f.slave_cmd = SlaveCommand::Impedance(ImpedanceCommand::hold(
             Vec3::new(0.1, 0.0, -0.05),
             Vec3::repeat(300.0),
@@ -489,7 +527,10 @@ mod tests {
             to: Mode::Hold,
             cause: Cause::Trip(TripReason::Watchdog),
         });
-        f.events.push(Event::DeviceError { role: DeviceRole::Slave, kind: ErrorKind::Timing });
+        f.events.push(Event::DeviceError {
+            role: DeviceRole::Slave,
+            kind: ErrorKind::Timing,
+        });
         f
     }
 
@@ -515,8 +556,15 @@ mod tests {
             Event::TakeStopped,
             Event::Clamped { limit: 2 },
             Event::Tripped(TripReason::TrackingError),
-            Event::ModeChanged { from: Mode::Replay, to: Mode::AutoFinishing, cause: Cause::Finished },
-            Event::DeviceError { role: DeviceRole::Master, kind: ErrorKind::CommunicationLost },
+            Event::ModeChanged {
+                from: Mode::Replay,
+                to: Mode::AutoFinishing,
+                cause: Cause::Finished,
+            },
+            Event::DeviceError {
+                role: DeviceRole::Master,
+                kind: ErrorKind::CommunicationLost,
+            },
         ];
         for e in evs {
             assert_eq!(decode_event(encode_event(&e)).unwrap(), e);

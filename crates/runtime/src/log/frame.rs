@@ -85,6 +85,10 @@ impl PartialEq for Frame {
             && self.mode == o.mode
             && self.events.iter().eq(o.events.iter())
             && self.events_dropped == o.events_dropped
-            && self.aux.iter().zip(o.aux.iter()).all(|(a, b)| a.to_bits() == b.to_bits())
+            && self
+                .aux
+                .iter()
+                .zip(o.aux.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
     }
 }

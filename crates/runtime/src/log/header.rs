@@ -58,7 +58,8 @@ impl LogHeader {
     /// The preamble and the JSON header, as written at the start of a file.
     pub fn to_bytes(&self) -> Result<Vec<u8>, LogError> {
         let json = serde_json::to_vec(self).map_err(|e| LogError::Header(e.to_string()))?;
-        let len = u32::try_from(json.len()).map_err(|_| LogError::Header("header too long".into()))?;
+        let len =
+            u32::try_from(json.len()).map_err(|_| LogError::Header("header too long".into()))?;
         let mut out = Vec::with_capacity(PREAMBLE_LEN + json.len());
         out.extend_from_slice(&MAGIC);
         out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
@@ -87,11 +88,15 @@ impl LogHeader {
         }
         let encoding = u16::from_le_bytes(field(10));
         if encoding != HEADER_ENCODING_JSON {
-            return Err(LogError::Header(format!("unknown header encoding {encoding}")));
+            return Err(LogError::Header(format!(
+                "unknown header encoding {encoding}"
+            )));
         }
         let len = u32::from_le_bytes(word(12));
         if len > super::codec::MAX_PAYLOAD_LEN {
-            return Err(LogError::Header(format!("header length {len} is implausible")));
+            return Err(LogError::Header(format!(
+                "header length {len} is implausible"
+            )));
         }
         let crc = u32::from_le_bytes(word(16));
         let mut json = vec![0u8; len as usize];

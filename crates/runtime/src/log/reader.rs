@@ -21,7 +21,7 @@ pub enum Record {
     /// One tick.
     Frame(Box<Frame>),
     /// The end-of-run trailer.
-    Trailer(Trailer),
+    Trailer(Box<Trailer>),
 }
 
 /// Why reading stopped.
@@ -163,11 +163,21 @@ impl<R: Read> LogReader<R> {
             return self.stop(StopReason::BadChecksum, consumed);
         }
         let rec = match self.payload.first().copied() {
-            Some(KIND_FRAME) => codec::decode_frame(&self.payload).map(|f| Record::Frame(Box::new(f))),
-            Some(KIND_TRAILER) => serde_json::from_slice::<Trailer>(self.payload.get(1..).unwrap_or_default())
-                .map(Record::Trailer)
-                .map_err(|_| DecodeError::UnknownCode { what: "trailer", code: KIND_TRAILER }),
-            Some(code) => Err(DecodeError::UnknownCode { what: "record kind", code }),
+            Some(KIND_FRAME) => {
+                codec::decode_frame(&self.payload).map(|f| Record::Frame(Box::new(f)))
+            }
+            Some(KIND_TRAILER) => {
+                serde_json::from_slice::<Trailer>(self.payload.get(1..).unwrap_or_default())
+                    .map(|t| Record::Trailer(Box::new(t)))
+                    .map_err(|_| DecodeError::UnknownCode {
+                        what: "trailer",
+                        code: KIND_TRAILER,
+                    })
+            }
+            Some(code) => Err(DecodeError::UnknownCode {
+                what: "record kind",
+                code,
+            }),
             None => Err(DecodeError::Short),
         };
         match rec {
@@ -205,7 +215,10 @@ impl Log {
         })?;
         self.frames
             .get(take.first_frame..=take.last_frame)
-            .ok_or(LogError::NoSuchTake { index, count: self.takes.len() })
+            .ok_or(LogError::NoSuchTake {
+                index,
+                count: self.takes.len(),
+            })
     }
 }
 
@@ -221,7 +234,7 @@ pub fn read_log(path: &Path) -> Result<Log, LogError> {
                 takes.push(frames.len(), &f);
                 frames.push(*f);
             }
-            Record::Trailer(t) => trailer = Some(t),
+            Record::Trailer(t) => trailer = Some(*t),
         }
     }
     Ok(Log {

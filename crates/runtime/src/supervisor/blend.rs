@@ -69,9 +69,10 @@ impl TransferBlend {
             self.cancel();
             return new;
         }
-        let (dx, dv) = *self
-            .offset
-            .get_or_insert((from.position_m - n.position_m, from.velocity_mps - n.velocity_mps));
+        let (dx, dv) = *self.offset.get_or_insert((
+            from.position_m - n.position_m,
+            from.velocity_mps - n.velocity_mps,
+        ));
         let (w, dw_dtau) = smoothstep_weight(tau);
         let dw_dt = dw_dtau / self.duration_s;
         let mix = |a: &Vec3, b: &Vec3| a * w + b * (1.0 - w);
@@ -90,7 +91,11 @@ mod tests {
     use super::*;
 
     fn at(p: Vec3, k: f64) -> SlaveCommand {
-        SlaveCommand::Impedance(ImpedanceCommand::hold(p, Vec3::repeat(k), Vec3::repeat(5.0)))
+        SlaveCommand::Impedance(ImpedanceCommand::hold(
+            p,
+            Vec3::repeat(k),
+            Vec3::repeat(5.0),
+        ))
     }
 
     fn pos(c: SlaveCommand) -> Vec3 {

@@ -51,7 +51,9 @@ impl Command {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum CommandError {
     /// The inbox is full (the loop is not draining it: stalled or not started).
-    #[error("the supervisor's command inbox is full ({capacity} commands queued); is the loop running?")]
+    #[error(
+        "the supervisor's command inbox is full ({capacity} commands queued); is the loop running?"
+    )]
     Full {
         /// Inbox capacity.
         capacity: usize,
@@ -120,7 +122,10 @@ mod tests {
         let tx = inbox.sender();
         tx.send(Command::Engage).unwrap();
         tx.send(Command::Start { cycles: Some(3) }).unwrap();
-        assert_eq!(tx.send(Command::Stop), Err(CommandError::Full { capacity: 2 }));
+        assert_eq!(
+            tx.send(Command::Stop),
+            Err(CommandError::Full { capacity: 2 })
+        );
         assert_eq!(inbox.try_next(), Some(Command::Engage));
         assert_eq!(inbox.try_next(), Some(Command::Start { cycles: Some(3) }));
         assert_eq!(inbox.try_next(), None);
@@ -132,6 +137,9 @@ mod tests {
         assert_eq!(c, Command::Start { cycles: Some(3) });
         let c: Command = serde_json::from_str(r#"{"cmd":"start"}"#).unwrap();
         assert_eq!(c, Command::Start { cycles: None });
-        assert_eq!(serde_json::to_string(&Command::Hold).unwrap(), r#"{"cmd":"hold"}"#);
+        assert_eq!(
+            serde_json::to_string(&Command::Hold).unwrap(),
+            r#"{"cmd":"hold"}"#
+        );
     }
 }

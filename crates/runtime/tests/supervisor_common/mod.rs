@@ -81,7 +81,11 @@ impl Plant {
                 SlaveCommand::Impedance(c) => {
                     let f = c.force_at(&s.position_m, &s.velocity_mps);
                     let n = f.norm();
-                    if n > 8.5 { f * (8.5 / n) } else { f }
+                    if n > 8.5 {
+                        f * (8.5 / n)
+                    } else {
+                        f
+                    }
                 }
                 SlaveCommand::Idle => Vec3::zeros(),
             };
@@ -119,7 +123,12 @@ pub fn infos() -> (DeviceInfo, DeviceInfo) {
 }
 
 /// A supervisor with the default configuration and a circle skill about `centre`.
-pub fn supervisor_with_circle(cfg: &Config, centre: Vec3, radius_m: f64, period_s: f64) -> Supervisor {
+pub fn supervisor_with_circle(
+    cfg: &Config,
+    centre: Vec3,
+    radius_m: f64,
+    period_s: f64,
+) -> Supervisor {
     let (m, s) = infos();
     Supervisor::new(cfg, &m, &s)
         .unwrap()

@@ -1,0 +1,65 @@
+//! The 1 kHz hot path does not allocate: counted with a global allocator.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
+use reprise_learn::{learn, ComponentChoice, LearnOptions, SkillStepper, StartPhaseMethod};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: forwarded to the system allocator with the caller's layout.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: `p` was allocated by `System` with layout `l`.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::SeqCst);
+        // SAFETY: as above.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn stepping_reset_and_start_phase_inference_do_not_allocate() {
+    let takes = draw_takes(
+        &SynthOptions {
+            takes: 2,
+            ..SynthOptions::default()
+        },
+        4,
+    );
+    let demos = sample_takes(&takes, 50.0, 4).unwrap();
+    let mut opts = LearnOptions::default();
+    opts.em.components = ComponentChoice::Fixed(20);
+    let skill = learn(&demos, &opts, &mut |_| {}).unwrap().skill;
+    let mut st = SkillStepper::new(&skill).unwrap();
+    let x = skill.reference_start.clone();
+    let v = vec![0.0; 3];
+    let before = ALLOCS.load(Ordering::SeqCst);
+    let s0 = st.infer_start_phase(&x, None, StartPhaseMethod::Posterior);
+    let s1 = st.infer_start_phase(&x, Some(&v), StartPhaseMethod::LeastAcceleration);
+    st.reset(s0, &x, &v).unwrap();
+    let mut sum = s1;
+    for i in 0..5000 {
+        let measured = if i % 2 == 0 {
+            Some((x.as_slice(), v.as_slice()))
+        } else {
+            None
+        };
+        let out = st.step(1e-3, measured);
+        sum += out.x[0] + out.phase;
+    }
+    let after = ALLOCS.load(Ordering::SeqCst);
+    assert!(sum.is_finite());
+    assert_eq!(after - before, 0, "allocations on the hot path");
+}

@@ -1,0 +1,115 @@
+//! DMP closed forms: convergence to the goal/anchor, and reproduction of a known periodic signal
+//! from its exact forcing term.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use reprise_learn::transform::{acceleration, forcing_target};
+use reprise_learn::{
+    learn, ComponentChoice, Demonstration, Gains, LearnOptions, RolloutLength, SkillKind,
+    SkillStepper,
+};
+use std::f64::consts::TAU;
+
+#[test]
+fn unforced_discrete_dmp_converges_to_its_goal() {
+    let skill = common::constant_forcing_skill(SkillKind::Discrete, 0.25, 0.0);
+    let mut st = SkillStepper::new(&skill).unwrap();
+    st.reset(1.0, &[-0.4], &[0.3]).unwrap();
+    for _ in 0..20_000 {
+        st.step(1e-3, None);
+    }
+    assert!(
+        (st.position()[0] - 0.25).abs() < 1e-6,
+        "x = {}",
+        st.position()[0]
+    );
+    assert!(st.velocity()[0].abs() < 1e-6);
+    assert_eq!(st.cycles_completed(), 1, "discrete phase reached its end");
+}
+
+#[test]
+fn unforced_rhythmic_dmp_converges_to_its_anchor_and_constant_forcing_shifts_it_by_f_over_alpha_beta(
+) {
+    let skill = common::constant_forcing_skill(SkillKind::Rhythmic, -0.1, 0.0);
+    let mut st = SkillStepper::new(&skill).unwrap();
+    st.reset(0.0, &[0.2], &[0.0]).unwrap();
+    for _ in 0..20_000 {
+        st.step(1e-3, None);
+    }
+    assert!((st.position()[0] + 0.1).abs() < 1e-6);
+    // 20 s at τ = 0.5, ω = 2π: 10 cycles.
+    assert_eq!(st.cycles_completed(), 10);
+    // Constant F: the fixed point of ẍ = τ²(αβ(g−x) + F) is x = g + F/(αβ).
+    let f0 = 50.0;
+    let skill = common::constant_forcing_skill(SkillKind::Rhythmic, -0.1, f0);
+    let mut st = SkillStepper::new(&skill).unwrap();
+    st.reset(0.0, &[0.0], &[0.0]).unwrap();
+    for _ in 0..20_000 {
+        st.step(1e-3, None);
+    }
+    let g = Gains::default();
+    assert!((st.position()[0] - (-0.1 + f0 / (g.alpha_x * g.beta_x))).abs() < 1e-6);
+}
+
+fn signal(t: f64, period: f64) -> (f64, f64, f64) {
+    // x = 0.3 + 0.05 sin(s) + 0.02 cos(2s), s = 2π t / T
+    let w = TAU / period;
+    let s = w * t;
+    (
+        0.3 + 0.05 * s.sin() + 0.02 * (2.0 * s).cos(),
+        w * (0.05 * s.cos() - 0.04 * (2.0 * s).sin()),
+        w * w * (-0.05 * s.sin() - 0.08 * (2.0 * s).cos()),
+    )
+}
+
+#[test]
+fn rhythmic_dmp_driven_by_the_exact_forcing_term_reproduces_the_signal() {
+    let period = 4.0;
+    let tau = 1.0 / period;
+    let g = Gains::default();
+    let goal = 0.3;
+    let dt = 1e-4;
+    let (mut x, mut v, _) = signal(0.0, period);
+    let mut max_err: f64 = 0.0;
+    for i in 0..(2.0 * period / dt) as usize {
+        let t = i as f64 * dt;
+        let (xs, vs, as_) = signal(t, period);
+        let f = forcing_target(g, tau, goal, 1.0, xs, vs, as_);
+        let a = acceleration(g, tau, goal, 1.0, x, v, f);
+        v += a * dt;
+        x += v * dt;
+        max_err = max_err.max((x - signal(t + dt, period).0).abs());
+    }
+    assert!(max_err < 1e-4, "max error {max_err}");
+}
+
+#[test]
+fn a_skill_learned_from_one_exact_cycle_rolls_out_that_cycle() {
+    let period = 4.0;
+    let n = 2001;
+    let t: Vec<f64> = (0..n).map(|i| i as f64 * period / (n - 1) as f64).collect();
+    let x: Vec<f64> = t.iter().map(|&t| signal(t, period).0).collect();
+    let demo = Demonstration::new("exact", vec!["x".into()], t, vec![x]).unwrap();
+    let mut opts = LearnOptions::new(SkillKind::Rhythmic);
+    opts.em.components = ComponentChoice::Fixed(20);
+    let l = learn(&[demo], &opts, &mut |_| {}).unwrap();
+    let traj = l
+        .skill
+        .rollout(None, RolloutLength::Cycles(1.0), 100.0)
+        .unwrap();
+    let rms = (traj
+        .t_s
+        .iter()
+        .zip(&traj.x)
+        .map(|(&t, x)| (x[0] - signal(t, period).0).powi(2))
+        .sum::<f64>()
+        / traj.t_s.len() as f64)
+        .sqrt();
+    // Amplitude 0.05: a 20-component GMR of a smooth cycle is good to a fraction of a percent.
+    assert!(rms < 5e-4, "rms {rms}");
+    assert!(
+        (traj.t_s.last().unwrap() - period).abs() < 0.011,
+        "one cycle lasts one period"
+    );
+}
