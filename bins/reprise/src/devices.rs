@@ -6,16 +6,31 @@
 //!   time source. `[simulation.world]` is a `reprise_sim::WorldConfig`; `[simulation.operator]` is
 //!   a `reprise_sim::OperatorConfig` plus an optional `script`, a list of operator actions
 //!   (`{ Take = { start_hole = 1, cycles = 1 } }`, `{ Idle = 2.0 }`, ...).
-//! - `net`, `openhaptics`: not wired yet. To add one: a variant in both enums, a variant in
-//!   [`AnyDeviceError`] with its `kind()`, one arm in each `forward!` list and in
-//!   [`build_master`]/[`build_slave`].
+//! - `net`: a client of a device server (`reprise serve`) at `address`, authenticated with the
+//!   pre-shared key in `key_file` (`reprise keygen`); master and slave may come from one server
+//!   (one session) or from two.
+//! - **loopback** (for the simulator, [`sim_cell`] with [`NetMode::Loopback`]): the simulated
+//!   devices behind a [`DeviceServer`] on 127.0.0.1 and a client of both, so a simulated session
+//!   exercises the real network path over real UDP sockets. On virtual time the server is
+//!   stepped in lockstep with the loop ([`LoopbackMaster`]: one `poll_once(now)` at the start of
+//!   every tick), so a loopback run stays deterministic; on wall-clock time the server runs on
+//!   its own 1 kHz thread.
+//! - `openhaptics`: not wired yet. To add one: a variant in both enums, a variant in
+//!   [`AnyDeviceError`] with its `kind()`, one arm in each `forward!` list and in [`build`].
 
 use anyhow::{bail, Context, Result};
 use reprise_hal::{
     Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
     SharedTime, Slave, SlaveCommand, SlaveState,
 };
+use reprise_hal::net::{
+    ClientConfig, ClientStats, DeviceServer, Key, NetError, NetLink, NetMaster, NetSlave, Roles,
+    ServerConfig, ServerHandle, ServerStats,
+};
 use reprise_runtime::config::{Backend, Config, DeviceConfig};
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use reprise_sim::{
     Action, OperatorConfig, OperatorTruth, SimMaster, SimMasterConfig, SimOperator, SimSlave,
     SimSlaveConfig, TakeSpec, WorldConfig,
@@ -26,12 +41,15 @@ use reprise_sim::{
 pub enum AnyDeviceError {
     /// From a simulated device.
     Sim(DeviceError),
+    /// From the network backend.
+    Net(NetError),
 }
 
 impl std::fmt::Display for AnyDeviceError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
             AnyDeviceError::Sim(e) => write!(f, "sim: {e}"),
+            AnyDeviceError::Net(e) => write!(f, "net: {e}"),
         }
     }
 }
@@ -42,6 +60,7 @@ impl reprise_hal::Error for AnyDeviceError {
     fn kind(&self) -> ErrorKind {
         match self {
             AnyDeviceError::Sim(e) => e.kind,
+            AnyDeviceError::Net(e) => reprise_hal::Error::kind(e),
         }
     }
 }
@@ -50,12 +69,20 @@ impl reprise_hal::Error for AnyDeviceError {
 pub enum AnyMaster {
     /// reprise-sim's Omni.
     Sim(Box<SimMaster>),
+    /// A master served by a device server.
+    Net(Box<NetMaster>),
+    /// A master served by an in-process device server stepped in lockstep (loopback).
+    Loopback(Box<LoopbackMaster>),
 }
 
 /// The slave, whatever its backend.
 pub enum AnySlave {
     /// reprise-sim's Premium 1.5A.
     Sim(Box<SimSlave>),
+    /// A slave served by a device server.
+    Net(Box<NetSlave>),
+    /// A slave served by an in-process device server stepped in lockstep (loopback).
+    Loopback(Box<LoopbackSlave>),
 }
 
 macro_rules! forward_device {
@@ -65,36 +92,50 @@ macro_rules! forward_device {
             fn info(&self) -> &DeviceInfo {
                 match self {
                     $t::Sim(d) => d.info(),
+                    $t::Net(d) => d.info(),
+                    $t::Loopback(d) => d.info(),
                 }
             }
             fn status(&self) -> DeviceStatus {
                 match self {
                     $t::Sim(d) => d.status(),
+                    $t::Net(d) => d.status(),
+                    $t::Loopback(d) => d.status(),
                 }
             }
             fn open(&mut self) -> Result<(), AnyDeviceError> {
                 match self {
                     $t::Sim(d) => d.open().map_err(AnyDeviceError::Sim),
+                    $t::Net(d) => d.open().map_err(AnyDeviceError::Net),
+                    $t::Loopback(d) => d.open().map_err(AnyDeviceError::Net),
                 }
             }
             fn calibrate(&mut self) -> Result<(), AnyDeviceError> {
                 match self {
                     $t::Sim(d) => d.calibrate().map_err(AnyDeviceError::Sim),
+                    $t::Net(d) => d.calibrate().map_err(AnyDeviceError::Net),
+                    $t::Loopback(d) => d.calibrate().map_err(AnyDeviceError::Net),
                 }
             }
             fn enable(&mut self) -> Result<(), AnyDeviceError> {
                 match self {
                     $t::Sim(d) => d.enable().map_err(AnyDeviceError::Sim),
+                    $t::Net(d) => d.enable().map_err(AnyDeviceError::Net),
+                    $t::Loopback(d) => d.enable().map_err(AnyDeviceError::Net),
                 }
             }
             fn disable(&mut self) -> Result<(), AnyDeviceError> {
                 match self {
                     $t::Sim(d) => d.disable().map_err(AnyDeviceError::Sim),
+                    $t::Net(d) => d.disable().map_err(AnyDeviceError::Net),
+                    $t::Loopback(d) => d.disable().map_err(AnyDeviceError::Net),
                 }
             }
             fn close(&mut self) -> Result<(), AnyDeviceError> {
                 match self {
                     $t::Sim(d) => d.close().map_err(AnyDeviceError::Sim),
+                    $t::Net(d) => d.close().map_err(AnyDeviceError::Net),
+                    $t::Loopback(d) => d.close().map_err(AnyDeviceError::Net),
                 }
             }
         }
@@ -108,11 +149,15 @@ impl Master for AnyMaster {
     fn read(&mut self) -> Result<MasterState, AnyDeviceError> {
         match self {
             AnyMaster::Sim(d) => d.read().map_err(AnyDeviceError::Sim),
+            AnyMaster::Net(d) => d.read().map_err(AnyDeviceError::Net),
+            AnyMaster::Loopback(d) => d.read().map_err(AnyDeviceError::Net),
         }
     }
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), AnyDeviceError> {
         match self {
             AnyMaster::Sim(d) => d.command(cmd).map_err(AnyDeviceError::Sim),
+            AnyMaster::Net(d) => d.command(cmd).map_err(AnyDeviceError::Net),
+            AnyMaster::Loopback(d) => d.command(cmd).map_err(AnyDeviceError::Net),
         }
     }
 }
@@ -121,11 +166,15 @@ impl Slave for AnySlave {
     fn read(&mut self) -> Result<SlaveState, AnyDeviceError> {
         match self {
             AnySlave::Sim(d) => d.read().map_err(AnyDeviceError::Sim),
+            AnySlave::Net(d) => d.read().map_err(AnyDeviceError::Net),
+            AnySlave::Loopback(d) => d.read().map_err(AnyDeviceError::Net),
         }
     }
     fn command(&mut self, cmd: &SlaveCommand) -> Result<(), AnyDeviceError> {
         match self {
             AnySlave::Sim(d) => d.command(cmd).map_err(AnyDeviceError::Sim),
+            AnySlave::Net(d) => d.command(cmd).map_err(AnyDeviceError::Net),
+            AnySlave::Loopback(d) => d.command(cmd).map_err(AnyDeviceError::Net),
         }
     }
 }
@@ -138,6 +187,51 @@ pub struct Devices {
     pub slave: AnySlave,
     /// The simulated operator's ground truth (`sim` master with an operator).
     pub truth: Option<OperatorTruth>,
+    /// The network links (`net` backends, loopback), for their statistics.
+    pub links: Vec<NetLink>,
+    /// The in-process device server of a loopback cell on wall-clock time (its own thread; it
+    /// stops when dropped).
+    pub server: Option<ServerHandle<SimMaster, SimSlave>>,
+    /// The in-process device server of a loopback cell on virtual time (stepped by the master).
+    pub lockstep: Option<SharedServer>,
+}
+
+impl Devices {
+    /// The counters of the network path: every link's client counters and the in-process
+    /// server's (loopback); `None` when no device is remote.
+    pub fn net_stats(&self) -> Option<NetStats> {
+        net_stats(&self.links, self.server.as_ref(), self.lockstep.as_ref())
+    }
+}
+
+/// The counters of the network path of `links` and an in-process server (see
+/// [`Devices::net_stats`]).
+pub fn net_stats(
+    links: &[NetLink],
+    server: Option<&ServerHandle<SimMaster, SimSlave>>,
+    lockstep: Option<&SharedServer>,
+) -> Option<NetStats> {
+    if links.is_empty() {
+        return None;
+    }
+    let server = match (server, lockstep) {
+        (Some(h), _) => Some(h.stats()),
+        (None, Some(s)) => Some(lock_server(s).stats()),
+        (None, None) => None,
+    };
+    Some(NetStats {
+        clients: links.iter().map(NetLink::stats).collect(),
+        server,
+    })
+}
+
+/// Counters of the network path.
+#[derive(Debug, Clone)]
+pub struct NetStats {
+    /// Per link, the client's counters.
+    pub clients: Vec<ClientStats>,
+    /// The in-process server's counters (loopback).
+    pub server: Option<ServerStats>,
 }
 
 /// What the simulated operator does by default: five one-cycle takes from different holes at
@@ -184,17 +278,30 @@ fn not_available(role: &str, d: &DeviceConfig) -> anyhow::Error {
 /// stylus alone (replay).
 pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devices> {
     let world: WorldConfig = table_to(&cfg.simulation.world, "simulation.world")?;
+    let mut links: Vec<NetLink> = Vec::new();
+    // One session (both roles) when master and slave come from the same device server.
+    let same_server = cfg.slave.backend == Backend::Net
+        && cfg.master.backend == Backend::Net
+        && cfg.slave.address == cfg.master.address
+        && cfg.slave.key_file == cfg.master.key_file;
     let slave = match cfg.slave.backend {
         Backend::Sim => {
             let s = SimSlave::new(SimSlaveConfig::default(), world, time.clone())
                 .context("cannot build the simulated slave")?;
             AnySlave::Sim(Box::new(s))
         }
-        Backend::Net | Backend::Openhaptics => return Err(not_available("slave", &cfg.slave)),
+        Backend::Net => {
+            let roles = if same_server { Roles::Both } else { Roles::Slave };
+            let link = connect(&cfg.slave, "slave", roles, &time)?;
+            let s = link.slave().context("the device server does not serve a slave")?;
+            links.push(link);
+            AnySlave::Net(Box::new(s))
+        }
+        Backend::Openhaptics => return Err(not_available("slave", &cfg.slave)),
     };
     let (master, truth) = match cfg.master.backend {
         Backend::Sim => {
-            let mut m = SimMaster::new(SimMasterConfig::default(), time)
+            let mut m = SimMaster::new(SimMasterConfig::default(), time.clone())
                 .context("cannot build the simulated master")?;
             let mut truth = None;
             if let (true, AnySlave::Sim(s)) = (with_operator, &slave) {
@@ -216,11 +323,265 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
             }
             (AnyMaster::Sim(Box::new(m)), truth)
         }
-        Backend::Net | Backend::Openhaptics => return Err(not_available("master", &cfg.master)),
+        Backend::Net => {
+            let link = match links.first() {
+                Some(l) if same_server => l.clone(),
+                _ => {
+                    let l = connect(&cfg.master, "master", Roles::Master, &time)?;
+                    links.push(l.clone());
+                    l
+                }
+            };
+            let m = link
+                .master()
+                .context("the device server does not serve a master")?;
+            (AnyMaster::Net(Box::new(m)), None)
+        }
+        Backend::Openhaptics => return Err(not_available("master", &cfg.master)),
     };
     Ok(Devices {
         master,
         slave,
         truth,
+        links,
+        server: None,
+        lockstep: None,
     })
+}
+
+/// The client of `[role]` (`address`, `key_file`, `bind`, `watchdog_ms`), connected.
+fn connect(d: &DeviceConfig, role: &str, roles: Roles, time: &SharedTime) -> Result<NetLink> {
+    let address = d.address.as_deref().with_context(|| {
+        format!("[{role}] backend = \"net\" needs `address` (the device server, e.g. \"192.168.1.20:7700\")")
+    })?;
+    let server: SocketAddr = address
+        .to_socket_addrs()
+        .with_context(|| format!("[{role}] address {address:?} is not a socket address"))?
+        .next()
+        .with_context(|| format!("[{role}] address {address:?} resolves to nothing"))?;
+    let key_file = d.key_file.as_deref().with_context(|| {
+        format!("[{role}] backend = \"net\" needs `key_file` (the pre-shared key; `reprise keygen`)")
+    })?;
+    let key = Key::from_file(key_file)
+        .with_context(|| format!("[{role}] cannot read the key file {}", key_file.display()))?;
+    let mut cc = ClientConfig::new(server, key, roles);
+    if let Some(b) = d.bind.as_deref() {
+        cc.bind = Some(
+            b.parse()
+                .with_context(|| format!("[{role}] bind {b:?} is not a socket address"))?,
+        );
+    }
+    if let Some(ms) = d.watchdog_ms {
+        if !(ms.is_finite() && ms > 0.0) {
+            bail!("[{role}] watchdog_ms must be a positive number of milliseconds, got {ms}");
+        }
+        cc.watchdog_ns = (ms * 1e6) as u64;
+    }
+    NetLink::connect_with_time(cc, time.clone())
+        .with_context(|| format!("cannot connect to the device server at {server} for the {role}"))
+}
+
+/// How a simulated cell reaches its devices.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NetMode {
+    /// The loop drives the simulated devices directly.
+    Direct,
+    /// Through the network backend over UDP on 127.0.0.1, to an in-process device server.
+    Loopback {
+        /// Step the server in lockstep with the loop's virtual time (deterministic); otherwise
+        /// it runs on its own thread at 1 kHz of wall-clock time.
+        lockstep: bool,
+    },
+}
+
+/// An in-process device server around the simulated devices, shared by the loopback master and
+/// slave.
+pub type SharedServer = Arc<Mutex<DeviceServer<SimMaster, SimSlave>>>;
+
+fn lock_server(s: &SharedServer) -> MutexGuard<'_, DeviceServer<SimMaster, SimSlave>> {
+    s.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Run `f` (a blocking client call: handshake, lifecycle request) while another thread polls
+/// `server` at the fixed time `now_ns` (virtual time does not move, so the simulated devices do
+/// not either).
+fn pumped<R>(server: &SharedServer, now_ns: u64, f: impl FnOnce() -> R) -> R {
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|sc| {
+        sc.spawn(|| {
+            while !stop.load(Ordering::Acquire) {
+                lock_server(server).poll_once(now_ns);
+                std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+        });
+        let r = f();
+        stop.store(true, Ordering::Release);
+        r
+    })
+}
+
+/// The client master of a loopback cell on virtual time. Its `read` first steps the in-process
+/// device server once at the loop's time (the server takes the commands of the previous tick,
+/// ticks the simulated devices and sends their states), so that the master's and the slave's
+/// reads of this tick see the state of this instant.
+///
+/// The loop reads the master first in every tick (`control_loop.rs`), which is what makes this
+/// the one place to step the server.
+pub struct LoopbackMaster {
+    client: NetMaster,
+    server: SharedServer,
+    time: SharedTime,
+}
+
+/// The client slave of a loopback cell on virtual time (see [`LoopbackMaster`]).
+pub struct LoopbackSlave {
+    client: NetSlave,
+    server: SharedServer,
+    time: SharedTime,
+}
+
+macro_rules! loopback_device {
+    ($t:ident) => {
+        impl Device for $t {
+            type Error = NetError;
+            fn info(&self) -> &DeviceInfo {
+                self.client.info()
+            }
+            fn status(&self) -> DeviceStatus {
+                self.client.status()
+            }
+            fn open(&mut self) -> Result<(), NetError> {
+                let now = self.time.now_ns();
+                let c = &mut self.client;
+                pumped(&self.server, now, || c.open())
+            }
+            fn calibrate(&mut self) -> Result<(), NetError> {
+                let now = self.time.now_ns();
+                let c = &mut self.client;
+                pumped(&self.server, now, || c.calibrate())
+            }
+            fn enable(&mut self) -> Result<(), NetError> {
+                let now = self.time.now_ns();
+                let c = &mut self.client;
+                pumped(&self.server, now, || c.enable())
+            }
+            fn disable(&mut self) -> Result<(), NetError> {
+                let now = self.time.now_ns();
+                let c = &mut self.client;
+                pumped(&self.server, now, || c.disable())
+            }
+            fn close(&mut self) -> Result<(), NetError> {
+                let now = self.time.now_ns();
+                let c = &mut self.client;
+                pumped(&self.server, now, || c.close())
+            }
+        }
+    };
+}
+
+loopback_device!(LoopbackMaster);
+loopback_device!(LoopbackSlave);
+
+impl Master for LoopbackMaster {
+    fn read(&mut self) -> Result<MasterState, NetError> {
+        lock_server(&self.server).poll_once(self.time.now_ns());
+        self.client.read()
+    }
+    fn command(&mut self, cmd: &MasterCommand) -> Result<(), NetError> {
+        self.client.command(cmd)
+    }
+}
+
+impl Slave for LoopbackSlave {
+    fn read(&mut self) -> Result<SlaveState, NetError> {
+        self.client.read()
+    }
+    fn command(&mut self, cmd: &SlaveCommand) -> Result<(), NetError> {
+        self.client.command(cmd)
+    }
+}
+
+/// A simulated cell: the simulated Omni driven by the simulated operator playing `script`, and
+/// the simulated Premium 1.5A in `world`, on `time`; reached directly or through the network
+/// backend on loopback (`mode`). The devices are started.
+pub fn sim_cell(
+    world: WorldConfig,
+    operator: OperatorConfig,
+    script: Vec<Action>,
+    seed: u64,
+    time: SharedTime,
+    mode: NetMode,
+) -> Result<Devices> {
+    let mut slave = SimSlave::new(SimSlaveConfig::default(), world, time.clone())
+        .context("cannot build the simulated slave")?;
+    let op = SimOperator::new(operator, world, slave.view(), script, seed);
+    let truth = op.truth();
+    let mut master = SimMaster::new(SimMasterConfig::default(), time.clone())
+        .context("cannot build the simulated master")?
+        .with_driver(Box::new(op));
+    let lockstep = match mode {
+        NetMode::Direct => {
+            master.start().context("cannot start the simulated master")?;
+            slave.start().context("cannot start the simulated slave")?;
+            return Ok(Devices {
+                master: AnyMaster::Sim(Box::new(master)),
+                slave: AnySlave::Sim(Box::new(slave)),
+                truth: Some(truth),
+                links: Vec::new(),
+                server: None,
+                lockstep: None,
+            });
+        }
+        NetMode::Loopback { lockstep } => lockstep,
+    };
+    // A fresh key per cell: it never leaves the process.
+    let key = Key::generate().context("cannot generate a key for the loopback link")?;
+    let server = DeviceServer::bind(ServerConfig::new(key.clone()), Some(master), Some(slave))
+        .context("cannot bind the loopback device server")?;
+    let addr = server.local_addr();
+    let cc = ClientConfig::new(addr, key, Roles::Both);
+    if lockstep {
+        let shared: SharedServer = Arc::new(Mutex::new(server));
+        let now = time.now_ns();
+        let link = pumped(&shared, now, || NetLink::connect_with_time(cc, time.clone()))
+            .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
+        let (m, s) = link.split().context("the loopback server serves both devices")?;
+        let mut master = LoopbackMaster {
+            client: m,
+            server: shared.clone(),
+            time: time.clone(),
+        };
+        let mut slave = LoopbackSlave {
+            client: s,
+            server: shared.clone(),
+            time,
+        };
+        master.start().context("cannot start the master over the loopback link")?;
+        slave.start().context("cannot start the slave over the loopback link")?;
+        Ok(Devices {
+            master: AnyMaster::Loopback(Box::new(master)),
+            slave: AnySlave::Loopback(Box::new(slave)),
+            truth: Some(truth),
+            links: vec![link],
+            server: None,
+            lockstep: Some(shared),
+        })
+    } else {
+        let handle = server
+            .spawn()
+            .context("cannot start the loopback device server thread")?;
+        let link = NetLink::connect_with_time(cc, time)
+            .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
+        let (mut m, mut s) = link.split().context("the loopback server serves both devices")?;
+        m.start().context("cannot start the master over the loopback link")?;
+        s.start().context("cannot start the slave over the loopback link")?;
+        Ok(Devices {
+            master: AnyMaster::Net(Box::new(m)),
+            slave: AnySlave::Net(Box::new(s)),
+            truth: Some(truth),
+            links: vec![link],
+            server: Some(handle),
+            lockstep: None,
+        })
+    }
 }

@@ -18,16 +18,30 @@ fn learn_then_reproduce_writes_a_skill_and_a_trajectory() {
     let dir = tempfile::tempdir().unwrap();
     let skill = dir.path().join("peg.skill");
     let out = reprise()
-        .args(["learn", "--kind", "rhythmic", "--components", "30", "--json", "--out"])
+        .args([
+            "learn",
+            "--kind",
+            "rhythmic",
+            "--components",
+            "30",
+            "--json",
+            "--out",
+        ])
         .arg(&skill)
         .args(demos())
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["components"][0], 30);
     assert_eq!(v["demonstrations"].as_array().unwrap().len(), 4);
-    let span2 = v["demonstrations"][1]["phase_span_cycles"].as_f64().unwrap();
+    let span2 = v["demonstrations"][1]["phase_span_cycles"]
+        .as_f64()
+        .unwrap();
     assert!(span2 < 0.7, "take2 is clipped; estimated span {span2}");
 
     let traj = dir.path().join("traj.csv");
@@ -42,15 +56,32 @@ fn learn_then_reproduce_writes_a_skill_and_a_trajectory() {
     let text = std::fs::read_to_string(&traj).unwrap();
     let mut lines = text.lines();
     assert_eq!(lines.next(), Some("t,x,y,z"));
-    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|f| f.parse().unwrap()).collect()).collect();
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split(',').map(|f| f.parse().unwrap()).collect())
+        .collect();
     let period = v["reference_period_s"].as_f64().unwrap();
     let last_t = rows.last().unwrap()[0];
-    assert!((last_t - 2.0 * period).abs() < 0.05, "two cycles: {last_t} vs {}", 2.0 * period);
+    assert!(
+        (last_t - 2.0 * period).abs() < 0.05,
+        "two cycles: {last_t} vs {}",
+        2.0 * period
+    );
     // It starts where the reference started.
     let first = std::fs::read_to_string(&demos()[0]).unwrap();
-    let r0: Vec<f64> = first.lines().nth(1).unwrap().split(',').map(|f| f.parse().unwrap()).collect();
+    let r0: Vec<f64> = first
+        .lines()
+        .nth(1)
+        .unwrap()
+        .split(',')
+        .map(|f| f.parse().unwrap())
+        .collect();
     for d in 1..4 {
-        assert!((rows[0][d] - r0[d]).abs() < 0.002, "start DOF {d}: {} vs {}", rows[0][d], r0[d]);
+        assert!(
+            (rows[0][d] - r0[d]).abs() < 0.002,
+            "start DOF {d}: {} vs {}",
+            rows[0][d],
+            r0[d]
+        );
     }
 
     let st = reprise()
@@ -76,16 +107,22 @@ fn bad_inputs_fail_with_a_message_naming_the_problem() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("bad.csv:3") && err.contains("does not increase"), "{err}");
+    assert!(
+        err.contains("bad.csv:3") && err.contains("does not increase"),
+        "{err}"
+    );
 
     let out = reprise()
-        .args(["learn", "--kind", "rhythmic", "--method", "dtw-gmr", "--out"])
+        .args(["learn", "--kind", "rhythmic", "--method", "bogus", "--out"])
         .arg(dir.path().join("s.skill"))
         .args(demos())
         .output()
         .unwrap();
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not available yet"));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("em-dmp"),
+        "lists the valid methods"
+    );
 
     let junk = dir.path().join("junk.skill");
     std::fs::write(&junk, b"RPRSKILL\x01\x00\x00\x00garbage").unwrap();

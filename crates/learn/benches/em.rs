@@ -1,10 +1,16 @@
-//! One EM iteration (E- and M-step) of a full-covariance GMM, K = 20, on N = 4000 and 16000
-//! samples of dimension D = 3 and 7 (a noisy closed curve with the phase as the last, circular
-//! dimension — the shape of phase-EM's data).
+//! One EM iteration (E- and M-step) of a full-covariance GMM, K = 20, on N = 4000, 16000 and
+//! 64000 samples of dimension D = 3 and 7 (a noisy closed curve with the phase as the last,
+//! circular dimension — the shape of phase-EM's data). A sample is one `fit_from` call with
+//! `max_iterations = 1`: E-step, M-step and the closing E-step that scores the result (what
+//! scikit-learn's `fit(max_iter=1)` also does); `bench/run.sh` separates the per-iteration cost.
+//!
+//! Also the whole phase-EM fit: default `learn` on four synthetic 15 s rhythmic takes at 1 kHz
+//! (`reprise_learn::synth`, the `speed` example's set). Target: under one second.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use reprise_learn::{fit, fit_from, FitOptions};
+use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
+use reprise_learn::{fit, fit_from, learn, FitOptions, LearnOptions};
 use std::hint::black_box;
 
 fn curve_data(n: usize, d: usize) -> Vec<f64> {
@@ -26,7 +32,7 @@ fn bench(c: &mut Criterion) {
     let mut group = c.benchmark_group("em_iteration_k20");
     group.sample_size(20);
     for &d in &[3usize, 7] {
-        for &n in &[4000usize, 16000] {
+        for &n in &[4000usize, 16000, 64000] {
             let data = curve_data(n, d);
             let mut circ = vec![false; d];
             circ[d - 1] = true;
@@ -54,5 +60,20 @@ fn bench(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench);
+fn bench_learn(c: &mut Criterion) {
+    let so = SynthOptions {
+        clipped: vec![false],
+        speed_range: (10.0 / 15.0, 10.0 / 15.0),
+        ..SynthOptions::default()
+    };
+    let demos = sample_takes(&draw_takes(&so, 1), 1000.0, 1).unwrap();
+    let mut group = c.benchmark_group("phase_em_fit");
+    group.sample_size(10);
+    group.bench_function("learn_default_4_takes_15s_1khz", |b| {
+        b.iter(|| black_box(learn(&demos, &LearnOptions::default(), &mut |_| {}).unwrap()))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench, bench_learn);
 criterion_main!(benches);

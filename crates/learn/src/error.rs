@@ -49,7 +49,7 @@ pub enum LearnError {
     #[error("invalid option: {0}")]
     InvalidOption(String),
     /// The requested method is not built yet.
-    #[error("method `{0}` is not available yet (only `em-dmp` and `em-dmp-paper` are built)")]
+    #[error("method `{0}` is not available in this build")]
     MethodUnavailable(&'static str),
     /// The numerics failed (e.g. a covariance that no regularisation makes positive definite).
     #[error("numerical failure: {0}")]

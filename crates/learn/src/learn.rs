@@ -32,9 +32,10 @@ pub enum Method {
     EmDmp,
     /// DMP + GMM with phase-EM, the paper's form as written ([`LearnOptions::paper`]).
     EmDmpPaper,
-    /// Baseline: DTW alignment + GMM/GMR over `[s, x]` (Calinon 2007). Not built yet.
+    /// Baseline: DTW alignment + GMM/GMR over `[s, x]` (Calinon 2007), in `baselines.rs`.
     DtwGmr,
-    /// Baseline: DTW alignment of forcing terms + GMM over `[s, F]` (Alizadeh 2014). Not built yet.
+    /// Baseline: DTW alignment of forcing terms + GMM over `[s, F]` (Alizadeh 2014), in
+    /// `baselines.rs`.
     DtwDmp,
 }
 
@@ -81,7 +82,7 @@ pub enum Amplitude {
 pub struct LearnOptions {
     /// Discrete or rhythmic.
     pub kind: SkillKind,
-    /// Method (recorded in the skill; DTW methods are not built yet).
+    /// Method (recorded in the skill).
     pub method: Method,
     /// Index of the reference ("complete") demonstration.
     pub reference: usize,

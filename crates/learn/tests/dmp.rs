@@ -113,3 +113,40 @@ fn a_skill_learned_from_one_exact_cycle_rolls_out_that_cycle() {
         "one cycle lasts one period"
     );
 }
+
+#[test]
+fn a_discrete_skill_learned_from_minimum_jerk_reaches_its_goal_and_follows_the_path() {
+    // Minimum-jerk 0.1 → 0.4 over 2 s, and a time-warped copy (slower, same path).
+    let mj = |u: f64| 0.1 + 0.3 * (10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5));
+    let make = |dur: f64, name: &str| {
+        let n = 401;
+        let t: Vec<f64> = (0..n).map(|i| i as f64 * dur / (n - 1) as f64).collect();
+        let x: Vec<f64> = t.iter().map(|&t| mj(t / dur)).collect();
+        Demonstration::new(name, vec!["x".into()], t, vec![x]).unwrap()
+    };
+    let demos = [make(2.0, "a"), make(2.6, "b")];
+    let mut opts = LearnOptions::new(SkillKind::Discrete);
+    opts.em.components = ComponentChoice::Fixed(10);
+    let l = learn(&demos, &opts, &mut |_| {}).unwrap();
+    assert!((l.skill.dmp.goal[0] - 0.4).abs() < 1e-3);
+    assert!((l.skill.dmp.amplitude[0] - 0.3).abs() < 1e-3, "a = g - x0");
+    // The slower take's estimated progress runs from 0 to 1 too.
+    let span = l.report.takes[1].spans[0];
+    assert!(span.start < 0.05 && span.span > 0.9, "{span:?}");
+    let traj = l
+        .skill
+        .rollout(None, RolloutLength::Cycles(2.0), 100.0)
+        .unwrap();
+    let last = traj.x.last().unwrap()[0];
+    assert!((last - 0.4).abs() < 2e-3, "ends at {last}");
+    let rms = (traj
+        .t_s
+        .iter()
+        .zip(&traj.x)
+        .filter(|(t, _)| **t <= 2.0)
+        .map(|(&t, x)| (x[0] - mj(t / 2.0)).powi(2))
+        .sum::<f64>()
+        / 201.0)
+        .sqrt();
+    assert!(rms < 0.01, "path rms {rms}");
+}

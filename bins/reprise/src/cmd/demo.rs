@@ -1,10 +1,206 @@
-//! `reprise demo` (not built yet).
+//! `reprise demo`: the whole pipeline on the simulator in one command.
 
-/// Not built yet.
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressStyle};
+use reprise::demo::{self, DemoOptions, DemoSummary, Progress};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// The whole pipeline on the simulator, in one command.
+///
+/// The simulated operator teleoperates the simulated Premium 1.5A through the simulated Omni
+/// (behind the network backend on loopback unless --no-network) and records takes of the kind
+/// the paper describes: uneven in speed, one starting above another hole, one aborted part-way.
+/// The skill is learned (em-dmp), then handed the slave through the supervisor; part-way through
+/// a cycle the operator takes over (bumpless), lets go again, and the skill restarts from
+/// wherever the operator left the slave. Prints what happens and a summary (holes per take and
+/// per autonomous cycle, phase spans recovered, worst hand-over jump, loop and link statistics);
+/// writes the logs, the takes as CSV, the skill file, figures, MCAP exports and summary.json into
+/// DIR. Exits non-zero, naming the stage, if any stage fails.
+///
+/// Example:
+///
+///   reprise demo
+///
+///   reprise demo --seed 7 --cycles 4 --out /tmp/demo --no-network --json
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    /// Seed of the simulated operator.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Takes to record (at least 2).
+    #[arg(long, default_value_t = 4)]
+    pub takes: usize,
+    /// Complete autonomous cycles, over the two hand-overs around the takeover.
+    #[arg(long, default_value_t = 3)]
+    pub cycles: u32,
+    /// The simulated operator's nominal cycle period, s.
+    #[arg(long, value_name = "S", default_value_t = 8.0)]
+    pub period: f64,
+    /// Output directory.
+    #[arg(long, value_name = "DIR", default_value = "reprise-demo")]
+    pub out: PathBuf,
+    /// Drive the simulated devices directly instead of through the network backend on loopback.
+    #[arg(long)]
+    pub no_network: bool,
+    /// Run at wall-clock speed with real-time pacing (default: virtual time, as fast as the CPU).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
 
-/// Not built yet: fails with a clear message.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("`reprise demo` is not built yet")
+/// Runs `reprise demo`.
+pub fn run(args: Args) -> Result<()> {
+    let opts = DemoOptions {
+        seed: args.seed,
+        takes: args.takes,
+        cycles: args.cycles,
+        out_dir: args.out.clone(),
+        network: !args.no_network,
+        realtime: args.realtime,
+        cycle_period_s: args.period,
+    };
+    let tty = std::io::stderr().is_terminal() && !args.json;
+    let mut bar: Option<ProgressBar> = None;
+    let style = ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar());
+    let quiet = args.json;
+    let summary = demo::run(&opts, &mut |p| match p {
+        Progress::Begin { what, steps, .. } => {
+            if tty && steps > 0 {
+                let b = ProgressBar::new(steps);
+                b.set_style(style.clone());
+                b.set_message(what);
+                bar = Some(b);
+            } else if tty {
+                let b = ProgressBar::new_spinner();
+                b.set_message(what);
+                b.enable_steady_tick(std::time::Duration::from_millis(100));
+                bar = Some(b);
+            } else if !quiet {
+                eprintln!("… {what}");
+            }
+        }
+        Progress::Advance(n) => {
+            if let Some(b) = &bar {
+                b.set_position(n);
+            }
+        }
+        Progress::End { stage, message } => {
+            if let Some(b) = bar.take() {
+                b.finish_and_clear();
+            }
+            if !quiet {
+                eprintln!("✓ {:<7} {message}", stage.as_str());
+            }
+        }
+    });
+    if let Some(b) = bar.take() {
+        b.finish_and_clear();
+    }
+    let summary = summary?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print!("{}", render(&summary));
+    }
+    let ok = summary.takeovers >= 1
+        && summary.autonomous_cycles > 0
+        && summary.cycles_with_all_four == summary.autonomous_cycles
+        && summary.worst_jump_m < 1e-3;
+    if !ok {
+        anyhow::bail!(
+            "stage `run` did not meet its checks: {}/{} autonomous cycles entered all four holes, {} takeover(s), worst jump {:.3} mm (see {})",
+            summary.cycles_with_all_four,
+            summary.autonomous_cycles,
+            summary.takeovers,
+            summary.worst_jump_m * 1e3,
+            summary.files.summary.display()
+        );
+    }
+    Ok(())
+}
+
+/// The human-readable summary.
+pub fn render(s: &DemoSummary) -> String {
+    let mut o = String::new();
+    let net = if s.options.network { "network backend on loopback" } else { "direct" };
+    let clock = if s.options.realtime { "wall clock" } else { "virtual clock" };
+    o.push_str(&format!(
+        "\nReprise demo — seed {}, {net}, {clock}: {:.1} s simulated in {:.1} s\n\n",
+        s.options.seed, s.sim_time_s, s.wall_time_s
+    ));
+    o.push_str("Takes recorded\n");
+    for t in &s.takes {
+        let kind = if t.aborted {
+            "aborted".to_string()
+        } else {
+            format!("from hole {}", t.start_hole)
+        };
+        o.push_str(&format!(
+            "  take {}  {:<12} {:5.1} s  {} hole(s)  phase span recovered {} (true {:.2}) cycles\n",
+            t.index,
+            kind,
+            t.duration_s,
+            t.holes,
+            t.recovered_span_cycles.map_or("–".into(), |v| format!("{v:.2}")),
+            t.true_span_cycles
+        ));
+    }
+    o.push_str(&format!(
+        "\nSkill: {} (period {:.2} s, components {:?})\n\nAutonomous\n",
+        s.method, s.skill_period_s, s.components
+    ));
+    for (i, g) in s.segments.iter().enumerate() {
+        o.push_str(&format!(
+            "  hand-over {}: {} cycle(s) asked from ({:.1}, {:.1}, {:.1}) mm, ended by {}; holes per complete cycle {:?}\n",
+            i + 1,
+            g.cycles_asked,
+            g.start_m[0] * 1e3,
+            g.start_m[1] * 1e3,
+            g.start_m[2] * 1e3,
+            g.ended_by,
+            g.holes_per_cycle
+        ));
+    }
+    o.push_str(&format!(
+        "  {}/{} complete cycles entered all four holes; {} takeover(s); {} trip(s)\n",
+        s.cycles_with_all_four, s.autonomous_cycles, s.takeovers, s.trips
+    ));
+    o.push_str(&format!(
+        "  worst commanded-position jump at a switch: {:.4} mm\n",
+        s.worst_jump_m * 1e3
+    ));
+    for (name, l) in [("record", &s.record_loop), ("run", &s.run_loop)] {
+        o.push_str(&format!(
+            "\nLoop ({name}): {} ticks, {} overruns, period p50/p99/max {:.0}/{:.0}/{:.0} µs, compute p50/p99/max {:.1}/{:.1}/{:.1} µs, {} device errors, {} frames dropped",
+            l.ticks, l.overruns, l.period_us[0], l.period_us[1], l.period_us[2],
+            l.compute_us[0], l.compute_us[1], l.compute_us[2], l.device_errors, l.frames_dropped
+        ));
+    }
+    o.push('\n');
+    if let Some(l) = &s.link {
+        o.push_str(&format!(
+            "Link: {} sent, {} received, {} lost, {} rejected, {} states, link lost {} time(s); server applied {} commands, {} watchdog trip(s)\n",
+            l.sent, l.received, l.lost, l.rejected, l.states, l.links_lost,
+            l.server_commands_applied, l.server_watchdog_trips
+        ));
+    }
+    let f = &s.files;
+    o.push_str(&format!(
+        "\nFiles in {}:\n  logs      {} {}\n  takes     {}\n  skill     {} (+ {})\n  MCAP      {}\n  figures   {}\n  summary   {}\n",
+        f.dir.display(),
+        f.record_log.display(),
+        f.run_log.display(),
+        s.takes.iter().map(|t| t.csv.display().to_string()).collect::<Vec<_>>().join(" "),
+        f.skill.display(),
+        f.skill_json.display(),
+        f.mcap.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "),
+        f.figures.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(" "),
+        f.summary.display()
+    ));
+    o
 }

@@ -27,8 +27,8 @@ pub struct Args {
     /// Kind of movement: a repeated cycle or a point-to-point movement.
     #[arg(long, value_enum)]
     pub kind: KindArg,
-    /// Learning method (`em-dmp-paper` is the paper's form, for comparison; the DTW baselines
-    /// `dtw-gmr` and `dtw-dmp` are not built yet).
+    /// Learning method: `em-dmp` (ours), `em-dmp-paper` (the paper's form, for comparison), or
+    /// the DTW baselines of the paper's comparison, `dtw-gmr` and `dtw-dmp`.
     #[arg(long, value_enum, default_value_t = MethodArg::EmDmp)]
     pub method: MethodArg,
     /// Number of Gaussian components (default: chosen by BIC over 20..60).
@@ -71,9 +71,9 @@ pub enum MethodArg {
     EmDmp,
     /// The paper's form of phase-EM (per-DOF, per-sample update, K = 20).
     EmDmpPaper,
-    /// DTW + GMM/GMR baseline (not built yet).
+    /// Baseline: DTW alignment, GMM/GMR over phase and position (Calinon 2007).
     DtwGmr,
-    /// DTW + DMP + GMM baseline (not built yet).
+    /// Baseline: DTW-aligned forcing terms, GMM over phase and forcing term (Alizadeh 2014).
     DtwDmp,
 }
 

@@ -42,6 +42,12 @@ pub struct Args {
     /// Command watchdog, ms.
     #[arg(long, default_value_t = 20.0)]
     pub watchdog_ms: f64,
+    /// OpenHaptics device name of the master (empty: the default device).
+    #[arg(long, default_value = "")]
+    pub master_name: String,
+    /// OpenHaptics device name of the slave (empty: the default device).
+    #[arg(long, default_value = "")]
+    pub slave_name: String,
     /// Stop after this many seconds (default: run until Ctrl-C).
     #[arg(long)]
     pub duration_s: Option<f64>,
@@ -67,10 +73,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.watchdog_ns = (args.watchdog_ms * 1e6).round() as u64;
     cfg.impairment = args.impair.unwrap_or_default();
     match args.backend {
-        Backend::Openhaptics => bail!(
-            "the openhaptics backend is not built yet: serve the simulated devices with `--backend sim`"
-        ),
+        Backend::Openhaptics => serve_openhaptics(cfg, &args),
         Backend::Sim => serve_sim(cfg, &args),
+    }
+}
+
+/// Serve real devices through the OpenHaptics HD library (loaded at run time; set
+/// `REPRISE_HD_LIBRARY` to its path if it is not on the library path). See docs/openhaptics.md.
+fn serve_openhaptics(cfg: ServerConfig, args: &Args) -> anyhow::Result<()> {
+    use reprise_hal::openhaptics::{OhConfig, OpenHapticsMaster, OpenHapticsSlave};
+    let oh = OhConfig::default();
+    let master = || {
+        OpenHapticsMaster::open_named(&args.master_name, &oh)
+            .with_context(|| format!("opening the OpenHaptics master {:?}", args.master_name))
+    };
+    let slave = || {
+        OpenHapticsSlave::open_named(&args.slave_name, &oh)
+            .with_context(|| format!("opening the OpenHaptics slave {:?}", args.slave_name))
+    };
+    match args.role {
+        Roles::Master => serve(
+            DeviceServer::<_, NoDevice>::master_only(cfg, master()?)?,
+            args,
+        ),
+        Roles::Slave => serve(
+            DeviceServer::<NoDevice, _>::slave_only(cfg, slave()?)?,
+            args,
+        ),
+        Roles::Both => serve(
+            DeviceServer::bind(cfg, Some(master()?), Some(slave()?))?,
+            args,
+        ),
     }
 }
 
