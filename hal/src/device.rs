@@ -1,7 +1,9 @@
 //! The device traits.
 
 use crate::error::Error;
-use crate::types::{DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState};
+use crate::types::{
+    DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState,
+};
 
 /// What every device has: identity, lifecycle and status.
 ///

@@ -37,9 +37,9 @@
 pub mod conformance;
 mod device;
 mod error;
+pub mod frames;
 pub mod net;
 pub mod openhaptics;
-pub mod frames;
 mod time;
 mod types;
 

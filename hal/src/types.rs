@@ -243,10 +243,16 @@ impl MasterCommand {
     /// Check the command against the device: finite and within the peak force.
     pub fn validate(&self, info: &DeviceInfo) -> Result<(), DeviceError> {
         if !self.force_n.iter().all(|v| v.is_finite()) {
-            return Err(DeviceError::new(ErrorKind::InvalidCommand, "master force is not finite"));
+            return Err(DeviceError::new(
+                ErrorKind::InvalidCommand,
+                "master force is not finite",
+            ));
         }
         if self.force_n.norm() > info.peak_force_n * (1.0 + 1e-9) {
-            return Err(DeviceError::new(ErrorKind::LimitExceeded, "master force above the peak force"));
+            return Err(DeviceError::new(
+                ErrorKind::LimitExceeded,
+                "master force above the peak force",
+            ));
         }
         Ok(())
     }
@@ -295,7 +301,9 @@ impl ImpedanceCommand {
     /// The force this command asks for at state (`x`, `v`), before device limits, N.
     pub fn force_at(&self, x: &Vec3, v: &Vec3) -> Vec3 {
         self.stiffness_n_per_m.component_mul(&(self.position_m - x))
-            + self.damping_ns_per_m.component_mul(&(self.velocity_mps - v))
+            + self
+                .damping_ns_per_m
+                .component_mul(&(self.velocity_mps - v))
             + self.feedforward_n
     }
 }
@@ -325,22 +333,44 @@ impl SlaveCommand {
             &c.feedforward_n,
         ];
         if !vs.iter().all(|v| v.iter().all(|x| x.is_finite())) {
-            return Err(DeviceError::new(ErrorKind::InvalidCommand, "slave command is not finite"));
+            return Err(DeviceError::new(
+                ErrorKind::InvalidCommand,
+                "slave command is not finite",
+            ));
         }
-        if c.stiffness_n_per_m.iter().chain(c.damping_ns_per_m.iter()).any(|&g| g < 0.0) {
-            return Err(DeviceError::new(ErrorKind::InvalidCommand, "negative stiffness or damping"));
+        if c.stiffness_n_per_m
+            .iter()
+            .chain(c.damping_ns_per_m.iter())
+            .any(|&g| g < 0.0)
+        {
+            return Err(DeviceError::new(
+                ErrorKind::InvalidCommand,
+                "negative stiffness or damping",
+            ));
         }
         if c.stiffness_n_per_m.max() > info.max_stiffness_n_per_m {
-            return Err(DeviceError::new(ErrorKind::LimitExceeded, "stiffness above the device's maximum"));
+            return Err(DeviceError::new(
+                ErrorKind::LimitExceeded,
+                "stiffness above the device's maximum",
+            ));
         }
         if c.damping_ns_per_m.max() > info.max_damping_ns_per_m {
-            return Err(DeviceError::new(ErrorKind::LimitExceeded, "damping above the device's maximum"));
+            return Err(DeviceError::new(
+                ErrorKind::LimitExceeded,
+                "damping above the device's maximum",
+            ));
         }
         if c.feedforward_n.norm() > info.peak_force_n * (1.0 + 1e-9) {
-            return Err(DeviceError::new(ErrorKind::LimitExceeded, "feed-forward force above the peak force"));
+            return Err(DeviceError::new(
+                ErrorKind::LimitExceeded,
+                "feed-forward force above the peak force",
+            ));
         }
         if c.stiffness_n_per_m.max() > 0.0 && !info.in_workspace(&c.position_m) {
-            return Err(DeviceError::new(ErrorKind::LimitExceeded, "setpoint outside the workspace"));
+            return Err(DeviceError::new(
+                ErrorKind::LimitExceeded,
+                "setpoint outside the workspace",
+            ));
         }
         Ok(())
     }
@@ -356,14 +386,35 @@ mod tests {
         let mut c = ImpedanceCommand::hold(Vec3::zeros(), Vec3::repeat(100.0), Vec3::repeat(1.0));
         assert!(SlaveCommand::Impedance(c).validate(&info).is_ok());
         c.position_m.x = f64::NAN;
-        assert_eq!(SlaveCommand::Impedance(c).validate(&info).map_err(|e| e.kind), Err(ErrorKind::InvalidCommand));
+        assert_eq!(
+            SlaveCommand::Impedance(c)
+                .validate(&info)
+                .map_err(|e| e.kind),
+            Err(ErrorKind::InvalidCommand)
+        );
         let c = ImpedanceCommand::force(Vec3::new(0.0, 9.0, 0.0));
-        assert_eq!(SlaveCommand::Impedance(c).validate(&info).map_err(|e| e.kind), Err(ErrorKind::LimitExceeded));
-        let c = ImpedanceCommand::hold(Vec3::new(1.0, 0.0, 0.0), Vec3::repeat(100.0), Vec3::zeros());
-        assert_eq!(SlaveCommand::Impedance(c).validate(&info).map_err(|e| e.kind), Err(ErrorKind::LimitExceeded));
-        let m = MasterCommand { force_n: Vec3::new(3.4, 0.0, 0.0) };
+        assert_eq!(
+            SlaveCommand::Impedance(c)
+                .validate(&info)
+                .map_err(|e| e.kind),
+            Err(ErrorKind::LimitExceeded)
+        );
+        let c =
+            ImpedanceCommand::hold(Vec3::new(1.0, 0.0, 0.0), Vec3::repeat(100.0), Vec3::zeros());
+        assert_eq!(
+            SlaveCommand::Impedance(c)
+                .validate(&info)
+                .map_err(|e| e.kind),
+            Err(ErrorKind::LimitExceeded)
+        );
+        let m = MasterCommand {
+            force_n: Vec3::new(3.4, 0.0, 0.0),
+        };
         let omni = DeviceInfo::phantom_omni("m", "test");
-        assert_eq!(m.validate(&omni).map_err(|e| e.kind), Err(ErrorKind::LimitExceeded));
+        assert_eq!(
+            m.validate(&omni).map_err(|e| e.kind),
+            Err(ErrorKind::LimitExceeded)
+        );
     }
 
     #[test]

@@ -6,7 +6,7 @@
 
 use reprise::demo::{self, DemoOptions, DemoSummary};
 
-/// Short settings: a 4 s operator cycle, two autonomous cycles around the takeover.
+/// Short settings: the default operator (8 s cycle), two autonomous cycles around the takeover.
 fn short(out: &std::path::Path, network: bool) -> DemoOptions {
     DemoOptions {
         seed: 3,
@@ -15,7 +15,7 @@ fn short(out: &std::path::Path, network: bool) -> DemoOptions {
         out_dir: out.to_path_buf(),
         network,
         realtime: false,
-        cycle_period_s: 4.0,
+        cycle_period_s: 8.0,
     }
 }
 
@@ -33,7 +33,11 @@ fn check(s: &DemoSummary) {
     assert_eq!(s.trips, 0);
     // `cycles` complete cycles in all: ⌈2/2⌉ − 1 = 0 before the takeover, 2 after.
     assert_eq!(s.autonomous_cycles, 2, "{:#?}", s.segments);
-    assert_eq!(s.cycles_with_all_four, s.autonomous_cycles, "{:#?}", s.segments);
+    assert_eq!(
+        s.cycles_with_all_four, s.autonomous_cycles,
+        "{:#?}",
+        s.segments
+    );
     // Bumpless: the commanded slave position is continuous at every switch.
     assert!(s.worst_jump_m < 1e-3, "worst jump {} m", s.worst_jump_m);
     assert!(s.files.summary.exists() && s.files.skill.exists() && s.files.skill_json.exists());

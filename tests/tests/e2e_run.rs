@@ -23,14 +23,16 @@ fn setpoint(f: &Frame) -> Option<Vec3> {
 }
 
 fn is_auto(m: Mode) -> bool {
-    matches!(m, Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing)
+    matches!(
+        m,
+        Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
+    )
 }
 
 #[test]
 fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_without_a_jump() {
     let dir = tempfile::tempdir().unwrap();
     let mut cell = SimCell::default();
-    cell.operator.cycle_period_s = 4.0;
     cell.seed = 11;
     // Three uneven takes, the second from hole 1; the last (the reference) a full one from hole 0.
     let take = |start_hole, speed| {
@@ -90,7 +92,11 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
     for (i, f) in frames.iter().enumerate().skip(1) {
         for e in f.events.iter() {
             if let Event::ModeChanged { to, cause, .. } = *e {
-                assert!(!matches!(cause, Cause::Trip(_)), "a trip at tick {}", f.tick);
+                assert!(
+                    !matches!(cause, Cause::Trip(_)),
+                    "a trip at tick {}",
+                    f.tick
+                );
                 if cause == Cause::Takeover {
                     assert_eq!(to, Mode::TeleopEngaged);
                     takeover_at.get_or_insert(i);
@@ -103,14 +109,24 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
         }
     }
     let takeover_at = takeover_at.expect("the operator took over");
-    assert!(switches >= 4, "engage, start, takeover, restart, finish: {switches}");
-    println!("worst commanded-position jump over {switches} switches: {:.4} mm", worst_jump_m * 1e3);
+    assert!(
+        switches >= 4,
+        "engage, start, takeover, restart, finish: {switches}"
+    );
+    println!(
+        "worst commanded-position jump over {switches} switches: {:.4} mm",
+        worst_jump_m * 1e3
+    );
     assert!(worst_jump_m < 1e-3, "jump {worst_jump_m} m");
 
-    // The takeover came mid-cycle: half a period (± a quarter) after the skill started.
+    // The takeover came part-way through the first cycle (the script grabs at
+    // `TAKEOVER_PHASE` of it; the detector needs a few ticks more).
     let first_auto = frames.iter().position(|f| is_auto(f.mode)).unwrap();
     let into_s = (frames[takeover_at].time_ns - frames[first_auto].time_ns) as f64 * 1e-9;
-    assert!((into_s - 0.5 * period_s).abs() < 0.25 * period_s, "takeover {into_s} s into a {period_s} s cycle");
+    assert!(
+        into_s > 0.25 * period_s && into_s < 0.9 * period_s,
+        "takeover {into_s} s into a {period_s} s cycle"
+    );
 
     // After the takeover the slave follows the operator: past the transfer blend, the slave
     // setpoint is the teleoperation map of the master, `o + s·p_m` (default map: no rotation),
@@ -122,16 +138,33 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
         .take_while(|f| f.mode == Mode::TeleopEngaged)
         .filter(|f| f.time_ns >= t_take + blend_ns)
         .collect();
-    assert!(teleop.len() > 200, "{} teleoperation ticks after the takeover", teleop.len());
+    assert!(
+        teleop.len() > 200,
+        "{} teleoperation ticks after the takeover",
+        teleop.len()
+    );
     assert_eq!(cell.config.teleop.rotation_rpy_rad, [0.0; 3]);
     let s = cell.config.teleop.scale;
     let residual = |f: &Frame| setpoint(f).unwrap() - s * f.master.position_m;
     let r0 = residual(teleop[0]);
-    let drift_m = teleop.iter().map(|f| (residual(f) - r0).norm()).fold(0.0, f64::max);
+    let drift_m = teleop
+        .iter()
+        .map(|f| (residual(f) - r0).norm())
+        .fold(0.0, f64::max);
     let p0 = teleop[0].master.position_m;
-    let moved_m = teleop.iter().map(|f| (f.master.position_m - p0).norm()).fold(0.0, f64::max);
-    println!("after the takeover: master moved {:.1} mm, slave setpoint off the map by {:.3} mm", moved_m * 1e3, drift_m * 1e3);
-    assert!(drift_m < 1e-3, "the slave setpoint left the teleoperation map by {drift_m} m");
+    let moved_m = teleop
+        .iter()
+        .map(|f| (f.master.position_m - p0).norm())
+        .fold(0.0, f64::max);
+    println!(
+        "after the takeover: master moved {:.1} mm, slave setpoint off the map by {:.3} mm",
+        moved_m * 1e3,
+        drift_m * 1e3
+    );
+    assert!(
+        drift_m < 1e-3,
+        "the slave setpoint left the teleoperation map by {drift_m} m"
+    );
 
     // Every complete cycle of each hand-over enters all four holes.
     let runs = demo::autonomous_runs(frames);
@@ -140,7 +173,10 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
     assert_eq!(runs[1].1, "finished");
     let (ref second, _) = runs[1];
     let t0 = second[0].time_ns;
-    let t: Vec<f64> = second.iter().map(|f| (f.time_ns - t0) as f64 * 1e-9).collect();
+    let t: Vec<f64> = second
+        .iter()
+        .map(|f| (f.time_ns - t0) as f64 * 1e-9)
+        .collect();
     let p: Vec<Vec3> = second.iter().map(|f| f.slave.position_m).collect();
     let mut cycles = 0;
     for k in 0..2 {
@@ -149,7 +185,11 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
         let tw: Vec<f64> = idx.iter().map(|&i| t[i]).collect();
         let pw: Vec<Vec3> = idx.iter().map(|&i| p[i]).collect();
         let sc = score_trajectory(&tw, &pw, &cell.world, &ScoreConfig::default()).unwrap();
-        assert_eq!(sc.distinct_holes, 4, "cycle {k} after the restart entered {:?}", sc.order);
+        assert_eq!(
+            sc.distinct_holes, 4,
+            "cycle {k} after the restart entered {:?}",
+            sc.order
+        );
         cycles += 1;
     }
     assert_eq!(cycles, 2);

@@ -10,7 +10,8 @@
 //!    form.
 //! 3. **Run** through the supervisor: the operator brings the slave above hole 0, lets go, and
 //!    the skill is started (`Command::Start`, as the command socket sends it) for the cycles of
-//!    the first hand-over; part-way through cycle `k = ⌈cycles / 2⌉` the operator grabs the
+//!    the first hand-over; part-way through cycle `k = ⌈cycles / 2⌉` (between holes 2 and 3) the
+//!    operator grabs the
 //!    stylus and pushes (takeover → teleoperation, bumpless), holds, lets go again, and the skill
 //!    is restarted from wherever the operator left the slave for the remaining
 //!    `cycles − k + 1` cycles. So `cycles` complete autonomous cycles are run in all.
@@ -48,6 +49,10 @@ use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// Where in its cycle the skill is when the operator takes over, cycles from the start above
+/// hole 0: between holes 2 and 3.
+pub const TAKEOVER_PHASE: f64 = 0.6875;
 
 /// What to run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -230,8 +235,16 @@ impl LoopSummary {
         Self {
             ticks: s.ticks,
             overruns: s.overruns,
-            period_us: [us(s.period.p50_ns), us(s.period.p99_ns), us(s.period.max_ns)],
-            compute_us: [us(s.compute.p50_ns), us(s.compute.p99_ns), us(s.compute.max_ns)],
+            period_us: [
+                us(s.period.p50_ns),
+                us(s.period.p99_ns),
+                us(s.period.max_ns),
+            ],
+            compute_us: [
+                us(s.compute.p50_ns),
+                us(s.compute.p99_ns),
+                us(s.compute.max_ns),
+            ],
             device_errors: s.master.read_errors
                 + s.master.write_errors
                 + s.slave.read_errors
@@ -289,6 +302,9 @@ pub struct DemoSummary {
     pub worst_jump_m: f64,
     /// Safety trips during the run.
     pub trips: usize,
+    /// Ticks of the run on which the safety layer clamped, per limit: workspace, speed, force,
+    /// master force.
+    pub clamps: [u64; 4],
     /// Loop statistics of the recording and the run.
     pub record_loop: LoopSummary,
     /// Loop statistics of the run.
@@ -427,8 +443,14 @@ fn session(
     let bound_s = script_bound_s(&script, &operator);
     let actions = script.len() as u64;
     let clock = make_clock(cfg, opts.realtime);
-    let devs: Devices =
-        devices::sim_cell(world, operator, script, seed, clock.time_source(), net_mode(opts))?;
+    let devs: Devices = devices::sim_cell(
+        world,
+        operator,
+        script,
+        seed,
+        clock.time_source(),
+        net_mode(opts),
+    )?;
     let Devices {
         master,
         slave,
@@ -458,14 +480,8 @@ fn session(
     let _ = std::fs::remove_file(log);
     let (recorder, sink) = Recorder::create(log, &hdr, &RecorderConfig::from(&cfg.recording))
         .with_context(|| format!("cannot create the log {}", log.display()))?;
-    let lp = ControlLoop::new(
-        master,
-        slave,
-        supervisor,
-        clock,
-        cfg.control_loop.clone(),
-    )
-    .with_recorder(sink);
+    let lp = ControlLoop::new(master, slave, supervisor, clock, cfg.control_loop.clone())
+        .with_recorder(sink);
     let stop = lp.control();
     let probe_truth = truth.clone();
     let mut stage = 0u8;
@@ -580,14 +596,21 @@ pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
                 continue;
             };
             let prev = i.checked_sub(1).and_then(|j| frames.get(j));
-            let jump_m = match (prev.and_then(|p| setpoint(&p.slave_cmd)), setpoint(&f.slave_cmd)) {
+            let jump_m = match (
+                prev.and_then(|p| setpoint(&p.slave_cmd)),
+                setpoint(&f.slave_cmd),
+            ) {
                 (Some(a), Some(b)) => Some((b - a).norm()),
                 _ => None,
             };
             let end_ns = f.time_ns + ((blend_s + 0.05) * 1e9) as u64;
             let mut step_max: Option<f64> = None;
             let mut last = setpoint(&f.slave_cmd);
-            for g in frames.iter().skip(i + 1).take_while(|g| g.time_ns <= end_ns) {
+            for g in frames
+                .iter()
+                .skip(i + 1)
+                .take_while(|g| g.time_ns <= end_ns)
+            {
                 let p = setpoint(&g.slave_cmd);
                 if let (Some(a), Some(b)) = (last, p) {
                     let d = (b - a).norm();
@@ -611,7 +634,12 @@ pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
 /// The autonomous runs of `frames`: for each, the frames of the skill's own part (starting,
 /// running) and how the run ended.
 pub fn autonomous_runs(frames: &[Frame]) -> Vec<(Vec<&Frame>, String)> {
-    let is_auto = |m: Mode| matches!(m, Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing);
+    let is_auto = |m: Mode| {
+        matches!(
+            m,
+            Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
+        )
+    };
     let mut runs = Vec::new();
     let mut cur: Option<Vec<&Frame>> = None;
     for f in frames {
@@ -640,7 +668,11 @@ pub fn autonomous_runs(frames: &[Frame]) -> Vec<(Vec<&Frame>, String)> {
 
 /// Distinct holes entered in each complete window of `period_s` of `frames` (times from the
 /// first frame). A window is complete when the frames reach at least 95 % of it.
-pub fn holes_per_window(frames: &[&Frame], period_s: f64, world: &WorldConfig) -> Result<Vec<usize>> {
+pub fn holes_per_window(
+    frames: &[&Frame],
+    period_s: f64,
+    world: &WorldConfig,
+) -> Result<Vec<usize>> {
     let Some(first) = frames.first() else {
         return Ok(Vec::new());
     };
@@ -667,8 +699,10 @@ pub fn holes_per_window(frames: &[&Frame], period_s: f64, world: &WorldConfig) -
 }
 
 /// The operator's script of a run with a takeover (module docs): bring the slave above hole 0,
-/// let go, wait into cycle `k = ⌈cycles / 2⌉` of the skill (period `period_s`), grab the stylus
-/// and push up for 0.4 s (a takeover), hold for 1 s, let go, and wait for the second hand-over.
+/// let go, wait into cycle `k = ⌈cycles / 2⌉` of the skill (period `period_s`) until
+/// [`TAKEOVER_PHASE`], grab the stylus
+/// and push up for 0.4 s (a takeover), teleoperate the slave to the path's point between holes 2
+/// and 3, let go, and wait for the second hand-over.
 pub fn takeover_script(
     cfg: &Config,
     world: &WorldConfig,
@@ -679,11 +713,15 @@ pub fn takeover_script(
     let k = cycles.max(1).div_ceil(2);
     let second = cycles.max(1) - k + 1;
     let start_m = CyclePath::new(*world, operator.cycle).position_at(0.0);
-    let takeover_after_s = cfg.supervisor.executor.start_time_s + (f64::from(k) - 0.5) * period_s;
+    // Part-way through cycle k, in the transit from hole 2 to hole 3 (a quarter per hole: half of
+    // it in the hole, half in transit; 0.6875 = 2.75 quarters), so the operator does not grab
+    // the peg while it is in a hole.
+    let takeover_after_s =
+        cfg.supervisor.executor.start_time_s + (f64::from(k) - 1.0 + TAKEOVER_PHASE) * period_s;
     vec![
-        Action::Idle(0.5),
+        Action::Idle(3.0),
         Action::MoveTo(start_m),
-        Action::Idle(0.5),
+        Action::Idle(1.0),
         Action::Release,
         Action::Idle(takeover_after_s),
         // Take hold and push up (master frame) against the haptic guidance: a takeover.
@@ -691,6 +729,13 @@ pub fn takeover_script(
             push_n: Vec3::new(0.0, 1.5, 0.0),
             push_s: 0.4,
         },
+        Action::Idle(0.5),
+        // Teleoperate the slave to a point of the path between holes 2 and 3 (mid-transit,
+        // clear of the plate) and leave it there: the skill restarts from it. Restarting just
+        // above a hole but off its axis makes the skill descend at once and land beside the
+        // hole (the DMP corrects laterally only as it goes), whose violent drop into the hole
+        // then reads as a takeover on the guided stylus.
+        Action::MoveTo(CyclePath::new(*world, operator.cycle).position_at(TAU * TAKEOVER_PHASE)),
         Action::Idle(1.0),
         Action::Release,
         Action::Idle(period_s * f64::from(second) * 2.0 + 10.0),
@@ -742,13 +787,19 @@ fn span_of(progress: &[f64]) -> f64 {
 pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<DemoSummary> {
     let wall = Instant::now();
     if opts.takes < 2 {
-        bail!("--takes must be at least 2 (a reference and one more), got {}", opts.takes);
+        bail!(
+            "--takes must be at least 2 (a reference and one more), got {}",
+            opts.takes
+        );
     }
     if opts.cycles < 1 {
         bail!("--cycles must be at least 1");
     }
     if !(opts.cycle_period_s.is_finite() && opts.cycle_period_s > 0.5) {
-        bail!("the operator's cycle period must be above 0.5 s, got {}", opts.cycle_period_s);
+        bail!(
+            "the operator's cycle period must be above 0.5 s, got {}",
+            opts.cycle_period_s
+        );
     }
     let dir = &opts.out_dir;
     let logs = dir.join("logs");
@@ -768,7 +819,8 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
 
     // 1. Record.
     let specs = record_script(opts.takes);
-    let mut script = vec![Action::Idle(1.0)];
+    // Hold still first: teleoperation engages once the master has been still.
+    let mut script = vec![Action::Idle(3.0)];
     for (_, a) in &specs {
         script.push(*a);
         script.push(Action::Idle(1.0));
@@ -778,7 +830,11 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         what: format!(
             "recording {} takes by teleoperation{}",
             opts.takes,
-            if opts.network { " (network backend on loopback)" } else { "" }
+            if opts.network {
+                " (network backend on loopback)"
+            } else {
+                ""
+            }
         ),
         steps: script.len() as u64,
     });
@@ -817,7 +873,11 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
     }
     progress(Progress::End {
         stage: Stage::Record,
-        message: format!("{} takes recorded ({:.1} s simulated)", takes.len(), log_frames_s),
+        message: format!(
+            "{} takes recorded ({:.1} s simulated)",
+            takes.len(),
+            log_frames_s
+        ),
     });
 
     // 2. Learn.
@@ -880,9 +940,12 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
     let _ = k;
     let mut segments = Vec::new();
     for (i, (frames, ended_by)) in runs.iter().enumerate() {
-        let holes = holes_per_window(frames, period_s, &world)
-            .context("stage `run` failed: scoring")?;
-        let start = frames.first().map(|f| f.slave.position_m).unwrap_or_default();
+        let holes =
+            holes_per_window(frames, period_s, &world).context("stage `run` failed: scoring")?;
+        let start = frames
+            .first()
+            .map(|f| f.slave.position_m)
+            .unwrap_or_default();
         let skill_s = match (frames.first(), frames.last()) {
             (Some(a), Some(b)) => b.time_ns.saturating_sub(a.time_ns) as f64 * 1e-9,
             _ => 0.0,
@@ -898,6 +961,16 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
     let sw = switches(&log.frames, cfg.supervisor.transfer_blend_s);
     let takeovers = sw.iter().filter(|s| s.cause == "takeover").count();
     let trips = sw.iter().filter(|s| s.cause.starts_with("trip")).count();
+    let mut clamps = [0u64; 4];
+    for f in &log.frames {
+        for e in f.events.iter() {
+            if let Event::Clamped { limit } = e {
+                if let Some(c) = clamps.get_mut(usize::from(*limit)) {
+                    *c += 1;
+                }
+            }
+        }
+    }
     // Switches between two commanding controllers (not the loop's start).
     let worst_jump_m = sw
         .iter()
@@ -930,7 +1003,9 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         let f = fig_dir.join("takes.svg");
         plot::takes_figure(&f, "Recorded takes", &tracks, Some(&world))?;
         figures.push(f);
-        let rollout = learned.skill.rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
+        let rollout = learned
+            .skill
+            .rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
         let f = fig_dir.join("phase.svg");
         plot::phase_figure(
             &f,
@@ -954,7 +1029,13 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
                         .collect(),
                     x_m: frames
                         .iter()
-                        .map(|f| [f.slave.position_m.x, f.slave.position_m.y, f.slave.position_m.z])
+                        .map(|f| {
+                            [
+                                f.slave.position_m.x,
+                                f.slave.position_m.y,
+                                f.slave.position_m.z,
+                            ]
+                        })
                         .collect(),
                 }
             })
@@ -994,7 +1075,14 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
             let spec = specs.get(j).map(|s| s.0).unwrap_or_default();
             let p: Vec<Vec3> = (0..t.demo.len())
                 .map(|i| {
-                    let c = |k: usize| t.demo.columns.get(k).and_then(|c| c.get(i)).copied().unwrap_or(0.0);
+                    let c = |k: usize| {
+                        t.demo
+                            .columns
+                            .get(k)
+                            .and_then(|c| c.get(i))
+                            .copied()
+                            .unwrap_or(0.0)
+                    };
                     Vec3::new(c(0), c(1), c(2))
                 })
                 .collect();
@@ -1039,6 +1127,7 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         takeovers,
         worst_jump_m,
         trips,
+        clamps,
         record_loop: LoopSummary {
             frames_dropped: rec.frames_dropped,
             ..LoopSummary::of(&rec.stats)
@@ -1052,8 +1141,16 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         sim_time_s,
         files,
     };
-    std::fs::write(&summary.files.summary, serde_json::to_string_pretty(&summary)?)
-        .with_context(|| format!("stage `report` failed: cannot write {}", summary.files.summary.display()))?;
+    std::fs::write(
+        &summary.files.summary,
+        serde_json::to_string_pretty(&summary)?,
+    )
+    .with_context(|| {
+        format!(
+            "stage `report` failed: cannot write {}",
+            summary.files.summary.display()
+        )
+    })?;
     progress(Progress::End {
         stage: Stage::Report,
         message: format!("files in {}", dir.display()),
@@ -1061,7 +1158,10 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
     Ok(summary)
 }
 
-fn merge_links(a: Option<&devices::NetStats>, b: Option<&devices::NetStats>) -> Option<LinkSummary> {
+fn merge_links(
+    a: Option<&devices::NetStats>,
+    b: Option<&devices::NetStats>,
+) -> Option<LinkSummary> {
     if a.is_none() && b.is_none() {
         return None;
     }

@@ -19,22 +19,22 @@
 //!   [`AnyDeviceError`] with its `kind()`, one arm in each `forward!` list and in [`build`].
 
 use anyhow::{bail, Context, Result};
-use reprise_hal::{
-    Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
-    SharedTime, Slave, SlaveCommand, SlaveState,
-};
 use reprise_hal::net::{
     ClientConfig, ClientStats, DeviceServer, Key, NetError, NetLink, NetMaster, NetSlave, Roles,
     ServerConfig, ServerHandle, ServerStats,
 };
+use reprise_hal::{
+    Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
+    SharedTime, Slave, SlaveCommand, SlaveState,
+};
 use reprise_runtime::config::{Backend, Config, DeviceConfig};
-use std::net::{SocketAddr, ToSocketAddrs};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
 use reprise_sim::{
     Action, OperatorConfig, OperatorTruth, SimMaster, SimMasterConfig, SimOperator, SimSlave,
     SimSlaveConfig, TakeSpec, WorldConfig,
 };
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 
 /// An error of any backend; callers match on [`reprise_hal::Error::kind`].
 #[derive(Debug)]
@@ -246,7 +246,8 @@ pub fn default_script() -> Vec<Action> {
         })
     };
     vec![
-        Action::Idle(1.0),
+        // Hold still first: teleoperation engages once the master has been still.
+        Action::Idle(3.0),
         take(0, None, None),
         Action::Idle(1.0),
         take(1, Some(1.2), None),
@@ -291,9 +292,15 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
             AnySlave::Sim(Box::new(s))
         }
         Backend::Net => {
-            let roles = if same_server { Roles::Both } else { Roles::Slave };
+            let roles = if same_server {
+                Roles::Both
+            } else {
+                Roles::Slave
+            };
             let link = connect(&cfg.slave, "slave", roles, &time)?;
-            let s = link.slave().context("the device server does not serve a slave")?;
+            let s = link
+                .slave()
+                .context("the device server does not serve a slave")?;
             links.push(link);
             AnySlave::Net(Box::new(s))
         }
@@ -313,6 +320,18 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
                     None => default_script(),
                 };
                 let ocfg: OperatorConfig = table_to(&table, "simulation.operator")?;
+                // The stylus starts where the operator's map puts the slave's start (see
+                // `sim_cell`), so the offset captured at the first engage is the one the
+                // operator believes in.
+                let master_cfg = SimMasterConfig {
+                    initial_position_m: Some(
+                        ocfg.map
+                            .inverse_position(&SimSlaveConfig::default().initial_position_m),
+                    ),
+                    ..SimMasterConfig::default()
+                };
+                m = SimMaster::new(master_cfg, time.clone())
+                    .context("cannot build the simulated master")?;
                 let op = SimOperator::new(ocfg, world, s.view(), script, cfg.simulation.seed);
                 truth = Some(op.truth());
                 m = m.with_driver(Box::new(op));
@@ -360,7 +379,9 @@ fn connect(d: &DeviceConfig, role: &str, roles: Roles, time: &SharedTime) -> Res
         .next()
         .with_context(|| format!("[{role}] address {address:?} resolves to nothing"))?;
     let key_file = d.key_file.as_deref().with_context(|| {
-        format!("[{role}] backend = \"net\" needs `key_file` (the pre-shared key; `reprise keygen`)")
+        format!(
+            "[{role}] backend = \"net\" needs `key_file` (the pre-shared key; `reprise keygen`)"
+        )
     })?;
     let key = Key::from_file(key_file)
         .with_context(|| format!("[{role}] cannot read the key file {}", key_file.display()))?;
@@ -512,16 +533,26 @@ pub fn sim_cell(
     time: SharedTime,
     mode: NetMode,
 ) -> Result<Devices> {
-    let mut slave = SimSlave::new(SimSlaveConfig::default(), world, time.clone())
+    let slave_cfg = SimSlaveConfig::default();
+    // The stylus starts where the operator's map puts the slave's start, not in the inkwell: the
+    // supervisor captures the master-to-slave offset when teleoperation engages, and from the
+    // inkwell that offset leaves two of the holes beyond the Omni's stops.
+    let master_cfg = SimMasterConfig {
+        initial_position_m: Some(operator.map.inverse_position(&slave_cfg.initial_position_m)),
+        ..SimMasterConfig::default()
+    };
+    let mut slave = SimSlave::new(slave_cfg, world, time.clone())
         .context("cannot build the simulated slave")?;
     let op = SimOperator::new(operator, world, slave.view(), script, seed);
     let truth = op.truth();
-    let mut master = SimMaster::new(SimMasterConfig::default(), time.clone())
+    let mut master = SimMaster::new(master_cfg, time.clone())
         .context("cannot build the simulated master")?
         .with_driver(Box::new(op));
     let lockstep = match mode {
         NetMode::Direct => {
-            master.start().context("cannot start the simulated master")?;
+            master
+                .start()
+                .context("cannot start the simulated master")?;
             slave.start().context("cannot start the simulated slave")?;
             return Ok(Devices {
                 master: AnyMaster::Sim(Box::new(master)),
@@ -543,9 +574,13 @@ pub fn sim_cell(
     if lockstep {
         let shared: SharedServer = Arc::new(Mutex::new(server));
         let now = time.now_ns();
-        let link = pumped(&shared, now, || NetLink::connect_with_time(cc, time.clone()))
-            .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
-        let (m, s) = link.split().context("the loopback server serves both devices")?;
+        let link = pumped(&shared, now, || {
+            NetLink::connect_with_time(cc, time.clone())
+        })
+        .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
+        let (m, s) = link
+            .split()
+            .context("the loopback server serves both devices")?;
         let mut master = LoopbackMaster {
             client: m,
             server: shared.clone(),
@@ -556,8 +591,12 @@ pub fn sim_cell(
             server: shared.clone(),
             time,
         };
-        master.start().context("cannot start the master over the loopback link")?;
-        slave.start().context("cannot start the slave over the loopback link")?;
+        master
+            .start()
+            .context("cannot start the master over the loopback link")?;
+        slave
+            .start()
+            .context("cannot start the slave over the loopback link")?;
         Ok(Devices {
             master: AnyMaster::Loopback(Box::new(master)),
             slave: AnySlave::Loopback(Box::new(slave)),
@@ -572,9 +611,13 @@ pub fn sim_cell(
             .context("cannot start the loopback device server thread")?;
         let link = NetLink::connect_with_time(cc, time)
             .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
-        let (mut m, mut s) = link.split().context("the loopback server serves both devices")?;
-        m.start().context("cannot start the master over the loopback link")?;
-        s.start().context("cannot start the slave over the loopback link")?;
+        let (mut m, mut s) = link
+            .split()
+            .context("the loopback server serves both devices")?;
+        m.start()
+            .context("cannot start the master over the loopback link")?;
+        s.start()
+            .context("cannot start the slave over the loopback link")?;
         Ok(Devices {
             master: AnyMaster::Net(Box::new(m)),
             slave: AnySlave::Net(Box::new(s)),

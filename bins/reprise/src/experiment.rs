@@ -43,7 +43,9 @@ use anyhow::{bail, Context, Result};
 use reprise_hal::Vec3;
 use reprise_learn::circular::wrap_pi;
 use reprise_learn::dtw::{DtwOptions, DtwWorkspace, Series};
-use reprise_learn::{learn, Demonstration, LearnOptions, LearnReport, Learned, Method, RolloutLength, SkillKind};
+use reprise_learn::{
+    learn, Demonstration, LearnOptions, LearnReport, Learned, Method, RolloutLength, SkillKind,
+};
 use reprise_sim::{nominal_cycle, score_trajectory, Action, CyclePath, ScoreConfig, TakeSpec};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -53,7 +55,12 @@ use std::path::{Path, PathBuf};
 pub const TRAJ_SAMPLES: usize = 400;
 
 /// The methods compared, in table order.
-pub const ALL_METHODS: [Method; 4] = [Method::EmDmp, Method::EmDmpPaper, Method::DtwGmr, Method::DtwDmp];
+pub const ALL_METHODS: [Method; 4] = [
+    Method::EmDmp,
+    Method::EmDmpPaper,
+    Method::DtwGmr,
+    Method::DtwDmp,
+];
 
 /// What to run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -172,7 +179,11 @@ impl Spread {
         }
         s.sort_by(f64::total_cmp);
         let n = s.len();
-        let median = if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) };
+        let median = if n % 2 == 1 {
+            s[n / 2]
+        } else {
+            0.5 * (s[n / 2 - 1] + s[n / 2])
+        };
         Some(Self {
             median,
             min: s[0],
@@ -223,7 +234,10 @@ pub enum Progress {
 
 /// Seeded uniform numbers in `[0, 1)` (splitmix64), for the few draws the harness makes itself.
 fn unit(seed: u64, stream: u64) -> f64 {
-    let mut z = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(stream.wrapping_mul(0xBF58_476D_1CE4_E5B9)).wrapping_add(0x94D0_49BB_1331_11EB);
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(stream.wrapping_mul(0xBF58_476D_1CE4_E5B9))
+        .wrapping_add(0x94D0_49BB_1331_11EB);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
@@ -232,7 +246,8 @@ fn unit(seed: u64, stream: u64) -> f64 {
 
 /// The operator's script for experiment `e` (3 records experiment 1's script).
 pub fn script(experiment: u8, takes: usize) -> Vec<Action> {
-    let mut s = vec![Action::Idle(1.0)];
+    // Hold still first: teleoperation engages once the master has been still (align-then-engage).
+    let mut s = vec![Action::Idle(3.0)];
     for j in 0..takes {
         let start_hole = if experiment == 2 { j % 4 } else { 0 };
         s.push(Action::Take(TakeSpec {
@@ -251,7 +266,9 @@ pub fn script(experiment: u8, takes: usize) -> Vec<Action> {
 pub fn cell(opts: &ExperimentOptions, recording_experiment: u8, seed: u64) -> SimCell {
     let mut c = SimCell::default();
     c.operator.cycle_period_s = opts.cycle_period_s;
-    c.seed = seed.wrapping_mul(1000).wrapping_add(u64::from(recording_experiment));
+    c.seed = seed
+        .wrapping_mul(1000)
+        .wrapping_add(u64::from(recording_experiment));
     c
 }
 
@@ -259,7 +276,13 @@ pub fn cell(opts: &ExperimentOptions, recording_experiment: u8, seed: u64) -> Si
 fn clip(take: &RecordedTake, fraction: f64) -> Result<RecordedTake> {
     let d = &take.demo;
     let t_end = d.t_s.first().copied().unwrap_or(0.0) + fraction * d.duration_s();
-    let n = d.t_s.iter().take_while(|t| **t <= t_end).count().max(2).min(d.len());
+    let n = d
+        .t_s
+        .iter()
+        .take_while(|t| **t <= t_end)
+        .count()
+        .max(2)
+        .min(d.len());
     let demo = Demonstration::new(
         format!("{}-clipped", d.name),
         d.dof_names.clone(),
@@ -270,7 +293,8 @@ fn clip(take: &RecordedTake, fraction: f64) -> Result<RecordedTake> {
         index: take.index,
         demo,
         truth_phase_rad: take.truth_phase_rad[..n.min(take.truth_phase_rad.len())].to_vec(),
-        truth_progress_rad: take.truth_progress_rad[..n.min(take.truth_progress_rad.len())].to_vec(),
+        truth_progress_rad: take.truth_progress_rad[..n.min(take.truth_progress_rad.len())]
+            .to_vec(),
     })
 }
 
@@ -320,7 +344,11 @@ fn time_of_progress(t: &[f64], progress: &[f64], v: f64) -> f64 {
             return t[n - 1];
         }
         let (p0, p1) = (progress[i - 1], progress[i]);
-        let w = if p1 > p0 { ((v - p0) / (p1 - p0)).clamp(0.0, 1.0) } else { 0.0 };
+        let w = if p1 > p0 {
+            ((v - p0) / (p1 - p0)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         t[i - 1] + w * (t[i] - t[i - 1])
     };
     if hi > lo {
@@ -332,7 +360,11 @@ fn time_of_progress(t: &[f64], progress: &[f64], v: f64) -> f64 {
 }
 
 /// Phase-recovery RMS error of a learn report against the takes' ground truth (module docs), rad.
-pub fn phase_recovery_rms(report: &LearnReport, takes: &[RecordedTake], reference: usize) -> Option<f64> {
+pub fn phase_recovery_rms(
+    report: &LearnReport,
+    takes: &[RecordedTake],
+    reference: usize,
+) -> Option<f64> {
     let rt = takes.get(reference)?;
     let rrep = report.takes.get(reference)?;
     let r_t = &rt.demo.t_s;
@@ -367,12 +399,19 @@ pub fn phase_recovery_rms(report: &LearnReport, takes: &[RecordedTake], referenc
 pub fn trajectory_errors(x: &[[f64; 3]], nominal: &[[f64; 3]]) -> Result<(f64, f64)> {
     let n = x.len();
     if n == 0 || nominal.len() != n {
-        bail!("trajectory of {n} samples against a nominal cycle of {}", nominal.len());
+        bail!(
+            "trajectory of {n} samples against a nominal cycle of {}",
+            nominal.len()
+        );
     }
     let d2 = |a: &[f64; 3], b: &[f64; 3]| (0..3).map(|k| (a[k] - b[k]).powi(2)).sum::<f64>();
     let mut best = (f64::INFINITY, 0usize);
     for s in 0..n {
-        let e: f64 = x.iter().enumerate().map(|(i, p)| d2(p, &nominal[(i + s) % n])).sum();
+        let e: f64 = x
+            .iter()
+            .enumerate()
+            .map(|(i, p)| d2(p, &nominal[(i + s) % n]))
+            .sum();
         if e < best.0 {
             best = (e, s);
         }
@@ -381,7 +420,11 @@ pub fn trajectory_errors(x: &[[f64; 3]], nominal: &[[f64; 3]]) -> Result<(f64, f
     let shifted: Vec<f64> = (0..n).flat_map(|i| nominal[(i + best.1) % n]).collect();
     let flat: Vec<f64> = x.iter().flatten().copied().collect();
     let mut ws = DtwWorkspace::new();
-    let al = ws.align(Series::new(&flat, 3)?, Series::new(&shifted, 3)?, &DtwOptions::default())?;
+    let al = ws.align(
+        Series::new(&flat, 3)?,
+        Series::new(&shifted, 3)?,
+        &DtwOptions::default(),
+    )?;
     let dtw = (al.distance / al.path.len().max(1) as f64).sqrt();
     Ok((rmse, dtw))
 }
@@ -400,7 +443,11 @@ fn first_cycle(run: &SkillRun, period_s: f64) -> Option<Vec<[f64; 3]>> {
         (0..TRAJ_SAMPLES)
             .map(|i| {
                 let ti = period_s * i as f64 / TRAJ_SAMPLES as f64;
-                [interp(&rel, &xs, ti), interp(&rel, &ys, ti), interp(&rel, &zs, ti)]
+                [
+                    interp(&rel, &xs, ti),
+                    interp(&rel, &ys, ti),
+                    interp(&rel, &zs, ti),
+                ]
             })
             .collect(),
     )
@@ -477,15 +524,22 @@ fn take_info(t: &RecordedTake, kept_fraction: f64) -> TakeInfo {
     TakeInfo {
         duration_s: t.demo.duration_s(),
         start_phase_rad: t.truth_phase_rad.first().copied().unwrap_or(f64::NAN),
-        span_rad: t.truth_progress_rad.last().copied().unwrap_or(0.0) - t.truth_progress_rad.first().copied().unwrap_or(0.0),
+        span_rad: t.truth_progress_rad.last().copied().unwrap_or(0.0)
+            - t.truth_progress_rad.first().copied().unwrap_or(0.0),
         kept_fraction,
     }
 }
 
 /// Runs the experiments of `opts` (module docs). `progress` hears of every step.
-pub fn run(opts: &ExperimentOptions, progress: &mut dyn FnMut(Progress)) -> Result<ExperimentReport> {
+pub fn run(
+    opts: &ExperimentOptions,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<ExperimentReport> {
     if opts.takes < 2 {
-        bail!("--takes must be at least 2 (a reference and one more), got {}", opts.takes);
+        bail!(
+            "--takes must be at least 2 (a reference and one more), got {}",
+            opts.takes
+        );
     }
     if let Some(e) = opts.experiments.iter().find(|e| !(1..=3).contains(*e)) {
         bail!("experiment {e} does not exist (1, 2, 3)");
@@ -497,9 +551,15 @@ pub fn run(opts: &ExperimentOptions, progress: &mut dyn FnMut(Progress)) -> Resu
     std::fs::create_dir_all(&logs).with_context(|| format!("cannot create {}", logs.display()))?;
     let fig_dir = opts.out_dir.join("figures");
     if opts.figures {
-        std::fs::create_dir_all(&fig_dir).with_context(|| format!("cannot create {}", fig_dir.display()))?;
+        std::fs::create_dir_all(&fig_dir)
+            .with_context(|| format!("cannot create {}", fig_dir.display()))?;
     }
-    let recordings_per_seed = opts.experiments.iter().map(|e| if *e == 2 { 2 } else { 1 }).max().unwrap_or(1) as u64;
+    let recordings_per_seed = opts
+        .experiments
+        .iter()
+        .map(|e| if *e == 2 { 2 } else { 1 })
+        .max()
+        .unwrap_or(1) as u64;
     let per_seed = recordings_per_seed + opts.experiments.len() as u64 * opts.methods.len() as u64;
     progress(Progress::Total(per_seed * opts.seeds));
     let reference = opts.takes - 1;
@@ -519,9 +579,15 @@ pub fn run(opts: &ExperimentOptions, progress: &mut dyn FnMut(Progress)) -> Resu
                         let _ = std::fs::remove_file(&path);
                     }
                     if rec.takes.len() != opts.takes {
-                        bail!("experiment {rec_exp} seed {seed}: {} takes recorded, {} expected", rec.takes.len(), opts.takes);
+                        bail!(
+                            "experiment {rec_exp} seed {seed}: {} takes recorded, {} expected",
+                            rec.takes.len(),
+                            opts.takes
+                        );
                     }
-                    progress(Progress::Step(format!("recorded experiment {rec_exp}, seed {seed}")));
+                    progress(Progress::Step(format!(
+                        "recorded experiment {rec_exp}, seed {seed}"
+                    )));
                     if rec_exp == 1 {
                         exp1 = Some(rec.takes.clone());
                     }
@@ -532,7 +598,11 @@ pub fn run(opts: &ExperimentOptions, progress: &mut dyn FnMut(Progress)) -> Resu
                 let mut out = Vec::new();
                 let mut kept = Vec::new();
                 for (j, t) in recorded.iter().enumerate() {
-                    let f = if j == reference { 1.0 } else { 0.4 + 0.3 * unit(seed, 17 + j as u64) };
+                    let f = if j == reference {
+                        1.0
+                    } else {
+                        0.4 + 0.3 * unit(seed, 17 + j as u64)
+                    };
                     out.push(if f < 1.0 { clip(t, f)? } else { t.clone() });
                     kept.push(f);
                 }
@@ -548,7 +618,11 @@ pub fn run(opts: &ExperimentOptions, progress: &mut dyn FnMut(Progress)) -> Resu
                 let path = logs.join(format!("exp{e}-seed{seed}-{}.rlog", m.as_str()));
                 let _ = std::fs::remove_file(&path);
                 let (res, out) = evaluate_method(&c, m, &takes, reference, start_m, opts, &path);
-                progress(Progress::Step(format!("experiment {e}, seed {seed}, {}: {} hole(s)", m.as_str(), res.holes)));
+                progress(Progress::Step(format!(
+                    "experiment {e}, seed {seed}, {}: {} hole(s)",
+                    m.as_str(),
+                    res.holes
+                )));
                 methods.push(res);
                 if let Some(o) = out {
                     fig_runs.push((m, o));
@@ -560,7 +634,11 @@ pub fn run(opts: &ExperimentOptions, progress: &mut dyn FnMut(Progress)) -> Resu
             trials.push(Trial {
                 experiment: e,
                 seed,
-                takes: takes.iter().zip(&kept).map(|(t, k)| take_info(t, *k)).collect(),
+                takes: takes
+                    .iter()
+                    .zip(&kept)
+                    .map(|(t, k)| take_info(t, *k))
+                    .collect(),
                 methods,
             });
         }
@@ -583,7 +661,9 @@ pub fn summarise(opts: &ExperimentOptions, trials: &[Trial]) -> Vec<Cell> {
                 .filter(|t| t.experiment == e)
                 .flat_map(|t| t.methods.iter().filter(|r| r.method == m.as_str()))
                 .collect();
-            let col = |f: &dyn Fn(&MethodResult) -> Option<f64>| Spread::of(&rs.iter().filter_map(|r| f(r)).collect::<Vec<f64>>());
+            let col = |f: &dyn Fn(&MethodResult) -> Option<f64>| {
+                Spread::of(&rs.iter().filter_map(|r| f(r)).collect::<Vec<f64>>())
+            };
             cells.push(Cell {
                 experiment: e,
                 method: m.as_str().to_string(),
@@ -602,7 +682,15 @@ fn fmt_spread(s: &Option<Spread>, scale: f64, digits: usize) -> String {
     match s {
         None => "–".into(),
         Some(s) if s.min == s.max => format!("{:.*}", digits, s.median * scale),
-        Some(s) => format!("{:.*} [{:.*}–{:.*}]", digits, s.median * scale, digits, s.min * scale, digits, s.max * scale),
+        Some(s) => format!(
+            "{:.*} [{:.*}–{:.*}]",
+            digits,
+            s.median * scale,
+            digits,
+            s.min * scale,
+            digits,
+            s.max * scale
+        ),
     }
 }
 
@@ -610,7 +698,12 @@ fn fmt_spread(s: &Option<Spread>, scale: f64, digits: usize) -> String {
 /// the phase-recovery and trajectory errors beside it.
 pub fn table_markdown(report: &ExperimentReport) -> String {
     let o = &report.options;
-    let cell = |e: u8, m: Method| report.table.iter().find(|c| c.experiment == e && c.method == m.as_str());
+    let cell = |e: u8, m: Method| {
+        report
+            .table
+            .iter()
+            .find(|c| c.experiment == e && c.method == m.as_str())
+    };
     let mut s = String::new();
     let header = |s: &mut String, title: &str| {
         s.push_str(&format!("| {title} |"));
@@ -628,7 +721,10 @@ pub fn table_markdown(report: &ExperimentReport) -> String {
         for &e in &o.experiments {
             s.push_str(&format!("| Experiment {e} |"));
             for &m in &o.methods {
-                s.push_str(&format!(" {} |", cell(e, m).map(f).unwrap_or_else(|| "–".into())));
+                s.push_str(&format!(
+                    " {} |",
+                    cell(e, m).map(f).unwrap_or_else(|| "–".into())
+                ));
             }
             s.push('\n');
         }
@@ -641,9 +737,15 @@ pub fn table_markdown(report: &ExperimentReport) -> String {
         }
         v
     });
-    section(&mut s, "Phase-recovery RMS error (deg)", &|c| fmt_spread(&c.phase_rms_rad, 180.0 / std::f64::consts::PI, 1));
-    section(&mut s, "Trajectory RMSE, time-indexed (mm)", &|c| fmt_spread(&c.traj_rmse_m, 1e3, 1));
-    section(&mut s, "Trajectory DTW RMS (mm)", &|c| fmt_spread(&c.traj_dtw_m, 1e3, 1));
+    section(&mut s, "Phase-recovery RMS error (deg)", &|c| {
+        fmt_spread(&c.phase_rms_rad, 180.0 / std::f64::consts::PI, 1)
+    });
+    section(&mut s, "Trajectory RMSE, time-indexed (mm)", &|c| {
+        fmt_spread(&c.traj_rmse_m, 1e3, 1)
+    });
+    section(&mut s, "Trajectory DTW RMS (mm)", &|c| {
+        fmt_spread(&c.traj_dtw_m, 1e3, 1)
+    });
     s.push_str(&format!(
         "Median [range] over seeds {}..{} ({} seed(s)); {} takes per experiment, operator period {} s, reference = take {}.\n",
         o.first_seed,
@@ -666,15 +768,31 @@ fn tracks_of_takes(takes: &[RecordedTake]) -> Vec<plot::Track> {
 
 /// The figures of one trial: takes, the learned trajectory against phase per method, and every
 /// method's reproduction.
-fn write_figures(dir: &Path, e: u8, takes: &[RecordedTake], runs: &[(Method, (Learned, SkillRun))], cell: &SimCell) -> Result<()> {
+fn write_figures(
+    dir: &Path,
+    e: u8,
+    takes: &[RecordedTake],
+    runs: &[(Method, (Learned, SkillRun))],
+    cell: &SimCell,
+) -> Result<()> {
     let tracks = tracks_of_takes(takes);
-    plot::takes_figure(&dir.join(format!("exp{e}-takes.svg")), &format!("Experiment {e}: recorded takes"), &tracks, Some(&cell.world))?;
+    plot::takes_figure(
+        &dir.join(format!("exp{e}-takes.svg")),
+        &format!("Experiment {e}: recorded takes"),
+        &tracks,
+        Some(&cell.world),
+    )?;
     let demos: Vec<Demonstration> = takes.iter().map(|t| t.demo.clone()).collect();
     for (m, (learned, _)) in runs {
-        let rollout = learned.skill.rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
+        let rollout = learned
+            .skill
+            .rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
         plot::phase_figure(
             &dir.join(format!("exp{e}-phase-{}.svg", m.as_str())),
-            &format!("Experiment {e}, {}: y against the estimated phase", m.as_str()),
+            &format!(
+                "Experiment {e}, {}: y against the estimated phase",
+                m.as_str()
+            ),
             1,
             &demos,
             &learned.report,
@@ -690,7 +808,12 @@ fn write_figures(dir: &Path, e: u8, takes: &[RecordedTake], runs: &[(Method, (Le
             x_m: p.iter().map(|v| [v.x, v.y, v.z]).collect(),
         });
     }
-    plot::reproductions_figure(&dir.join(format!("exp{e}-reproductions.svg")), &format!("Experiment {e}: reproductions on the simulated slave"), &rep_tracks, &cell.world)?;
+    plot::reproductions_figure(
+        &dir.join(format!("exp{e}-reproductions.svg")),
+        &format!("Experiment {e}: reproductions on the simulated slave"),
+        &rep_tracks,
+        &cell.world,
+    )?;
     Ok(())
 }
 
@@ -698,9 +821,11 @@ fn write_figures(dir: &Path, e: u8, takes: &[RecordedTake], runs: &[(Method, (Le
 pub fn write_outputs(report: &ExperimentReport, dir: &Path) -> Result<(PathBuf, PathBuf)> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let json = dir.join("results.json");
-    std::fs::write(&json, serde_json::to_string_pretty(report)?).with_context(|| format!("cannot write {}", json.display()))?;
+    std::fs::write(&json, serde_json::to_string_pretty(report)?)
+        .with_context(|| format!("cannot write {}", json.display()))?;
     let md = dir.join("table.md");
-    std::fs::write(&md, table_markdown(report)).with_context(|| format!("cannot write {}", md.display()))?;
+    std::fs::write(&md, table_markdown(report))
+        .with_context(|| format!("cannot write {}", md.display()))?;
     Ok((json, md))
 }
 
@@ -715,7 +840,9 @@ mod tests {
             .iter()
             .map(|c| [c.position_m.x, c.position_m.y, c.position_m.z])
             .collect();
-        let shifted: Vec<[f64; 3]> = (0..TRAJ_SAMPLES).map(|i| nominal[(i + 37) % TRAJ_SAMPLES]).collect();
+        let shifted: Vec<[f64; 3]> = (0..TRAJ_SAMPLES)
+            .map(|i| nominal[(i + 37) % TRAJ_SAMPLES])
+            .collect();
         let (rmse, dtw) = trajectory_errors(&shifted, &nominal).unwrap();
         assert!(rmse < 1e-12 && dtw < 1e-12, "{rmse} {dtw}");
         // A constant 2 mm offset: both metrics see exactly 2 mm.

@@ -50,11 +50,19 @@ impl Track {
     /// A demonstration's first three DOF as a track, time from its first row.
     pub fn from_demo(label: &str, d: &Demonstration) -> Self {
         let t0 = d.t_s.first().copied().unwrap_or(0.0);
-        let col = |k: usize, i: usize| d.columns.get(k).and_then(|c| c.get(i)).copied().unwrap_or(0.0);
+        let col = |k: usize, i: usize| {
+            d.columns
+                .get(k)
+                .and_then(|c| c.get(i))
+                .copied()
+                .unwrap_or(0.0)
+        };
         Self {
             label: label.to_string(),
             t_s: d.t_s.iter().map(|t| t - t0).collect(),
-            x_m: (0..d.len()).map(|i| [col(0, i), col(1, i), col(2, i)]).collect(),
+            x_m: (0..d.len())
+                .map(|i| [col(0, i), col(1, i), col(2, i)])
+                .collect(),
         }
     }
 
@@ -64,14 +72,22 @@ impl Track {
         Self {
             label: label.to_string(),
             t_s: t.t_s.clone(),
-            x_m: t.x.iter().map(|x| [col(x, 0), col(x, 1), col(x, 2)]).collect(),
+            x_m: t
+                .x
+                .iter()
+                .map(|x| [col(x, 0), col(x, 1), col(x, 2)])
+                .collect(),
         }
     }
 }
 
 /// `(lo, hi)` of `v` padded by 5 % (at least `min_pad`), never empty.
 fn bounds(v: impl Iterator<Item = f64>, min_pad: f64) -> (f64, f64) {
-    let (lo, hi) = v.filter(|x| x.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
+    let (lo, hi) = v
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+            (a.min(x), b.max(x))
+        });
     if !lo.is_finite() {
         return (-1.0, 1.0);
     }
@@ -83,7 +99,11 @@ type Area<'a> = DrawingArea<SVGBackend<'a>, Shift>;
 
 /// Start (circle) and end (square) markers of a path of points in chart coordinates.
 fn draw_ends<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>>,
+    chart: &mut ChartContext<
+        '_,
+        DB,
+        Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+    >,
     pts: &[(f64, f64)],
     c: RGBColor,
 ) -> Result<()>
@@ -95,7 +115,9 @@ where
             .draw_series(std::iter::once(Circle::new(*first, 5, c.stroke_width(2))))
             .map_err(|e| anyhow::anyhow!("drawing a marker: {e}"))?;
         chart
-            .draw_series(std::iter::once(EmptyElement::at(*last) + Rectangle::new([(-5, -5), (5, 5)], c.stroke_width(2))))
+            .draw_series(std::iter::once(
+                EmptyElement::at(*last) + Rectangle::new([(-5, -5), (5, 5)], c.stroke_width(2)),
+            ))
             .map_err(|e| anyhow::anyhow!("drawing a marker: {e}"))?;
     }
     Ok(())
@@ -118,10 +140,22 @@ fn hole_outlines(world: &WorldConfig) -> Vec<Vec<(f64, f64)>> {
 }
 
 /// Top view (`x` against `z`, mm) of `tracks` on `area`, holes drawn if `world` is given.
-fn top_view(area: &Area<'_>, caption: &str, tracks: &[Track], world: Option<&WorldConfig>, ends: bool) -> Result<()> {
+fn top_view(
+    area: &Area<'_>,
+    caption: &str,
+    tracks: &[Track],
+    world: Option<&WorldConfig>,
+    ends: bool,
+) -> Result<()> {
     let holes = world.map(hole_outlines).unwrap_or_default();
-    let xs = tracks.iter().flat_map(|t| t.x_m.iter().map(|p| p[0] * 1e3)).chain(holes.iter().flatten().map(|p| p.0));
-    let zs = tracks.iter().flat_map(|t| t.x_m.iter().map(|p| p[2] * 1e3)).chain(holes.iter().flatten().map(|p| p.1));
+    let xs = tracks
+        .iter()
+        .flat_map(|t| t.x_m.iter().map(|p| p[0] * 1e3))
+        .chain(holes.iter().flatten().map(|p| p.0));
+    let zs = tracks
+        .iter()
+        .flat_map(|t| t.x_m.iter().map(|p| p[2] * 1e3))
+        .chain(holes.iter().flatten().map(|p| p.1));
     let (x0, x1) = bounds(xs, 1.0);
     let (z0, z1) = bounds(zs, 1.0);
     let mut chart = ChartBuilder::on(area)
@@ -130,7 +164,11 @@ fn top_view(area: &Area<'_>, caption: &str, tracks: &[Track], world: Option<&Wor
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(x0..x1, z0..z1)?;
-    chart.configure_mesh().x_desc("x (mm)").y_desc("z (mm)").draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("x (mm)")
+        .y_desc("z (mm)")
+        .draw()?;
     for h in holes {
         chart.draw_series(LineSeries::new(h, BLACK.stroke_width(1)))?;
     }
@@ -155,7 +193,13 @@ fn top_view(area: &Area<'_>, caption: &str, tracks: &[Track], world: Option<&Wor
 }
 
 /// Axis `k` of `tracks` against time (mm) on `area`; optional horizontal reference lines (mm).
-fn axis_view(area: &Area<'_>, k: usize, tracks: &[Track], ends: bool, lines: &[(f64, &str)]) -> Result<()> {
+fn axis_view(
+    area: &Area<'_>,
+    k: usize,
+    tracks: &[Track],
+    ends: bool,
+    lines: &[(f64, &str)],
+) -> Result<()> {
     let (t0, t1) = bounds(tracks.iter().flat_map(|t| t.t_s.iter().copied()), 0.1);
     let (v0, v1) = bounds(
         tracks
@@ -171,13 +215,25 @@ fn axis_view(area: &Area<'_>, k: usize, tracks: &[Track], ends: bool, lines: &[(
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(t0..t1, v0..v1)?;
-    chart.configure_mesh().x_desc("t (s)").y_desc(format!("{name} (mm)")).draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("t (s)")
+        .y_desc(format!("{name} (mm)"))
+        .draw()?;
     for &(v, _) in lines {
-        chart.draw_series(LineSeries::new([(t0, v), (t1, v)], BLACK.mix(0.5).stroke_width(1)))?;
+        chart.draw_series(LineSeries::new(
+            [(t0, v), (t1, v)],
+            BLACK.mix(0.5).stroke_width(1),
+        ))?;
     }
     for (i, t) in tracks.iter().enumerate() {
         let c = colour(i);
-        let pts: Vec<(f64, f64)> = t.t_s.iter().zip(&t.x_m).map(|(s, p)| (*s, p[k] * 1e3)).collect();
+        let pts: Vec<(f64, f64)> = t
+            .t_s
+            .iter()
+            .zip(&t.x_m)
+            .map(|(s, p)| (*s, p[k] * 1e3))
+            .collect();
         chart.draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(1)))?;
         if ends {
             draw_ends(&mut chart, &pts, c)?;
@@ -187,7 +243,12 @@ fn axis_view(area: &Area<'_>, k: usize, tracks: &[Track], ends: bool, lines: &[(
 }
 
 /// Takes in a top view and per axis against time; start circle, end square.
-pub fn takes_figure(path: &Path, title: &str, takes: &[Track], world: Option<&WorldConfig>) -> Result<()> {
+pub fn takes_figure(
+    path: &Path,
+    title: &str,
+    takes: &[Track],
+    world: Option<&WorldConfig>,
+) -> Result<()> {
     if takes.is_empty() {
         bail!("no takes to plot");
     }
@@ -235,8 +296,12 @@ pub fn phase_figure(
     let name = AXES.get(axis).copied().unwrap_or("?");
     let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     for (j, (d, tr)) in demos.iter().zip(&report.takes).enumerate() {
-        let Some(prog) = tr.progress.first() else { continue };
-        let Some(col) = d.columns.get(axis) else { continue };
+        let Some(prog) = tr.progress.first() else {
+            continue;
+        };
+        let Some(col) = d.columns.get(axis) else {
+            continue;
+        };
         let t0 = d.t_s.first().copied().unwrap_or(0.0);
         let rel: Vec<f64> = d.t_s.iter().map(|t| t - t0).collect();
         let pts = tr
@@ -244,16 +309,33 @@ pub fn phase_figure(
             .iter()
             .zip(prog)
             .map(|(t, u)| {
-                let i = rel.partition_point(|x| *x < *t).min(col.len().saturating_sub(1));
-                ((TAU * u).rem_euclid(TAU), col.get(i).copied().unwrap_or(0.0) * 1e3)
+                let i = rel
+                    .partition_point(|x| *x < *t)
+                    .min(col.len().saturating_sub(1));
+                (
+                    (TAU * u).rem_euclid(TAU),
+                    col.get(i).copied().unwrap_or(0.0) * 1e3,
+                )
             })
             .collect();
         series.push((format!("take {j}"), pts));
     }
     let learned: Vec<(f64, f64)> = rollout
-        .map(|r| r.phase.iter().zip(&r.x).map(|(s, x)| (s.rem_euclid(TAU), x.get(axis).copied().unwrap_or(0.0) * 1e3)).collect())
+        .map(|r| {
+            r.phase
+                .iter()
+                .zip(&r.x)
+                .map(|(s, x)| (s.rem_euclid(TAU), x.get(axis).copied().unwrap_or(0.0) * 1e3))
+                .collect()
+        })
         .unwrap_or_default();
-    let (v0, v1) = bounds(series.iter().flat_map(|s| s.1.iter().map(|p| p.1)).chain(learned.iter().map(|p| p.1)), 1.0);
+    let (v0, v1) = bounds(
+        series
+            .iter()
+            .flat_map(|s| s.1.iter().map(|p| p.1))
+            .chain(learned.iter().map(|p| p.1)),
+        1.0,
+    );
     let root = SVGBackend::new(path, (1000, 500)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
@@ -262,20 +344,28 @@ pub fn phase_figure(
         .x_label_area_size(35)
         .y_label_area_size(50)
         .build_cartesian_2d(0.0..TAU, v0..v1)?;
-    chart.configure_mesh().x_desc("phase (rad)").y_desc(format!("{name} (mm)")).draw()?;
+    chart
+        .configure_mesh()
+        .x_desc("phase (rad)")
+        .y_desc(format!("{name} (mm)"))
+        .draw()?;
     for (i, (label, pts)) in series.iter().enumerate() {
         let c = colour(i);
         for (n, seg) in split_at_wraps(pts).into_iter().enumerate() {
             let s = chart.draw_series(LineSeries::new(seg, c.mix(0.7).stroke_width(1)))?;
             if n == 0 {
-                s.label(label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2)));
+                s.label(label.clone()).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
             }
         }
     }
     for (n, seg) in split_at_wraps(&learned).into_iter().enumerate() {
         let s = chart.draw_series(LineSeries::new(seg, BLACK.stroke_width(3)))?;
         if n == 0 {
-            s.label("learned").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(3)));
+            s.label("learned").legend(|(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(3))
+            });
         }
     }
     chart
@@ -290,11 +380,17 @@ pub fn phase_figure(
 
 /// Reproductions in a top view with the holes, and their height against time with the plate top
 /// and the insertion threshold of the score.
-pub fn reproductions_figure(path: &Path, title: &str, runs: &[Track], world: &WorldConfig) -> Result<()> {
+pub fn reproductions_figure(
+    path: &Path,
+    title: &str,
+    runs: &[Track],
+    world: &WorldConfig,
+) -> Result<()> {
     if runs.is_empty() {
         bail!("no reproductions to plot");
     }
-    let root = SVGBackend::new(path, (1200, 500 * runs.len().div_ceil(2).max(1) as u32)).into_drawing_area();
+    let root = SVGBackend::new(path, (1200, 500 * runs.len().div_ceil(2).max(1) as u32))
+        .into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
     let top = world.plate_top_y_m() * 1e3;
@@ -305,8 +401,20 @@ pub fn reproductions_figure(path: &Path, title: &str, runs: &[Track], world: &Wo
         let _ = i;
         for (area, run) in pair.iter().zip(r) {
             let (a, b) = area.split_horizontally(area.dim_in_pixel().0 / 2);
-            top_view(&a, &format!("{}: top view", run.label), std::slice::from_ref(run), Some(world), true)?;
-            axis_view(&b, 1, std::slice::from_ref(run), true, &[(top, "plate top"), (threshold, "insertion threshold")])?;
+            top_view(
+                &a,
+                &format!("{}: top view", run.label),
+                std::slice::from_ref(run),
+                Some(world),
+                true,
+            )?;
+            axis_view(
+                &b,
+                1,
+                std::slice::from_ref(run),
+                true,
+                &[(top, "plate top"), (threshold, "insertion threshold")],
+            )?;
         }
     }
     root.present()?;
@@ -332,11 +440,25 @@ mod tests {
         let track = Track {
             label: "a".into(),
             t_s: (0..100).map(|i| i as f64 * 0.01).collect(),
-            x_m: (0..100).map(|i| [0.03 * (i as f64 * 0.1).cos(), -0.04, 0.03 * (i as f64 * 0.1).sin()]).collect(),
+            x_m: (0..100)
+                .map(|i| {
+                    [
+                        0.03 * (i as f64 * 0.1).cos(),
+                        -0.04,
+                        0.03 * (i as f64 * 0.1).sin(),
+                    ]
+                })
+                .collect(),
         };
         let p = dir.path().join("t.svg");
         takes_figure(&p, "takes", std::slice::from_ref(&track), Some(&world)).unwrap();
-        reproductions_figure(&dir.path().join("r.svg"), "runs", &[track.clone(), track], &world).unwrap();
+        reproductions_figure(
+            &dir.path().join("r.svg"),
+            "runs",
+            &[track.clone(), track],
+            &world,
+        )
+        .unwrap();
         let svg = std::fs::read_to_string(&p).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("x (mm)"));
     }

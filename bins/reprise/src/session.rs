@@ -124,21 +124,44 @@ impl SkillRun {
 }
 
 /// The simulated devices of `cell` on `clock`'s time, started, the operator playing `script`.
-fn devices(cell: &SimCell, clock: &VirtualClock, script: Vec<Action>) -> Result<(SimMaster, SimSlave, OperatorTruth)> {
-    let mut slave = SimSlave::new(SimSlaveConfig::default(), cell.world, clock.time_source())
+fn devices(
+    cell: &SimCell,
+    clock: &VirtualClock,
+    script: Vec<Action>,
+) -> Result<(SimMaster, SimSlave, OperatorTruth)> {
+    let slave_cfg = SimSlaveConfig::default();
+    // The stylus starts where the operator's map puts the slave's start, not in the inkwell: the
+    // supervisor captures the master-to-slave offset when teleoperation engages, and from the
+    // inkwell that offset leaves two of the holes beyond the Omni's stops.
+    let master_cfg = SimMasterConfig {
+        initial_position_m: Some(
+            cell.operator
+                .map
+                .inverse_position(&slave_cfg.initial_position_m),
+        ),
+        ..SimMasterConfig::default()
+    };
+    let mut slave = SimSlave::new(slave_cfg, cell.world, clock.time_source())
         .context("cannot build the simulated slave")?;
     let operator = SimOperator::new(cell.operator, cell.world, slave.view(), script, cell.seed);
     let truth = operator.truth();
-    let mut master = SimMaster::new(SimMasterConfig::default(), clock.time_source())
+    let mut master = SimMaster::new(master_cfg, clock.time_source())
         .context("cannot build the simulated master")?
         .with_driver(Box::new(operator));
-    master.start().context("cannot start the simulated master")?;
+    master
+        .start()
+        .context("cannot start the simulated master")?;
     slave.start().context("cannot start the simulated slave")?;
     Ok((master, slave, truth))
 }
 
 fn header(cell: &SimCell, master: &SimMaster, slave: &SimSlave, notes: &str) -> Result<LogHeader> {
-    let mut h = LogHeader::new(master.info().clone(), slave.info().clone(), cell.config.control_loop.rate_hz, "virtual");
+    let mut h = LogHeader::new(
+        master.info().clone(),
+        slave.info().clone(),
+        cell.config.control_loop.rate_hz,
+        "virtual",
+    );
     h.start_time_unix_ns = None; // virtual runs: same seed, same bytes
     h.config = serde_json::to_value(&cell.config)?;
     h.notes = notes.to_string();
@@ -163,7 +186,10 @@ fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
         .map(|a| match a {
             Action::Take(t) => {
                 let speed = t.speed.unwrap_or(0.5).max(0.2);
-                f64::from(t.cycles.max(1)) * op.cycle_period_s / speed + 4.0 * op.align_timeout_s + 3.0 * op.arrive_timeout_s + 5.0
+                f64::from(t.cycles.max(1)) * op.cycle_period_s / speed
+                    + 4.0 * op.align_timeout_s
+                    + 3.0 * op.arrive_timeout_s
+                    + 5.0
             }
             Action::Idle(s) => s.max(0.0),
             Action::PressButton { duration_s, .. } => duration_s.max(0.0) + 1.0,
@@ -183,10 +209,26 @@ pub fn record_takes(cell: &SimCell, script: Vec<Action>, log_path: &Path) -> Res
     let clock = VirtualClock::new();
     let (master, slave, truth) = devices(cell, &clock, script)?;
     let supervisor = Supervisor::new(&cell.config, master.info(), slave.info())?;
-    let hdr = header(cell, &master, &slave, "reprise experiment: recording session")?;
-    let (recorder, sink) = Recorder::create(log_path, &hdr, &RecorderConfig::from(&cell.config.recording))
-        .with_context(|| format!("cannot create the log {}", log_path.display()))?;
-    let lp = ControlLoop::new(master, slave, supervisor, Box::new(clock), cell.config.control_loop.clone()).with_recorder(sink);
+    let hdr = header(
+        cell,
+        &master,
+        &slave,
+        "reprise experiment: recording session",
+    )?;
+    let (recorder, sink) = Recorder::create(
+        log_path,
+        &hdr,
+        &RecorderConfig::from(&cell.config.recording),
+    )
+    .with_context(|| format!("cannot create the log {}", log_path.display()))?;
+    let lp = ControlLoop::new(
+        master,
+        slave,
+        supervisor,
+        Box::new(clock),
+        cell.config.control_loop.clone(),
+    )
+    .with_recorder(sink);
     let stop = lp.control();
     let lp = lp.with_probe(move |_: &TickInput, _: &TickOutput| {
         if truth.finished() {
@@ -220,11 +262,18 @@ pub fn record_takes(cell: &SimCell, script: Vec<Action>, log_path: &Path) -> Res
 fn take_from_frames(frames: &[Frame], index: usize, log_path: &Path) -> Result<RecordedTake> {
     let mut csv = Vec::new();
     write_take_csv(frames, index, Signal::SlavePosition, &mut csv)?;
-    let stem = log_path.file_stem().and_then(|s| s.to_str()).unwrap_or("take");
+    let stem = log_path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("take");
     let name = format!("{stem}-take{index}.csv");
     let demo = Demonstration::from_csv_bytes(&name, &csv)?;
     if demo.len() != frames.len() {
-        bail!("take {index}: {} rows exported from {} frames", demo.len(), frames.len());
+        bail!(
+            "take {index}: {} rows exported from {} frames",
+            demo.len(),
+            frames.len()
+        );
     }
     Ok(RecordedTake {
         index,
@@ -239,10 +288,22 @@ fn take_from_frames(frames: &[Frame], index: usize, log_path: &Path) -> Result<R
 /// cycles (`Command::Start`, as `reprise run` would send it); the executor ([`LearnedSkill`])
 /// infers its start phase from the measured state and runs. The run ends when the supervisor has
 /// left autonomous mode (or at a time bound). The log is written to `log_path`.
-pub fn run_skill(cell: &SimCell, skill: &Skill, start_m: Vec3, cycles: u32, log_path: &Path) -> Result<SkillRun> {
+pub fn run_skill(
+    cell: &SimCell,
+    skill: &Skill,
+    start_m: Vec3,
+    cycles: u32,
+    log_path: &Path,
+) -> Result<SkillRun> {
     let primitive = LearnedSkill::new(skill)?;
     let run_s = skill.reference_period_s * f64::from(cycles.max(1));
-    let script = vec![Action::Idle(0.5), Action::MoveTo(start_m), Action::Idle(0.5), Action::Release, Action::Idle(run_s * 3.0 + 20.0)];
+    let script = vec![
+        Action::Idle(3.0),
+        Action::MoveTo(start_m),
+        Action::Idle(1.0),
+        Action::Release,
+        Action::Idle(run_s * 3.0 + 20.0),
+    ];
     let bound_s = script_bound_s(&script, &cell.operator);
     let clock = VirtualClock::new();
     let (master, slave, truth) = devices(cell, &clock, script)?;
@@ -250,17 +311,35 @@ pub fn run_skill(cell: &SimCell, skill: &Skill, start_m: Vec3, cycles: u32, log_
     supervisor.set_skill(Box::new(primitive))?;
     let sender = supervisor.command_sender();
     let hdr = header(cell, &master, &slave, "reprise experiment: skill run")?;
-    let (recorder, sink) = Recorder::create(log_path, &hdr, &RecorderConfig::from(&cell.config.recording))
-        .with_context(|| format!("cannot create the log {}", log_path.display()))?;
-    let lp = ControlLoop::new(master, slave, supervisor, Box::new(clock), cell.config.control_loop.clone()).with_recorder(sink);
+    let (recorder, sink) = Recorder::create(
+        log_path,
+        &hdr,
+        &RecorderConfig::from(&cell.config.recording),
+    )
+    .with_context(|| format!("cannot create the log {}", log_path.display()))?;
+    let lp = ControlLoop::new(
+        master,
+        slave,
+        supervisor,
+        Box::new(clock),
+        cell.config.control_loop.clone(),
+    )
+    .with_recorder(sink);
     let stop = lp.control();
     let mut started = false;
     let mut seen_auto = false;
     let lp = lp.with_probe(move |_: &TickInput, out: &TickOutput| {
-        let auto = matches!(out.mode, Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing);
+        let auto = matches!(
+            out.mode,
+            Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
+        );
         if !started && !truth.gripping() && out.mode == Mode::TeleopEngaged {
             // A full inbox would be retried at the next tick.
-            started = sender.send(Command::Start { cycles: Some(cycles.max(1)) }).is_ok();
+            started = sender
+                .send(Command::Start {
+                    cycles: Some(cycles.max(1)),
+                })
+                .is_ok();
         }
         if auto {
             seen_auto = true;
@@ -284,24 +363,36 @@ pub fn run_skill(cell: &SimCell, skill: &Skill, start_m: Vec3, cycles: u32, log_
     let auto: Vec<&Frame> = log
         .frames
         .iter()
-        .filter(|f| matches!(f.mode, Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing))
+        .filter(|f| {
+            matches!(
+                f.mode,
+                Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
+            )
+        })
         .collect();
     let Some(first) = auto.first() else {
         bail!(
             "the skill never started (the run ended in {}); is the supervisor's startup `teleop`?",
-            log.frames.last().map(|f| f.mode.as_str()).unwrap_or("no frame")
+            log.frames
+                .last()
+                .map(|f| f.mode.as_str())
+                .unwrap_or("no frame")
         );
     };
     let t0 = first.time_ns;
     let final_mode = log.frames.last().map(|f| f.mode).unwrap_or(Mode::Disabled);
     Ok(SkillRun {
         log: log_path.to_path_buf(),
-        t_s: auto.iter().map(|f| f.time_ns.saturating_sub(t0) as f64 * 1e-9).collect(),
+        t_s: auto
+            .iter()
+            .map(|f| f.time_ns.saturating_sub(t0) as f64 * 1e-9)
+            .collect(),
         position_m: auto.iter().map(|f| f.slave.position_m).collect(),
         mode: auto.iter().map(|f| f.mode).collect(),
         start_m: first.slave.position_m,
         // Finishing hands back to teleoperation (aligning); a takeover goes straight to engaged.
-        completed: final_mode == Mode::TeleopAligning && auto.last().is_some_and(|f| f.mode == Mode::AutoFinishing),
+        completed: final_mode == Mode::TeleopAligning
+            && auto.last().is_some_and(|f| f.mode == Mode::AutoFinishing),
         final_mode,
     })
 }

@@ -63,7 +63,9 @@ fn write_f64(path: &Path, v: &[f64]) -> Result<()> {
 }
 
 fn main() -> Result<()> {
-    let dir = std::env::args().nth(1).unwrap_or_else(|| "bench/data".into());
+    let dir = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "bench/data".into());
     let dir = Path::new(&dir);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut em = Vec::new();
@@ -88,8 +90,10 @@ fn main() -> Result<()> {
                 dir.join(format!("{stem}_init.json")),
                 serde_json::to_string(&init)?,
             )?;
-            em.push(json!({"n": n, "d": d, "k": 20, "data": format!("{stem}.f64"),
-                           "init": format!("{stem}_init.json")}));
+            em.push(
+                json!({"n": n, "d": d, "k": 20, "data": format!("{stem}.f64"),
+                           "init": format!("{stem}_init.json")}),
+            );
         }
     }
     // GMR: the 7-D model of benches/gmr.rs.
@@ -119,7 +123,9 @@ fn main() -> Result<()> {
             &dir.join(format!("dtw_b_{n}.f64")),
             &dtw_take(n, 0.6, 0.002),
         )?;
-        dtw.push(json!({"n": n, "dim": 3, "a": format!("dtw_a_{n}.f64"), "b": format!("dtw_b_{n}.f64")}));
+        dtw.push(
+            json!({"n": n, "dim": 3, "a": format!("dtw_a_{n}.f64"), "b": format!("dtw_b_{n}.f64")}),
+        );
     }
     // Four 15 s takes at 1 kHz.
     let so = SynthOptions {

@@ -7,8 +7,8 @@
 
 use anyhow::{Context, Result};
 use reprise_learn::dtw::{DtwOptions, DtwWorkspace, Series};
-use reprise_learn::{fit, fit_from, learn, Demonstration, FitOptions, Gmm, GmrQuery, LearnOptions};
 use reprise_learn::SkillStepper;
+use reprise_learn::{fit, fit_from, learn, Demonstration, FitOptions, Gmm, GmrQuery, LearnOptions};
 use serde_json::{json, Value};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
@@ -85,7 +85,9 @@ fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {
 }
 
 fn main() -> Result<()> {
-    let dir = std::env::args().nth(1).unwrap_or_else(|| "bench/data".into());
+    let dir = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "bench/data".into());
     let dir = Path::new(&dir);
     let quick = std::env::var("BENCH_QUICK").is_ok();
     let man: Value = read_json(&dir.join("manifest.json"))?;
@@ -95,7 +97,10 @@ fn main() -> Result<()> {
     // and the final E-step, what sklearn's fit(max_iter=1) also does).
     let mut em = Vec::new();
     for e in man["em"].as_array().context("manifest em")? {
-        let (n, d) = (e["n"].as_u64().unwrap() as usize, e["d"].as_u64().unwrap() as usize);
+        let (n, d) = (
+            e["n"].as_u64().unwrap() as usize,
+            e["d"].as_u64().unwrap() as usize,
+        );
         let data = read_f64(&dir.join(e["data"].as_str().unwrap()))?;
         let init: Gmm = read_json(&dir.join(e["init"].as_str().unwrap()))?;
         let opts = |it| FitOptions {
@@ -103,7 +108,13 @@ fn main() -> Result<()> {
             tolerance: 0.0,
             ..FitOptions::default()
         };
-        let reps = if quick { 3 } else if n >= 64000 { 5 } else { 9 };
+        let reps = if quick {
+            3
+        } else if n >= 64000 {
+            5
+        } else {
+            9
+        };
         let t1 = median_s(reps, || {
             black_box(fit_from(&init, &data, &opts(1)).unwrap());
         });
@@ -173,7 +184,9 @@ fn main() -> Result<()> {
 
     // DMP step: the learned skill's 1 kHz step (canonical system + GMR forcing + transformation).
     let mut st = SkillStepper::new(&learned.skill)?;
-    let x0 = learned.skill.rollout(None, reprise_learn::RolloutLength::Cycles(0.1), 100.0)?;
+    let x0 = learned
+        .skill
+        .rollout(None, reprise_learn::RolloutLength::Cycles(0.1), 100.0)?;
     let x0 = x0.x[0].clone();
     let s0 = st.infer_start_phase(&x0, None, learned.skill.start_phase_method);
     st.reset(s0, &x0, &[0.0, 0.0, 0.0])?;
@@ -194,7 +207,13 @@ fn main() -> Result<()> {
         let b = read_f64(&dir.join(p["b"].as_str().unwrap()))?;
         let (sa, sb) = (Series::new(&a, 3)?, Series::new(&b, 3)?);
         let o = DtwOptions::default();
-        let reps = if quick { 2 } else if n >= 8000 { 5 } else { 9 };
+        let reps = if quick {
+            2
+        } else if n >= 8000 {
+            5
+        } else {
+            9
+        };
         let dist = ws.distance(sa, sb, &o)?;
         let t_dist = median_s(reps, || {
             black_box(ws.distance(sa, sb, &o).unwrap());

@@ -317,7 +317,7 @@ pub fn time_bin_init(
     progress: &[f64],
     reg_relative: f64,
 ) -> Result<Gmm> {
-    let n = if d == 0 { 0 } else { data.len() / d };
+    let n = data.len().checked_div(d).unwrap_or(0);
     if n == 0 || progress.len() != n || circular.len() != d {
         return Err(LearnError::Usage(format!(
             "time-bin initialisation of {} values in {d} dims with {} progress values",
@@ -339,6 +339,9 @@ pub fn time_bin_init(
     Gmm::new(d, em.weights, em.means, em.covs, em.circular)
 }
 
+/// A fitted baseline GMM, its log-likelihood and the `(K, BIC)` candidates.
+pub(crate) type TimeBasedFit = (Gmm, f64, Vec<(usize, f64)>);
+
 /// Fits the baseline's GMM to `rows` (`[y, s]`, phase last): `K` fixed or the BIC minimiser over
 /// the candidates of `opts.em.components`, each from [`time_bin_init`] then EM. Returns the model,
 /// its log-likelihood and the `(K, BIC)` table.
@@ -348,7 +351,7 @@ pub(crate) fn fit_time_based(
     canonical: CanonicalSystem,
     progress: &[f64],
     opts: &LearnOptions,
-) -> Result<(Gmm, f64, Vec<(usize, f64)>)> {
+) -> Result<TimeBasedFit> {
     let mut circular = vec![false; d];
     if let Some(c) = circular.last_mut() {
         *c = canonical.is_circular();

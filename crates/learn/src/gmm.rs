@@ -348,6 +348,7 @@ pub(crate) struct Em {
     lognorm: Vec<f64>,
     point_ll: Vec<f64>,
     best: Vec<usize>,
+    inv_diag: Vec<f64>,
     opts: FitOptions,
     reseeded: usize,
 }
@@ -387,6 +388,7 @@ impl Em {
             lognorm: vec![0.0; k],
             point_ll: vec![0.0; n],
             best: vec![0; n],
+            inv_diag: vec![0.0; k * d],
             opts: *opts,
             reseeded: 0,
         })
@@ -427,9 +429,36 @@ impl Em {
     }
 
     /// E-step: responsibilities; returns the total log-likelihood.
+    ///
+    /// `r_ik = π_k N(x_i; μ_k, Σ_k) / Σ_c π_c N(x_i; μ_c, Σ_c)` in log-sum-exp form, with
+    /// `ln N = ln π_k − ½(d ln 2π + ln|Σ_k|) − ½|L_k⁻¹(x_i − μ_k)|²`. The point loop is
+    /// monomorphised for `d ≤ 8` ([`Self::e_step_fixed`]); the arithmetic and its order are the
+    /// same for every `d`.
     pub(crate) fn e_step(&mut self, data: &[f64]) -> f64 {
         self.factor();
         let (d, k) = (self.d, self.k);
+        self.inv_diag.resize(k * d, 0.0);
+        for c in 0..k {
+            for j in 0..d {
+                self.inv_diag[c * d + j] = 1.0 / self.covs[c * d * d + j * d + j];
+            }
+        }
+        match d {
+            1 => self.e_step_fixed::<1>(data),
+            2 => self.e_step_fixed::<2>(data),
+            3 => self.e_step_fixed::<3>(data),
+            4 => self.e_step_fixed::<4>(data),
+            5 => self.e_step_fixed::<5>(data),
+            6 => self.e_step_fixed::<6>(data),
+            7 => self.e_step_fixed::<7>(data),
+            8 => self.e_step_fixed::<8>(data),
+            _ => self.e_step_fixed::<0>(data),
+        }
+    }
+
+    /// The E-step's point loop for `d = D` (`D = 0`: `d` known only at run time).
+    fn e_step_fixed<const D: usize>(&mut self, data: &[f64]) -> f64 {
+        let (d, k) = (if D == 0 { self.d } else { D }, self.k);
         let mut z = [0.0f64; 64];
         let mut zv = Vec::new();
         let zbuf: &mut [f64] = if d <= 64 {
@@ -442,41 +471,69 @@ impl Em {
         // bounds the full one from below) puts it PRUNE_NATS below the best so far gets
         // responsibility 0 (< e^-PRUNE_NATS relative) without its triangular solve.
         const PRUNE_NATS: f64 = 36.0;
-        let mut inv_diag = vec![0.0; k * d];
-        for c in 0..k {
-            for j in 0..d {
-                inv_diag[c * d + j] = 1.0 / self.covs[c * d * d + j * d + j];
-            }
-        }
+        let (means, chol, lognorm, inv_diag, circular) = (
+            &self.means[..k * d],
+            &self.chol[..k * d * d],
+            &self.lognorm[..k],
+            &self.inv_diag[..k * d],
+            &self.circular[..d],
+        );
+        let any_circular = circular.iter().any(|&c| c);
         let mut total = 0.0;
-        for i in 0..self.n {
-            let x = &data[i * d..(i + 1) * d];
+        for (i, x) in data.chunks_exact(d).take(self.n).enumerate() {
             let r = &mut self.resp[i * k..(i + 1) * k];
             let mut m = f64::NEG_INFINITY;
             // Visit last iteration's most responsible component first: the bound then prunes most.
             let first = self.best[i].min(k - 1);
-            for c in std::iter::once(first).chain((0..k).filter(|&c| c != first)) {
-                let mu = &self.means[c * d..(c + 1) * d];
+            let mut best = self.best[i];
+            for step in 0..k {
+                let c = if step == 0 {
+                    first
+                } else if step <= first {
+                    step - 1
+                } else {
+                    step
+                };
+                let mu = &means[c * d..(c + 1) * d];
+                let idg = &inv_diag[c * d..(c + 1) * d];
                 let mut bound = 0.0f64;
                 for j in 0..d {
                     let dd = x[j] - mu[j];
-                    let dd = if self.circular[j] { wrap_pi(dd) } else { dd };
+                    let dd = if any_circular && circular[j] {
+                        wrap_pi(dd)
+                    } else {
+                        dd
+                    };
                     zbuf[j] = dd;
-                    bound = bound.max(dd * dd * inv_diag[c * d + j]);
+                    bound = bound.max(dd * dd * idg[j]);
                 }
-                let upper = self.lognorm[c] - 0.5 * bound;
+                let upper = lognorm[c] - 0.5 * bound;
                 if upper < m - PRUNE_NATS {
                     r[c] = f64::NEG_INFINITY;
                     continue;
                 }
-                forward_solve(&self.chol[c * d * d..(c + 1) * d * d], d, zbuf);
-                let lp = self.lognorm[c] - 0.5 * zbuf.iter().map(|v| v * v).sum::<f64>();
+                // Forward solve L y = δ in place (cholesky::forward_solve, same order).
+                let l = &chol[c * d * d..(c + 1) * d * d];
+                let mut q = 0.0;
+                for a in 0..d {
+                    let mut s = zbuf[a];
+                    for b in 0..a {
+                        s -= l[a * d + b] * zbuf[b];
+                    }
+                    let y = s / l[a * d + a];
+                    zbuf[a] = y;
+                }
+                for v in zbuf.iter() {
+                    q += v * v;
+                }
+                let lp = lognorm[c] - 0.5 * q;
                 r[c] = lp;
                 if lp > m {
                     m = lp;
-                    self.best[i] = c;
+                    best = c;
                 }
             }
+            self.best[i] = best;
             let mut s = 0.0;
             for v in r.iter_mut() {
                 *v = if *v < m - PRUNE_NATS {
@@ -497,19 +554,39 @@ impl Em {
     }
 
     /// M-step from the current responsibilities, with the covariance floor and re-seeding of
-    /// empty components.
+    /// empty components:
+    ///
+    /// `N_k = Σ_i r_ik`, `μ_k = Σ_i r_ik x_i / N_k` (circular: `atan2(Σ r sin x, Σ r cos x)`),
+    /// `Σ_k = Σ_i r_ik (x_i − μ_k)(x_i − μ_k)ᵀ / N_k + diag(ε)`.
+    ///
+    /// Two passes over the points (means, then covariances about the new means), each reading a
+    /// point's row of responsibilities once and adding into every component it touches; every
+    /// sum still runs over the points in order, so the result is the same as component by
+    /// component.
     pub(crate) fn m_step(&mut self, data: &[f64]) {
-        let (d, k, n) = (self.d, self.k, self.n);
+        match self.d {
+            1 => self.m_step_fixed::<1>(data),
+            2 => self.m_step_fixed::<2>(data),
+            3 => self.m_step_fixed::<3>(data),
+            4 => self.m_step_fixed::<4>(data),
+            5 => self.m_step_fixed::<5>(data),
+            6 => self.m_step_fixed::<6>(data),
+            7 => self.m_step_fixed::<7>(data),
+            8 => self.m_step_fixed::<8>(data),
+            _ => self.m_step_fixed::<0>(data),
+        }
+    }
+
+    fn m_step_fixed<const D: usize>(&mut self, data: &[f64]) {
+        let (d, k, n) = (if D == 0 { self.d } else { D }, self.k, self.n);
         let mut nk = vec![0.0; k];
         for i in 0..n {
             for c in 0..k {
                 nk[c] += self.resp[i * k + c];
             }
         }
-        let mut sums = vec![0.0; d];
-        let mut sin = vec![0.0; d];
-        let mut cos = vec![0.0; d];
-        let mut diff = vec![0.0; d];
+        // Re-seed empty components first, in component order (as the per-component loop did).
+        let mut live = vec![true; k];
         for c in 0..k {
             if !(nk[c] >= 2.0f64.min(n as f64 / k as f64 * 0.5)) {
                 // Empty: re-seed at the worst-explained point with a small diagonal covariance.
@@ -526,57 +603,108 @@ impl Em {
                 }
                 nk[c] = 1.0;
                 self.reseeded += 1;
-                continue;
+                live[c] = false;
             }
-            sums.iter_mut().for_each(|v| *v = 0.0);
-            sin.iter_mut().for_each(|v| *v = 0.0);
-            cos.iter_mut().for_each(|v| *v = 0.0);
-            for i in 0..n {
-                let r = self.resp[i * k + c];
-                if r < 1e-12 {
+        }
+        let circular = &self.circular[..d];
+        // Pass 1: first moments (sums; sin and cos sums on circular dimensions).
+        let mut sums = vec![0.0; k * d];
+        let mut sin = vec![0.0; k * d];
+        let mut cos = vec![0.0; k * d];
+        let mut sc = [(0.0f64, 0.0f64); 64];
+        let mut scv = Vec::new();
+        let scbuf: &mut [(f64, f64)] = if d <= 64 {
+            &mut sc[..d]
+        } else {
+            scv.resize(d, (0.0, 0.0));
+            &mut scv
+        };
+        for (i, x) in data.chunks_exact(d).take(n).enumerate() {
+            let r = &self.resp[i * k..(i + 1) * k];
+            let mut trig = false;
+            for c in 0..k {
+                let rc = r[c];
+                if !live[c] || rc < 1e-12 {
                     continue;
                 }
-                let x = &data[i * d..(i + 1) * d];
+                if !trig {
+                    for j in 0..d {
+                        if circular[j] {
+                            scbuf[j] = (x[j].sin(), x[j].cos());
+                        }
+                    }
+                    trig = true;
+                }
+                let (su, si, co) = (
+                    &mut sums[c * d..(c + 1) * d],
+                    &mut sin[c * d..(c + 1) * d],
+                    &mut cos[c * d..(c + 1) * d],
+                );
                 for j in 0..d {
-                    if self.circular[j] {
-                        sin[j] += r * x[j].sin();
-                        cos[j] += r * x[j].cos();
+                    if circular[j] {
+                        si[j] += rc * scbuf[j].0;
+                        co[j] += rc * scbuf[j].1;
                     } else {
-                        sums[j] += r * x[j];
+                        su[j] += rc * x[j];
                     }
                 }
             }
+        }
+        for c in 0..k {
+            if !live[c] {
+                continue;
+            }
             for j in 0..d {
-                self.means[c * d + j] = if self.circular[j] {
-                    if sin[j].abs() + cos[j].abs() > 0.0 {
-                        wrap_2pi(sin[j].atan2(cos[j]))
+                let (s, cs) = (sin[c * d + j], cos[c * d + j]);
+                self.means[c * d + j] = if circular[j] {
+                    if s.abs() + cs.abs() > 0.0 {
+                        wrap_2pi(s.atan2(cs))
                     } else {
                         self.means[c * d + j]
                     }
                 } else {
-                    sums[j] / nk[c]
+                    sums[c * d + j] / nk[c]
                 };
             }
-            let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
-            cov.iter_mut().for_each(|v| *v = 0.0);
-            let mu = &self.means[c * d..(c + 1) * d];
-            for i in 0..n {
-                let r = self.resp[i * k + c];
-                if r < 1e-12 {
+            self.covs[c * d * d..(c + 1) * d * d]
+                .iter_mut()
+                .for_each(|v| *v = 0.0);
+        }
+        // Pass 2: second moments about the new means (lower triangle).
+        let mut diff = [0.0f64; 64];
+        let mut diffv = Vec::new();
+        let dbuf: &mut [f64] = if d <= 64 {
+            &mut diff[..d]
+        } else {
+            diffv.resize(d, 0.0);
+            &mut diffv
+        };
+        for (i, x) in data.chunks_exact(d).take(n).enumerate() {
+            let r = &self.resp[i * k..(i + 1) * k];
+            for c in 0..k {
+                let rc = r[c];
+                if !live[c] || rc < 1e-12 {
                     continue;
                 }
-                let x = &data[i * d..(i + 1) * d];
+                let mu = &self.means[c * d..(c + 1) * d];
                 for j in 0..d {
                     let dd = x[j] - mu[j];
-                    diff[j] = if self.circular[j] { wrap_pi(dd) } else { dd };
+                    dbuf[j] = if circular[j] { wrap_pi(dd) } else { dd };
                 }
+                let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
                 for a in 0..d {
-                    let ra = r * diff[a];
+                    let ra = rc * dbuf[a];
                     for b in 0..=a {
-                        cov[a * d + b] += ra * diff[b];
+                        cov[a * d + b] += ra * dbuf[b];
                     }
                 }
             }
+        }
+        for c in 0..k {
+            if !live[c] {
+                continue;
+            }
+            let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
             for a in 0..d {
                 for b in 0..=a {
                     let v = cov[a * d + b] / nk[c];

@@ -211,11 +211,23 @@ impl GmrQuery {
     /// Never allocates.
     #[inline]
     pub fn query(&self, s: f64, out: &mut [f64]) {
+        // δ_k and ln w_k are computed once per component (cached on the stack for K ≤ 64), and
+        // the exponential is skipped where it is certainly below the 1e-16 cut-off
+        // (ln 1e-16 = −36.84): the result is the same as evaluating every term.
+        const CACHE: usize = 64;
+        const SKIP_NATS: f64 = 36.9;
         let n_out = self.n_out.min(out.len());
+        let mut dls = [0.0f64; CACHE];
+        let mut lws = [0.0f64; CACHE];
+        let cached = self.k <= CACHE;
         let mut m = f64::NEG_INFINITY;
         for c in 0..self.k {
             let dl = self.delta(c, s);
             let lw = self.log_w0[c] - self.half_inv_var[c] * dl * dl;
+            if cached {
+                dls[c] = dl;
+                lws[c] = lw;
+            }
             if lw > m {
                 m = lw;
             }
@@ -223,8 +235,15 @@ impl GmrQuery {
         out[..n_out].iter_mut().for_each(|v| *v = 0.0);
         let mut total = 0.0;
         for c in 0..self.k {
-            let dl = self.delta(c, s);
-            let lw = self.log_w0[c] - self.half_inv_var[c] * dl * dl;
+            let (dl, lw) = if cached {
+                (dls[c], lws[c])
+            } else {
+                let dl = self.delta(c, s);
+                (dl, self.log_w0[c] - self.half_inv_var[c] * dl * dl)
+            };
+            if lw - m < -SKIP_NATS {
+                continue;
+            }
             let w = (lw - m).exp();
             if w < 1e-16 {
                 continue;

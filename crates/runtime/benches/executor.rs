@@ -70,12 +70,7 @@ fn bench(c: &mut Criterion) {
     );
     let circle = Circle::horizontal(Vec3::new(0.0, -0.03, 0.0), 0.03, 1.0);
     let start = circle.reference(0.5).0;
-    bench_one(
-        c,
-        "executor_tick: analytic circle",
-        Box::new(circle),
-        start,
-    );
+    bench_one(c, "executor_tick: analytic circle", Box::new(circle), start);
 }
 
 criterion_group!(benches, bench);

@@ -152,8 +152,18 @@ pub struct TeleopCoupling {
     phase: TeleopPhase,
     hold_m: Vec3,
     still_for_s: f64,
+    /// Master velocity low-passed at [`ALIGN_VELOCITY_CUTOFF_HZ`] for the stillness test.
+    still_velocity_mps: Vec3,
     last_setpoint_m: Vec3,
 }
+
+/// Cutoff of the low-pass on the master velocity that the aligning phase's stillness test uses,
+/// Hz. A device's velocity estimate differentiates a quantised position: on the Omni (0.055 mm
+/// counts, velocity filtered at 200 Hz) every count the tremor crosses reads as a ~7 cm/s spike,
+/// above `align_speed_mps`, so a hand held still rarely saw `align_time_s` of stillness in a row
+/// and engagement came seconds late or not at all. At 10 Hz a count reads as a few mm/s, while a
+/// real movement still shows within a few ticks.
+pub const ALIGN_VELOCITY_CUTOFF_HZ: f64 = 10.0;
 
 impl TeleopCoupling {
     /// A coupling with `cfg`, checked against the slave's and master's limits.
@@ -198,6 +208,7 @@ impl TeleopCoupling {
             phase: TeleopPhase::Aligning,
             hold_m: Vec3::zeros(),
             still_for_s: 0.0,
+            still_velocity_mps: Vec3::zeros(),
             last_setpoint_m: Vec3::zeros(),
         })
     }
@@ -290,13 +301,21 @@ impl Controller for TeleopCoupling {
         }
         self.last_setpoint_m = self.hold_m;
         self.still_for_s = 0.0;
+        self.still_velocity_mps = Vec3::zeros();
         self.phase = TeleopPhase::Aligning;
     }
 
     fn tick(&mut self, input: &TickInput, _events: &mut Events) -> ControllerOutput {
         match self.phase {
             TeleopPhase::Aligning => {
-                let still = input.master.velocity_mps.norm() < self.cfg.align_speed_mps
+                // v_f += a (v − v_f), a = dt / (τ + dt), τ = 1 / (2π f_c): first-order low-pass.
+                let tau_s = 1.0 / (std::f64::consts::TAU * ALIGN_VELOCITY_CUTOFF_HZ);
+                let a = input.dt_s / (tau_s + input.dt_s);
+                if a.is_finite() && input.master.velocity_mps.iter().all(|v| v.is_finite()) {
+                    self.still_velocity_mps +=
+                        (input.master.velocity_mps - self.still_velocity_mps) * a;
+                }
+                let still = self.still_velocity_mps.norm() < self.cfg.align_speed_mps
                     && !input.master.buttons.secondary()
                     && input.master_fresh;
                 self.still_for_s = if still {

@@ -127,8 +127,16 @@ pub fn run(args: Args) -> Result<()> {
 /// The human-readable summary.
 pub fn render(s: &DemoSummary) -> String {
     let mut o = String::new();
-    let net = if s.options.network { "network backend on loopback" } else { "direct" };
-    let clock = if s.options.realtime { "wall clock" } else { "virtual clock" };
+    let net = if s.options.network {
+        "network backend on loopback"
+    } else {
+        "direct"
+    };
+    let clock = if s.options.realtime {
+        "wall clock"
+    } else {
+        "virtual clock"
+    };
     o.push_str(&format!(
         "\nReprise demo — seed {}, {net}, {clock}: {:.1} s simulated in {:.1} s\n\n",
         s.options.seed, s.sim_time_s, s.wall_time_s
@@ -146,7 +154,8 @@ pub fn render(s: &DemoSummary) -> String {
             kind,
             t.duration_s,
             t.holes,
-            t.recovered_span_cycles.map_or("–".into(), |v| format!("{v:.2}")),
+            t.recovered_span_cycles
+                .map_or("–".into(), |v| format!("{v:.2}")),
             t.true_span_cycles
         ));
     }
@@ -173,6 +182,10 @@ pub fn render(s: &DemoSummary) -> String {
     o.push_str(&format!(
         "  worst commanded-position jump at a switch: {:.4} mm\n",
         s.worst_jump_m * 1e3
+    ));
+    o.push_str(&format!(
+        "  safety clamps (ticks): workspace {}, speed {}, force {}, master force {}\n",
+        s.clamps[0], s.clamps[1], s.clamps[2], s.clamps[3]
     ));
     for (name, l) in [("record", &s.record_loop), ("run", &s.run_loop)] {
         o.push_str(&format!(

@@ -31,7 +31,11 @@ pub struct Args {
     #[arg(long, value_delimiter = ',', default_values_t = [1u8, 2, 3])]
     pub experiments: Vec<u8>,
     /// Methods, comma-separated (em-dmp, em-dmp-paper, dtw-gmr, dtw-dmp).
-    #[arg(long, value_delimiter = ',', default_value = "em-dmp,em-dmp-paper,dtw-gmr,dtw-dmp")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "em-dmp,em-dmp-paper,dtw-gmr,dtw-dmp"
+    )]
     pub methods: Vec<String>,
     /// Number of seeds (seeds FIRST..FIRST+N).
     #[arg(long, value_name = "N", default_value_t = 5)]

@@ -41,15 +41,23 @@ pub struct Args {
 
 /// Runs `reprise plot`.
 pub fn run(args: Args) -> Result<()> {
-    anyhow::ensure!(!args.takes.is_empty() || !args.skills.is_empty(), "give --takes and/or --skill");
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    anyhow::ensure!(
+        !args.takes.is_empty() || !args.skills.is_empty(),
+        "give --takes and/or --skill"
+    );
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
     let world = WorldConfig::default();
     let start = args
         .start
         .as_deref()
         .map(|s| {
             s.split(',')
-                .map(|f| f.trim().parse::<f64>().with_context(|| format!("--start: `{f}` is not a number")))
+                .map(|f| {
+                    f.trim()
+                        .parse::<f64>()
+                        .with_context(|| format!("--start: `{f}` is not a number"))
+                })
                 .collect::<Result<Vec<f64>>>()
         })
         .transpose()?;
@@ -59,7 +67,10 @@ pub fn run(args: Args) -> Result<()> {
         let tracks: Vec<Track> = demos
             .iter()
             .map(|d| {
-                let name = std::path::Path::new(&d.name).file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| d.name.clone());
+                let name = std::path::Path::new(&d.name)
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| d.name.clone());
                 Track::from_demo(&name, d)
             })
             .collect();
@@ -70,15 +81,34 @@ pub fn run(args: Args) -> Result<()> {
     let mut runs = Vec::new();
     for path in &args.skills {
         let skill = Skill::load(path)?;
-        let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "skill".into());
+        let stem = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "skill".into());
         let traj = skill.rollout(start.as_deref(), RolloutLength::Cycles(args.cycles), 200.0)?;
-        runs.push(Track::from_trajectory(&format!("{stem} ({})", skill.method.as_str()), &traj));
+        runs.push(Track::from_trajectory(
+            &format!("{stem} ({})", skill.method.as_str()),
+            &traj,
+        ));
         if !demos.is_empty() {
-            let learned = learn(&demos, &skill.options, &mut |_| {})
-                .with_context(|| format!("learning again with the options of {}", path.display()))?;
-            let one = learned.skill.rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
+            let learned = learn(&demos, &skill.options, &mut |_| {}).with_context(|| {
+                format!("learning again with the options of {}", path.display())
+            })?;
+            let one = learned
+                .skill
+                .rollout(None, RolloutLength::Cycles(1.0), 100.0)?;
             let p = args.out.join(format!("phase-{stem}.svg"));
-            plot::phase_figure(&p, &format!("{stem} ({}): y against the estimated phase", skill.method.as_str()), 1, &demos, &learned.report, Some(&one))?;
+            plot::phase_figure(
+                &p,
+                &format!(
+                    "{stem} ({}): y against the estimated phase",
+                    skill.method.as_str()
+                ),
+                1,
+                &demos,
+                &learned.report,
+                Some(&one),
+            )?;
             written.push(p);
         }
     }

@@ -4,16 +4,15 @@
 use crate::devices;
 use anyhow::{Context, Result};
 use reprise::demo::{autonomous_runs, holes_per_window, switches};
-use reprise_hal::{Device, Vec3};
+use reprise_hal::Device;
 use reprise_runtime::command_socket::CommandSocket;
 use reprise_runtime::executor::LearnedSkill;
 use reprise_runtime::log::{read_log, LogHeader};
 use reprise_runtime::supervisor::{Command, Supervisor};
 use reprise_runtime::{
-    clock_for, Config, ControlLoop, Mode, Recorder, RecorderConfig, RunLimit, TickInput,
-    TickOutput,
+    clock_for, Config, ControlLoop, Mode, Recorder, RecorderConfig, RunLimit, TickInput, TickOutput,
 };
-use reprise_sim::{Action, CyclePath, OperatorConfig, WorldConfig};
+use reprise_sim::{OperatorConfig, WorldConfig};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -28,10 +27,10 @@ use std::path::{Path, PathBuf};
 /// With the simulated devices (the default configuration) a scripted operator shows the whole
 /// cycle on any machine, on virtual time: teleoperation, the operator lets go and the skill is
 /// started for N cycles (as `{"cmd":"start","cycles":N}` would), the operator grabs the stylus
-/// and pushes part-way through the last cycle (takeover → teleoperation, bumpless), lets go
-/// again, and the skill is restarted from where the operator left the slave. The summary counts
-/// the holes each complete cycle entered. With real devices the run lasts until Ctrl-C or
-/// --duration.
+/// and pushes part-way through cycle ⌈N/2⌉ (takeover → teleoperation, bumpless), moves the slave
+/// aside and lets go again, and the skill is restarted from there for the remaining cycles. The
+/// summary counts the holes each complete cycle entered. With real devices the run lasts until
+/// Ctrl-C or --duration.
 ///
 /// Example:
 ///
@@ -47,8 +46,8 @@ pub struct Args {
     /// The skill file (`reprise learn --out`).
     #[arg(long, value_name = "SKILL")]
     pub skill: PathBuf,
-    /// Cycles of each hand-over to the skill (simulated operator script; a real operator sends
-    /// them with `start`).
+    /// Complete autonomous cycles of the simulated operator's session (a real operator sends
+    /// `start` with the cycles they want).
     #[arg(long, value_name = "N", default_value_t = 2)]
     pub cycles: u32,
     /// Directory of the log (created if missing); default: `[recording] out_dir`.
@@ -90,27 +89,6 @@ fn next_log_path(dir: &Path) -> PathBuf {
         .unwrap_or_else(|| dir.join("run.rlog"))
 }
 
-/// The simulated operator's script for `reprise run`: bring the slave above hole 0, let go,
-/// wait into the last of `cycles` cycles, take over with a push, hold, let go, wait for the
-/// second hand-over to end.
-fn run_script(cycles: u32, period_s: f64, start_m: Vec3, start_time_s: f64) -> Vec<Action> {
-    let into = start_time_s + (f64::from(cycles.max(1)) - 0.5) * period_s;
-    vec![
-        Action::Idle(0.5),
-        Action::MoveTo(start_m),
-        Action::Idle(0.5),
-        Action::Release,
-        Action::Idle(into),
-        Action::Grab {
-            push_n: Vec3::new(0.0, 1.5, 0.0),
-            push_s: 0.4,
-        },
-        Action::Idle(1.0),
-        Action::Release,
-        Action::Idle(period_s * f64::from(cycles.max(1)) * 2.0 + 10.0),
-    ]
-}
-
 /// Runs `reprise run`.
 pub fn run(args: Args) -> Result<()> {
     let mut cfg = match &args.config {
@@ -130,12 +108,12 @@ pub fn run(args: Args) -> Result<()> {
         let op: OperatorConfig = toml::Value::Table(table)
             .try_into()
             .context("invalid [simulation.operator]")?;
-        let start = CyclePath::new(world, op.cycle).position_at(0.0);
-        let script = run_script(
-            args.cycles,
+        let script = reprise::demo::takeover_script(
+            &cfg,
+            &world,
+            &op,
             skill.reference_period_s,
-            start,
-            cfg.supervisor.executor.start_time_s,
+            args.cycles.max(1),
         );
         cfg.simulation.operator.insert(
             "script".into(),
@@ -199,6 +177,7 @@ pub fn run(args: Args) -> Result<()> {
     // The scripted operator's session (simulation): start the skill whenever the operator has
     // let go in teleoperation, twice; stop when the second hand-over has ended.
     let cycles = args.cycles.max(1);
+    let second = cycles - cycles.div_ceil(2) + 1;
     let mut stage = 0u8;
     let scripted = truth.clone();
     let lp = lp.with_probe(move |_: &TickInput, out: &TickOutput| {
@@ -209,7 +188,12 @@ pub fn run(args: Args) -> Result<()> {
             );
             match stage {
                 0 | 3 if !t.gripping() && out.mode == Mode::TeleopEngaged => {
-                    if sender.send(Command::Start { cycles: Some(cycles) }).is_ok() {
+                    if sender
+                        .send(Command::Start {
+                            cycles: Some(cycles),
+                        })
+                        .is_ok()
+                    {
                         stage += 1;
                     }
                 }
@@ -238,7 +222,9 @@ pub fn run(args: Args) -> Result<()> {
     let limit = match (args.duration, &truth) {
         (Some(s), _) => RunLimit::duration_s(s),
         // A bound for the scripted session: two hand-overs of `cycles` cycles and the script.
-        (None, Some(_)) => RunLimit::duration_s(skill.reference_period_s * f64::from(cycles) * 6.0 + 60.0),
+        (None, Some(_)) => {
+            RunLimit::duration_s(skill.reference_period_s * f64::from(cycles) * 6.0 + 60.0)
+        }
         (None, None) => RunLimit::until_stopped(),
     };
     let (lp, stats) = lp
@@ -256,14 +242,19 @@ pub fn run(args: Args) -> Result<()> {
 
     let log = read_log(&path)?;
     let world: Option<WorldConfig> = if simulated {
-        toml::Value::Table(cfg.simulation.world.clone()).try_into().ok()
+        toml::Value::Table(cfg.simulation.world.clone())
+            .try_into()
+            .ok()
     } else {
         None
     };
     let runs = autonomous_runs(&log.frames);
     let mut hand_overs = Vec::new();
     for (frames, ended_by) in &runs {
-        let start = frames.first().map(|f| f.slave.position_m).unwrap_or_default();
+        let start = frames
+            .first()
+            .map(|f| f.slave.position_m)
+            .unwrap_or_default();
         let holes = match &world {
             Some(w) => Some(holes_per_window(frames, skill.reference_period_s, w)?),
             None => None,
