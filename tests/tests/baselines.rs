@@ -13,7 +13,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_hal::Vec3;
-use reprise_learn::{learn, ComponentChoice, Demonstration, LearnOptions, Method, RolloutLength, SkillKind};
+use reprise_learn::{
+    learn, ComponentChoice, Demonstration, LearnOptions, Method, RolloutLength, SkillKind,
+};
 use reprise_sim::{nominal_cycle, score_trajectory, ScoreConfig, WorldConfig};
 
 const PERIOD_S: f64 = 8.0;
@@ -28,8 +30,13 @@ fn nominal_takes(world: &WorldConfig, n_takes: usize) -> Vec<Demonstration> {
         .map(|j| {
             let t: Vec<f64> = (0..cycle.len()).map(|i| i as f64 / RATE_HZ).collect();
             let col = |k: usize| cycle.iter().map(|c| c.position_m[k]).collect::<Vec<f64>>();
-            Demonstration::new(format!("nominal-{j}"), vec!["x".into(), "y".into(), "z".into()], t, vec![col(0), col(1), col(2)])
-                .unwrap()
+            Demonstration::new(
+                format!("nominal-{j}"),
+                vec!["x".into(), "y".into(), "z".into()],
+                t,
+                vec![col(0), col(1), col(2)],
+            )
+            .unwrap()
         })
         .collect()
 }
@@ -50,7 +57,10 @@ fn every_method_enters_all_four_holes_on_takes_without_variation() {
     let start = demos[0].position(0).unwrap();
     for method in [Method::EmDmp, Method::DtwGmr, Method::DtwDmp] {
         let learned = learn(&demos, &options(method), &mut |_| {}).unwrap();
-        let traj = learned.skill.rollout(Some(&start), RolloutLength::Cycles(1.0), 200.0).unwrap();
+        let traj = learned
+            .skill
+            .rollout(Some(&start), RolloutLength::Cycles(1.0), 200.0)
+            .unwrap();
         let pos: Vec<Vec3> = traj.x.iter().map(|x| Vec3::new(x[0], x[1], x[2])).collect();
         let score = score_trajectory(&traj.t_s, &pos, &world, &ScoreConfig::default()).unwrap();
         assert_eq!(
@@ -78,7 +88,11 @@ fn the_baselines_recover_the_identity_alignment_on_identical_takes() {
             let n = prog.len();
             for (i, u) in prog.iter().enumerate() {
                 // Ties are possible only where the cycle stands still (dwell, rest): 1.5 % of it.
-                assert!((u - i as f64 / (n - 1) as f64).abs() < 0.02, "{}: sample {i} at {u}", method.as_str());
+                assert!(
+                    (u - i as f64 / (n - 1) as f64).abs() < 0.02,
+                    "{}: sample {i} at {u}",
+                    method.as_str()
+                );
             }
         }
     }

@@ -13,7 +13,7 @@ use reprise_hal::{SlaveCommand, Vec3};
 use reprise_learn::{learn, Demonstration, Method};
 use reprise_runtime::log::{read_log, Frame};
 use reprise_runtime::{Cause, Event, Mode};
-use reprise_sim::{score_trajectory, Action, ScoreConfig, TakeSpec};
+use reprise_sim::{score_trajectory, Action, ScoreConfig};
 
 fn setpoint(f: &Frame) -> Option<Vec3> {
     match f.slave_cmd {
@@ -32,31 +32,23 @@ fn is_auto(m: Mode) -> bool {
 #[test]
 fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_without_a_jump() {
     let dir = tempfile::tempdir().unwrap();
-    let mut cell = SimCell::default();
-    cell.seed = 11;
-    // Three uneven takes, the second from hole 1; the last (the reference) a full one from hole 0.
-    let take = |start_hole, speed| {
-        Action::Take(TakeSpec {
-            start_hole,
-            speed,
-            ..TakeSpec::default()
-        })
+    let cell = SimCell {
+        seed: 11,
+        ..SimCell::default()
     };
-    let script = vec![
-        Action::Idle(1.0),
-        take(0, Some(0.9)),
-        Action::Idle(1.0),
-        take(1, Some(1.1)),
-        Action::Idle(1.0),
-        take(0, None),
-        Action::Idle(1.0),
-    ];
+    // Four takes of the kind the paper describes (the demo's script): uneven, one from another
+    // hole, one aborted; the last (the reference) a full one from hole 0.
+    let mut script = vec![Action::Idle(3.0)];
+    for (_, a) in demo::record_script(4) {
+        script.push(a);
+        script.push(Action::Idle(1.0));
+    }
     let rec = session::record_takes(&cell, script, &dir.path().join("rec.rlog")).unwrap();
-    assert_eq!(rec.takes.len(), 3);
+    assert_eq!(rec.takes.len(), 4);
     let demos: Vec<Demonstration> = rec.takes.iter().map(|t| t.demo.clone()).collect();
     let learned = learn(
         &demos,
-        &reprise::experiment::learn_options(Method::EmDmp, 2),
+        &reprise::experiment::learn_options(Method::EmDmp, 3),
         &mut |_| {},
     )
     .unwrap();

@@ -43,6 +43,13 @@ fn a_small_experiment_runs_end_to_end_and_is_deterministic_for_a_seed() {
     assert!(json.exists() && md.exists());
     assert!(dir.path().join("a/figures/exp1-takes.svg").exists());
     assert!(dir.path().join("a/figures/exp1-reproductions.svg").exists());
-    let b = experiment::run(&ExperimentOptions { figures: false, ..small(&dir.path().join("b")) }, &mut |_| {}).unwrap();
+    let b = experiment::run(
+        &ExperimentOptions {
+            figures: false,
+            ..small(&dir.path().join("b"))
+        },
+        &mut |_| {},
+    )
+    .unwrap();
     assert_eq!(a.trials, b.trials, "same seed, same results");
 }

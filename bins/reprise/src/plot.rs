@@ -29,6 +29,22 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(127, 127, 127),
 ];
 
+/// Most points drawn per line: longer paths are decimated (a 1 kHz take has thousands of
+/// samples; the figure needs a few hundred per panel).
+const MAX_POINTS: usize = 1500;
+
+/// Every `len/MAX_POINTS`-th point of `pts`, plus the last.
+fn decimate(pts: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let stride = pts.len().div_ceil(MAX_POINTS).max(1);
+    let mut out: Vec<(f64, f64)> = pts.iter().step_by(stride).copied().collect();
+    if let (Some(last), Some(end)) = (pts.last(), out.last()) {
+        if last != end {
+            out.push(*last);
+        }
+    }
+    out
+}
+
 fn colour(i: usize) -> RGBColor {
     PALETTE[i % PALETTE.len()]
 }
@@ -174,7 +190,12 @@ fn top_view(
     }
     for (i, t) in tracks.iter().enumerate() {
         let c = colour(i);
-        let pts: Vec<(f64, f64)> = t.x_m.iter().map(|p| (p[0] * 1e3, p[2] * 1e3)).collect();
+        let pts: Vec<(f64, f64)> = decimate(
+            &t.x_m
+                .iter()
+                .map(|p| (p[0] * 1e3, p[2] * 1e3))
+                .collect::<Vec<_>>(),
+        );
         chart
             .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(1)))?
             .label(t.label.clone())
@@ -228,12 +249,13 @@ fn axis_view(
     }
     for (i, t) in tracks.iter().enumerate() {
         let c = colour(i);
-        let pts: Vec<(f64, f64)> = t
-            .t_s
-            .iter()
-            .zip(&t.x_m)
-            .map(|(s, p)| (*s, p[k] * 1e3))
-            .collect();
+        let pts: Vec<(f64, f64)> = decimate(
+            &t.t_s
+                .iter()
+                .zip(&t.x_m)
+                .map(|(s, p)| (*s, p[k] * 1e3))
+                .collect::<Vec<_>>(),
+        );
         chart.draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(1)))?;
         if ends {
             draw_ends(&mut chart, &pts, c)?;

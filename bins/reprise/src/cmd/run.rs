@@ -188,14 +188,9 @@ pub fn run(args: Args) -> Result<()> {
             );
             match stage {
                 0 | 3 if !t.gripping() && out.mode == Mode::TeleopEngaged => {
-                    if sender
-                        .send(Command::Start {
-                            cycles: Some(cycles),
-                        })
-                        .is_ok()
-                    {
-                        stage += 1;
-                    }
+                    let n = if stage == 0 { cycles } else { second };
+                    // A full inbox would be retried at the next tick.
+                    stage += u8::from(sender.send(Command::Start { cycles: Some(n) }).is_ok());
                 }
                 0 | 3 if matches!(out.mode, Mode::Disabled) => {
                     let _ = sender.send(Command::Engage);
@@ -213,11 +208,12 @@ pub fn run(args: Args) -> Result<()> {
     });
     if !is_virtual {
         let c = lp.control();
-        let _ = rt.spawn(async move {
+        // Detached: the task ends with the runtime.
+        drop(rt.spawn(async move {
             if tokio::signal::ctrl_c().await.is_ok() {
                 c.stop();
             }
-        });
+        }));
     }
     let limit = match (args.duration, &truth) {
         (Some(s), _) => RunLimit::duration_s(s),
