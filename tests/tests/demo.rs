@@ -16,6 +16,7 @@ fn short(out: &std::path::Path, network: bool) -> DemoOptions {
         network,
         realtime: false,
         cycle_period_s: 8.0,
+        impairment: None,
     }
 }
 

@@ -27,6 +27,7 @@ use crate::devices::{self, Devices, NetMode};
 use crate::plot;
 use crate::session::{RecordedTake, AUX_NAMES};
 use anyhow::{bail, Context, Result};
+use reprise_hal::net::Impairment;
 use reprise_hal::{Device, SlaveCommand, Vec3};
 use reprise_learn::{learn, Demonstration, Format, Learned, Method, RolloutLength, Skill};
 use reprise_runtime::clock::clock_for;
@@ -42,8 +43,7 @@ use reprise_runtime::{
     TickOutput, VirtualClock,
 };
 use reprise_sim::{
-    score_trajectory, Action, CyclePath, OperatorConfig, OperatorTruth, ScoreConfig, TakeSpec,
-    WorldConfig,
+    score_trajectory, Action, CyclePath, OperatorConfig, ScoreConfig, TakeSpec, WorldConfig,
 };
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -71,6 +71,29 @@ pub struct DemoOptions {
     pub realtime: bool,
     /// The operator's nominal cycle period, s (default 8; tests use shorter).
     pub cycle_period_s: f64,
+    /// Impairment of the loopback link, both directions (`None`: none; ignored with
+    /// `network: false`). In the summary as its spec string.
+    #[serde(default, with = "impairment_spec")]
+    pub impairment: Option<Impairment>,
+}
+
+/// (De)serialise an optional [`Impairment`] as its spec string ("loss=0.05,delay=2ms").
+mod impairment_spec {
+    use reprise_hal::net::Impairment;
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &Option<Impairment>, s: S) -> Result<S::Ok, S::Error> {
+        match v {
+            Some(i) => s.serialize_some(&i.to_string()),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Impairment>, D::Error> {
+        Option::<String>::deserialize(d)?
+            .map(|t| t.parse().map_err(serde::de::Error::custom))
+            .transpose()
+    }
 }
 
 impl Default for DemoOptions {
@@ -83,6 +106,7 @@ impl Default for DemoOptions {
             network: true,
             realtime: false,
             cycle_period_s: 8.0,
+            impairment: None,
         }
     }
 }
@@ -210,6 +234,12 @@ pub struct LinkSummary {
     pub server_commands_applied: u64,
     /// Server watchdog trips.
     pub server_watchdog_trips: u64,
+    /// Datagrams lost (sequence gaps) seen by the server.
+    #[serde(default)]
+    pub server_lost: u64,
+    /// Datagrams the impairers of both ends dropped on purpose (loss, cut, overflow).
+    #[serde(default)]
+    pub impair_dropped: u64,
 }
 
 /// Loop statistics of one session.
@@ -367,41 +397,11 @@ fn net_mode(opts: &DemoOptions) -> NetMode {
     if opts.network {
         NetMode::Loopback {
             lockstep: !opts.realtime,
+            impairment: opts.impairment,
         }
     } else {
         NetMode::Direct
     }
-}
-
-fn truth_aux(t: &OperatorTruth) -> [f64; 4] {
-    [
-        t.phase_rad(),
-        f64::from(u8::from(t.take_in_progress())),
-        t.take_progress_rad(),
-        t.action_index() as f64,
-    ]
-}
-
-/// Longest a script can take, s (a generous bound, so a stuck operator cannot hang the demo).
-fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
-    script
-        .iter()
-        .map(|a| match a {
-            Action::Take(t) => {
-                let speed = t.speed.unwrap_or(0.5).max(0.2);
-                f64::from(t.cycles.max(1)) * op.cycle_period_s / speed
-                    + 4.0 * op.align_timeout_s
-                    + 3.0 * op.arrive_timeout_s
-                    + 5.0
-            }
-            Action::Idle(s) => s.max(0.0),
-            Action::PressButton { duration_s, .. } => duration_s.max(0.0) + 1.0,
-            Action::Grab { push_s, .. } => push_s.max(0.0) + 1.0,
-            Action::Release => 1.0,
-            Action::MoveTo(_) => op.arrive_timeout_s + 5.0,
-        })
-        .sum::<f64>()
-        + 10.0
 }
 
 /// What a session of the loop produced (the rest is in its log).
@@ -440,7 +440,7 @@ fn session(
     notes: &str,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<SessionOut> {
-    let bound_s = script_bound_s(&script, &operator);
+    let bound_s = crate::session::script_bound_s(&script, &operator);
     let actions = script.len() as u64;
     let clock = make_clock(cfg, opts.realtime);
     let devs: Devices = devices::sim_cell(
@@ -517,7 +517,7 @@ fn session(
         if t.finished() {
             stop.stop();
         }
-        truth_aux(t)
+        crate::session::truth_aux(t)
     });
     let thread = lp.spawn(RunLimit::duration_s(bound_s))?;
     while !thread.is_finished() {
@@ -1174,6 +1174,8 @@ fn merge_links(
         links_lost: 0,
         server_commands_applied: 0,
         server_watchdog_trips: 0,
+        server_lost: 0,
+        impair_dropped: 0,
     };
     for n in [a, b].into_iter().flatten() {
         for c in &n.clients {
@@ -1183,10 +1185,15 @@ fn merge_links(
             s.rejected += c.link.rejected.total();
             s.states += c.states;
             s.links_lost += c.links_lost;
+            s.impair_dropped +=
+                c.impair.dropped_loss + c.impair.dropped_cut + c.impair.dropped_overflow;
         }
         if let Some(sv) = &n.server {
             s.server_commands_applied += sv.commands_applied;
             s.server_watchdog_trips += sv.watchdog_trips;
+            s.server_lost += sv.link.lost;
+            s.impair_dropped +=
+                sv.impair.dropped_loss + sv.impair.dropped_cut + sv.impair.dropped_overflow;
         }
     }
     Some(s)

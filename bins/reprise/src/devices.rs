@@ -20,12 +20,12 @@
 
 use anyhow::{bail, Context, Result};
 use reprise_hal::net::{
-    ClientConfig, ClientStats, DeviceServer, Key, NetError, NetLink, NetMaster, NetSlave, Roles,
-    ServerConfig, ServerHandle, ServerStats,
+    ClientConfig, ClientStats, DeviceServer, Impairment, Key, NetError, NetLink, NetMaster,
+    NetSlave, Roles, ServerConfig, ServerHandle, ServerStats,
 };
 use reprise_hal::{
     Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
-    SharedTime, Slave, SlaveCommand, SlaveState,
+    SharedTime, Slave, SlaveCommand, SlaveState, TimeSource,
 };
 use reprise_runtime::config::{Backend, Config, DeviceConfig};
 use reprise_sim::{
@@ -33,7 +33,7 @@ use reprise_sim::{
     SimSlaveConfig, TakeSpec, WorldConfig,
 };
 use std::net::{SocketAddr, ToSocketAddrs};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 /// An error of any backend; callers match on [`reprise_hal::Error::kind`].
@@ -403,7 +403,7 @@ fn connect(d: &DeviceConfig, role: &str, roles: Roles, time: &SharedTime) -> Res
 }
 
 /// How a simulated cell reaches its devices.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum NetMode {
     /// The loop drives the simulated devices directly.
     Direct,
@@ -412,6 +412,8 @@ pub enum NetMode {
         /// Step the server in lockstep with the loop's virtual time (deterministic); otherwise
         /// it runs on its own thread at 1 kHz of wall-clock time.
         lockstep: bool,
+        /// What each end does to the datagrams it sends (loss, delay, ...; `None`: nothing).
+        impairment: Option<Impairment>,
     },
 }
 
@@ -423,15 +425,40 @@ fn lock_server(s: &SharedServer) -> MutexGuard<'_, DeviceServer<SimMaster, SimSl
     s.lock().unwrap_or_else(|p| p.into_inner())
 }
 
+/// The time of the network path of a loopback cell on virtual time: the loop's time plus an
+/// offset that only [`pumped`] moves. Virtual time stands still during a blocking client call
+/// (handshake, lifecycle request), so a delayed datagram would never fall due; with an
+/// impairment, `pumped` lets the network's time run on (slowly) instead. Without one the offset
+/// stays zero and the network runs exactly on the loop's time.
+pub struct NetTime {
+    base: SharedTime,
+    offset_ns: AtomicU64,
+    /// How far one pump moves the offset, ns (0 without an impairment).
+    step_ns: u64,
+}
+
+impl TimeSource for NetTime {
+    fn now_ns(&self) -> u64 {
+        self.base
+            .now_ns()
+            .saturating_add(self.offset_ns.load(Ordering::Acquire))
+    }
+}
+
+/// How far the network's time runs per pump of a blocking call on an impaired lockstep link, ns
+/// (pumps are 200 µs of wall time apart: the network's time runs at half speed).
+const PUMP_STEP_NS: u64 = 100_000;
+
 /// Run `f` (a blocking client call: handshake, lifecycle request) while another thread polls
-/// `server` at the fixed time `now_ns` (virtual time does not move, so the simulated devices do
-/// not either).
-fn pumped<R>(server: &SharedServer, now_ns: u64, f: impl FnOnce() -> R) -> R {
+/// `server` at the network's time `net` (virtual time does not move, so the simulated devices do
+/// not either; the network's time moves only if the link is impaired, see [`NetTime`]).
+fn pumped<R>(server: &SharedServer, net: &NetTime, f: impl FnOnce() -> R) -> R {
     let stop = AtomicBool::new(false);
     std::thread::scope(|sc| {
         sc.spawn(|| {
             while !stop.load(Ordering::Acquire) {
-                lock_server(server).poll_once(now_ns);
+                lock_server(server).poll_once(net.now_ns());
+                net.offset_ns.fetch_add(net.step_ns, Ordering::AcqRel);
                 std::thread::sleep(std::time::Duration::from_micros(200));
             }
         });
@@ -451,14 +478,14 @@ fn pumped<R>(server: &SharedServer, now_ns: u64, f: impl FnOnce() -> R) -> R {
 pub struct LoopbackMaster {
     client: NetMaster,
     server: SharedServer,
-    time: SharedTime,
+    time: Arc<NetTime>,
 }
 
 /// The client slave of a loopback cell on virtual time (see [`LoopbackMaster`]).
 pub struct LoopbackSlave {
     client: NetSlave,
     server: SharedServer,
-    time: SharedTime,
+    time: Arc<NetTime>,
 }
 
 macro_rules! loopback_device {
@@ -472,29 +499,24 @@ macro_rules! loopback_device {
                 self.client.status()
             }
             fn open(&mut self) -> Result<(), NetError> {
-                let now = self.time.now_ns();
                 let c = &mut self.client;
-                pumped(&self.server, now, || c.open())
+                pumped(&self.server, &self.time, || c.open())
             }
             fn calibrate(&mut self) -> Result<(), NetError> {
-                let now = self.time.now_ns();
                 let c = &mut self.client;
-                pumped(&self.server, now, || c.calibrate())
+                pumped(&self.server, &self.time, || c.calibrate())
             }
             fn enable(&mut self) -> Result<(), NetError> {
-                let now = self.time.now_ns();
                 let c = &mut self.client;
-                pumped(&self.server, now, || c.enable())
+                pumped(&self.server, &self.time, || c.enable())
             }
             fn disable(&mut self) -> Result<(), NetError> {
-                let now = self.time.now_ns();
                 let c = &mut self.client;
-                pumped(&self.server, now, || c.disable())
+                pumped(&self.server, &self.time, || c.disable())
             }
             fn close(&mut self) -> Result<(), NetError> {
-                let now = self.time.now_ns();
                 let c = &mut self.client;
-                pumped(&self.server, now, || c.close())
+                pumped(&self.server, &self.time, || c.close())
             }
         }
     };
@@ -548,7 +570,7 @@ pub fn sim_cell(
     let mut master = SimMaster::new(master_cfg, time.clone())
         .context("cannot build the simulated master")?
         .with_driver(Box::new(op));
-    let lockstep = match mode {
+    let (lockstep, impairment) = match mode {
         NetMode::Direct => {
             master
                 .start()
@@ -563,33 +585,55 @@ pub fn sim_cell(
                 lockstep: None,
             });
         }
-        NetMode::Loopback { lockstep } => lockstep,
+        NetMode::Loopback {
+            lockstep,
+            impairment,
+        } => (lockstep, impairment),
     };
     // A fresh key per cell: it never leaves the process.
     let key = Key::generate().context("cannot generate a key for the loopback link")?;
-    let server = DeviceServer::bind(ServerConfig::new(key.clone()), Some(master), Some(slave))
+    let mut sc = ServerConfig::new(key.clone());
+    if let Some(imp) = impairment {
+        // Each end impairs what it sends; different seeds, so the two directions lose
+        // different datagrams.
+        sc.impairment = Impairment {
+            seed: imp.seed.wrapping_add(1),
+            ..imp
+        };
+    }
+    let server = DeviceServer::bind(sc, Some(master), Some(slave))
         .context("cannot bind the loopback device server")?;
     let addr = server.local_addr();
-    let cc = ClientConfig::new(addr, key, Roles::Both);
+    let mut cc = ClientConfig::new(addr, key, Roles::Both);
+    if let Some(imp) = impairment {
+        cc.impairment = imp;
+    }
     if lockstep {
         let shared: SharedServer = Arc::new(Mutex::new(server));
-        let now = time.now_ns();
-        let link = pumped(&shared, now, || {
-            NetLink::connect_with_time(cc, time.clone())
-        })
-        .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
+        let net = Arc::new(NetTime {
+            base: time,
+            offset_ns: AtomicU64::new(0),
+            step_ns: if impairment.is_some_and(|i| !i.is_none()) {
+                PUMP_STEP_NS
+            } else {
+                0
+            },
+        });
+        let net_shared: SharedTime = net.clone();
+        let link = pumped(&shared, &net, || NetLink::connect_with_time(cc, net_shared))
+            .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
         let (m, s) = link
             .split()
             .context("the loopback server serves both devices")?;
         let mut master = LoopbackMaster {
             client: m,
             server: shared.clone(),
-            time: time.clone(),
+            time: net.clone(),
         };
         let mut slave = LoopbackSlave {
             client: s,
             server: shared.clone(),
-            time,
+            time: net,
         };
         master
             .start()

@@ -169,7 +169,8 @@ fn header(cell: &SimCell, master: &SimMaster, slave: &SimSlave, notes: &str) -> 
     Ok(h)
 }
 
-fn truth_aux(t: &OperatorTruth) -> [f64; 4] {
+/// The simulator's ground truth recorded in each frame's `aux` channel (see `AUX_NAMES`).
+pub(crate) fn truth_aux(t: &OperatorTruth) -> [f64; 4] {
     [
         t.phase_rad(),
         f64::from(u8::from(t.take_in_progress())),
@@ -180,7 +181,7 @@ fn truth_aux(t: &OperatorTruth) -> [f64; 4] {
 
 /// Longest a script can take, s: a generous bound from the cycles and moves it asks for, so that a
 /// stuck operator cannot hang a session.
-fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
+pub(crate) fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
     script
         .iter()
         .map(|a| match a {

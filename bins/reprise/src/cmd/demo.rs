@@ -3,6 +3,7 @@
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
 use reprise::demo::{self, DemoOptions, DemoSummary, Progress};
+use reprise_hal::net::Impairment;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -44,6 +45,9 @@ pub struct Args {
     /// Drive the simulated devices directly instead of through the network backend on loopback.
     #[arg(long)]
     pub no_network: bool,
+    /// Impair the loopback link, both directions: e.g. "loss=0.05,delay=2ms,jitter=1ms,seed=7".
+    #[arg(long, value_name = "SPEC")]
+    pub impair: Option<Impairment>,
     /// Run at wall-clock speed with real-time pacing (default: virtual time, as fast as the CPU).
     #[arg(long)]
     pub realtime: bool,
@@ -62,7 +66,11 @@ pub fn run(args: Args) -> Result<()> {
         network: !args.no_network,
         realtime: args.realtime,
         cycle_period_s: args.period,
+        impairment: args.impair,
     };
+    if opts.impairment.is_some() && !opts.network {
+        anyhow::bail!("--impair needs the network backend (drop --no-network)");
+    }
     let tty = std::io::stderr().is_terminal() && !args.json;
     let mut bar: Option<ProgressBar> = None;
     let style = ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
@@ -127,10 +135,10 @@ pub fn run(args: Args) -> Result<()> {
 /// The human-readable summary.
 pub fn render(s: &DemoSummary) -> String {
     let mut o = String::new();
-    let net = if s.options.network {
-        "network backend on loopback"
-    } else {
-        "direct"
+    let net = match (&s.options.network, &s.options.impairment) {
+        (true, Some(i)) => format!("network backend on loopback impaired by {i}"),
+        (true, None) => "network backend on loopback".to_string(),
+        (false, _) => "direct".to_string(),
     };
     let clock = if s.options.realtime {
         "wall clock"
@@ -197,9 +205,9 @@ pub fn render(s: &DemoSummary) -> String {
     o.push('\n');
     if let Some(l) = &s.link {
         o.push_str(&format!(
-            "Link: {} sent, {} received, {} lost, {} rejected, {} states, link lost {} time(s); server applied {} commands, {} watchdog trip(s)\n",
+            "Link: {} sent, {} received, {} lost, {} rejected, {} states, link lost {} time(s); server applied {} commands, lost {}, {} watchdog trip(s); impairers dropped {}\n",
             l.sent, l.received, l.lost, l.rejected, l.states, l.links_lost,
-            l.server_commands_applied, l.server_watchdog_trips
+            l.server_commands_applied, l.server_lost, l.server_watchdog_trips, l.impair_dropped
         ));
     }
     let f = &s.files;
