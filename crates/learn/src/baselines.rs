@@ -47,7 +47,7 @@ use crate::phase_em::{ComponentChoice, EmProgress, IterationStat, PhaseSpan, Sta
 use crate::phase_path::phase_of_progress;
 use crate::preprocess::{preprocess, Processed};
 use crate::skill::{
-    DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel,
+    DmpParams, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel,
 };
 use crate::transform::forcing_target;
 
@@ -485,19 +485,7 @@ pub(crate) fn finish(
         reference_start_phase: prep.canonical.initial_phase(),
         start_phase_method: opts.start_phase,
         options: opts.clone(),
-        provenance: Provenance {
-            software_version: env!("CARGO_PKG_VERSION").to_string(),
-            inputs: demos
-                .iter()
-                .map(|d| InputRecord {
-                    name: d.name.clone(),
-                    blake3: d.content_hash.clone(),
-                    samples: d.len(),
-                    duration_s: d.duration_s(),
-                })
-                .collect(),
-            reference: r,
-        },
+        provenance: Provenance::of(demos, r),
         summary,
     };
     skill.validate()?;

@@ -19,7 +19,7 @@ use crate::phase_em::{
 };
 use crate::preprocess::{preprocess, Processed, SavitzkyGolay, SmoothOptions, TimeBase};
 use crate::skill::{
-    DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel,
+    DmpParams, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel,
 };
 use crate::stepper::StartPhaseMethod;
 use crate::transform::{forcing_target, Gains};
@@ -474,19 +474,7 @@ pub fn learn(
         reference_start_phase: canonical.initial_phase(),
         start_phase_method: opts.start_phase,
         options: opts.clone(),
-        provenance: Provenance {
-            software_version: env!("CARGO_PKG_VERSION").to_string(),
-            inputs: demos
-                .iter()
-                .map(|d| InputRecord {
-                    name: d.name.clone(),
-                    blake3: d.content_hash.clone(),
-                    samples: d.len(),
-                    duration_s: d.duration_s(),
-                })
-                .collect(),
-            reference: r,
-        },
+        provenance: Provenance::of(demos, r),
         summary,
     };
     skill.validate()?;

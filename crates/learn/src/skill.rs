@@ -72,6 +72,26 @@ pub struct Provenance {
     pub reference: usize,
 }
 
+impl Provenance {
+    /// The provenance of a skill learned by this crate from `demos`, with `reference` the index
+    /// of the reference demonstration.
+    pub fn of(demos: &[crate::demo::Demonstration], reference: usize) -> Self {
+        Self {
+            software_version: env!("CARGO_PKG_VERSION").to_string(),
+            inputs: demos
+                .iter()
+                .map(|d| InputRecord {
+                    name: d.name.clone(),
+                    blake3: d.content_hash.clone(),
+                    samples: d.len(),
+                    duration_s: d.duration_s(),
+                })
+                .collect(),
+            reference,
+        }
+    }
+}
+
 /// One input demonstration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct InputRecord {
