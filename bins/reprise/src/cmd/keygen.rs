@@ -7,6 +7,8 @@ use std::path::PathBuf;
 /// Write a new random 32-byte key (64 hex digits) from the OS random source to a new file with
 /// mode 0600. Give the same file to `reprise serve --key-file` and to the client's configuration.
 /// An existing file is never overwritten.
+///
+/// Example: `reprise keygen --out reprise.key`, then `reprise serve --key-file reprise.key`.
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The key file to create (must not exist).
