@@ -48,9 +48,6 @@ pub enum LearnError {
     /// A learning option is out of range.
     #[error("invalid option: {0}")]
     InvalidOption(String),
-    /// The requested method is not built yet.
-    #[error("method `{0}` is not available in this build")]
-    MethodUnavailable(&'static str),
     /// The numerics failed (e.g. a covariance that no regularisation makes positive definite).
     #[error("numerical failure: {0}")]
     Numerical(String),
