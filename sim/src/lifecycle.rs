@@ -100,6 +100,25 @@ impl Lifecycle {
         }
     }
 
+    /// Admit a command: refused unless the device is enabled (that refusal first) and the
+    /// command passed `validation`; the outcome is counted in `accepted` or `refused`.
+    pub(crate) fn admit(
+        &self,
+        validation: Result<(), DeviceError>,
+        accepted: &mut u64,
+        refused: &mut u64,
+    ) -> Result<(), DeviceError> {
+        let verdict = match self.command_refusal() {
+            Some(e) => Err(e),
+            None => validation,
+        };
+        match verdict {
+            Ok(()) => *accepted += 1,
+            Err(_) => *refused += 1,
+        }
+        verdict
+    }
+
     /// The error a read gets on a closed device.
     pub(crate) fn read_refusal(&self) -> Option<DeviceError> {
         (self.status == DeviceStatus::Closed).then_some(DeviceError::new(

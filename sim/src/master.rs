@@ -458,16 +458,13 @@ impl Master for SimMaster {
 
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), DeviceError> {
         self.sync();
-        if let Some(e) = self.life.command_refusal() {
-            self.counters.refused += 1;
-            return Err(e);
-        }
-        if let Err(e) = cmd.validate(&self.cfg.info) {
-            self.counters.refused += 1;
-            return Err(e);
-        }
+        let c = &mut self.counters;
+        self.life.admit(
+            cmd.validate(&self.cfg.info),
+            &mut c.accepted,
+            &mut c.refused,
+        )?;
         self.command = *cmd;
-        self.counters.accepted += 1;
         Ok(())
     }
 }
