@@ -155,6 +155,32 @@ fn devices(
     Ok((master, slave, truth))
 }
 
+/// The loop of a simulated session on `clock`, recording into `log_path` (which must not exist)
+/// under a header that names the cell and `notes`.
+fn recorded_loop(
+    cell: &SimCell,
+    (master, slave, supervisor, clock): (SimMaster, SimSlave, Supervisor, VirtualClock),
+    log_path: &Path,
+    notes: &str,
+) -> Result<(ControlLoop<SimMaster, SimSlave, Supervisor>, Recorder)> {
+    let hdr = header(cell, &master, &slave, notes)?;
+    let (recorder, sink) = Recorder::create(
+        log_path,
+        &hdr,
+        &RecorderConfig::from(&cell.config.recording),
+    )
+    .with_context(|| format!("cannot create the log {}", log_path.display()))?;
+    let lp = ControlLoop::new(
+        master,
+        slave,
+        supervisor,
+        Box::new(clock),
+        cell.config.control_loop.clone(),
+    )
+    .with_recorder(sink);
+    Ok((lp, recorder))
+}
+
 fn header(cell: &SimCell, master: &SimMaster, slave: &SimSlave, notes: &str) -> Result<LogHeader> {
     let mut h = LogHeader::new(
         master.info().clone(),
@@ -210,26 +236,12 @@ pub fn record_takes(cell: &SimCell, script: Vec<Action>, log_path: &Path) -> Res
     let clock = VirtualClock::new();
     let (master, slave, truth) = devices(cell, &clock, script)?;
     let supervisor = Supervisor::new(&cell.config, master.info(), slave.info())?;
-    let hdr = header(
+    let (lp, recorder) = recorded_loop(
         cell,
-        &master,
-        &slave,
+        (master, slave, supervisor, clock),
+        log_path,
         "reprise experiment: recording session",
     )?;
-    let (recorder, sink) = Recorder::create(
-        log_path,
-        &hdr,
-        &RecorderConfig::from(&cell.config.recording),
-    )
-    .with_context(|| format!("cannot create the log {}", log_path.display()))?;
-    let lp = ControlLoop::new(
-        master,
-        slave,
-        supervisor,
-        Box::new(clock),
-        cell.config.control_loop.clone(),
-    )
-    .with_recorder(sink);
     let stop = lp.control();
     let lp = lp.with_probe(move |_: &TickInput, _: &TickOutput| {
         if truth.finished() {
@@ -311,21 +323,12 @@ pub fn run_skill(
     let mut supervisor = Supervisor::new(&cell.config, master.info(), slave.info())?;
     supervisor.set_skill(Box::new(primitive))?;
     let sender = supervisor.command_sender();
-    let hdr = header(cell, &master, &slave, "reprise experiment: skill run")?;
-    let (recorder, sink) = Recorder::create(
+    let (lp, recorder) = recorded_loop(
+        cell,
+        (master, slave, supervisor, clock),
         log_path,
-        &hdr,
-        &RecorderConfig::from(&cell.config.recording),
-    )
-    .with_context(|| format!("cannot create the log {}", log_path.display()))?;
-    let lp = ControlLoop::new(
-        master,
-        slave,
-        supervisor,
-        Box::new(clock),
-        cell.config.control_loop.clone(),
-    )
-    .with_recorder(sink);
+        "reprise experiment: skill run",
+    )?;
     let stop = lp.control();
     let mut started = false;
     let mut seen_auto = false;
