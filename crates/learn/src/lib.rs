@@ -47,6 +47,7 @@ pub mod learn;
 pub mod phase_em;
 pub mod phase_path;
 pub mod preprocess;
+pub mod simd;
 pub mod skill;
 pub mod skill_file;
 pub mod stepper;
