@@ -270,3 +270,98 @@ fn asking_for_a_device_the_server_does_not_have_is_refused() {
     assert_eq!(e.kind(), ErrorKind::Unavailable);
     drop(server);
 }
+
+/// The nonce memory does not survive a restart: a Hello captured from an earlier run and replayed
+/// to a freshly started server opens a session, but only a pending one, which the real client's
+/// new Hello replaces at once (before the fix it locked the real client out for the 2 s session
+/// timeout: its Hello was dropped as `foreign-peer`).
+#[test]
+fn a_hello_replayed_to_a_restarted_server_does_not_lock_out_the_real_client() {
+    let time = MonotonicTime::new();
+    let slave_server = || {
+        Server::bind(
+            ServerConfig::new(test_key()),
+            None::<FakeMaster>,
+            Some(FakeSlave::new(time.shared())),
+        )
+        .unwrap()
+        .spawn()
+        .unwrap()
+    };
+    // First run: capture the client's Hello through the relay.
+    let first = slave_server();
+    let (client_side, server_side) = (nonblocking_socket(), nonblocking_socket());
+    let relay_addr = client_side.local_addr().unwrap();
+    let capture = Mutex::new(Vec::new());
+    let stop = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            relay(
+                &client_side,
+                &server_side,
+                first.local_addr(),
+                &capture,
+                &stop,
+            )
+        });
+        let _stop = StopOnDrop(&stop);
+        let link =
+            NetLink::connect(ClientConfig::new(relay_addr, test_key(), Roles::Slave)).unwrap();
+        let mut slave = link.slave().unwrap();
+        let _ = slave.read();
+    });
+    let _ = first.stop().unwrap();
+    let hello = capture
+        .lock()
+        .unwrap()
+        .iter()
+        .find(|d| d.get(5) == Some(&(MessageKind::Hello as u8)))
+        .cloned()
+        .expect("a Hello was captured");
+
+    // Second run: the attacker replays the Hello first, then the real client connects.
+    let second = slave_server();
+    let attacker = nonblocking_socket();
+    attacker.send_to(&hello, second.local_addr()).unwrap();
+    let t0 = std::time::Instant::now();
+    while second.stats().sessions_opened == 0 && t0.elapsed() < Duration::from_secs(2) {
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert_eq!(
+        second.stats().sessions_opened,
+        1,
+        "the replayed Hello opened a pending session"
+    );
+    let mut cfg = ClientConfig::new(second.local_addr(), test_key(), Roles::Slave);
+    cfg.connect_timeout_ns = 1_000_000_000;
+    let link = NetLink::connect(cfg).expect("the real client is not locked out");
+    let mut slave = link.slave().unwrap();
+    slave.start().unwrap();
+    for _ in 0..20 {
+        let _ = slave.read();
+        slave.command(&track(Vec3::new(0.0, 0.01, 0.0))).unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(!link.is_lost());
+    // Once established, the session is locked to the real client: the same replay is dropped.
+    attacker.send_to(&hello, second.local_addr()).unwrap();
+    for _ in 0..20 {
+        let _ = slave.read();
+        slave.command(&track(Vec3::new(0.0, 0.01, 0.0))).unwrap();
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(!link.is_lost());
+    let server = second.stop().unwrap();
+    let st = server.stats();
+    assert_eq!(st.sessions_opened, 2, "{st:?}");
+    assert_eq!(
+        st.link.rejected.get(RejectReason::ForeignPeer),
+        1,
+        "{}",
+        st.link
+    );
+    assert_eq!(
+        server.slave().unwrap().previous_command,
+        Some(track(Vec3::new(0.0, 0.01, 0.0)))
+    );
+}

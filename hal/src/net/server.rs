@@ -500,8 +500,16 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
     /// or a virtual time in tests). Never blocks; never fails (everything is counted).
     pub fn poll_once(&mut self, now_ns: u64) {
         self.stats.ticks += 1;
+        // Datagrams from other addresses are dropped only once the session is established (an
+        // in-session datagram from its peer was admitted): a Hello alone proves nothing (it may be
+        // a capture replayed to a restarted server), so a pending session never locks out the
+        // real client's new Hello.
         for _ in 0..MAX_DATAGRAMS_PER_POLL {
-            match self.link.recv(self.session.map(|s| s.peer)) {
+            let peer = self
+                .session
+                .filter(|_| self.link.session_started())
+                .map(|s| s.peer);
+            match self.link.recv(peer) {
                 Recv::Empty => break,
                 Recv::Dropped => {}
                 Recv::Got { from, header, kind } => self.handle(now_ns, from, &header, kind),
