@@ -58,3 +58,44 @@ fn lossy_jittery_link_still_delivers_the_newest_commands_without_tripping() {
     assert!(!rig.server.is_held(Target::Slave));
     let _ = rig.slave.read();
 }
+
+/// The master's and the slave's Commands share the client's sequence numbers; with jitter one
+/// device's Command often arrives after the other device's newer one. Newest wins per device,
+/// so one device's Commands are not dropped for the other's: 72 % of device-ticks get a fresh
+/// Command with this seed (before per-device ordering: 53 %). The rest is the 5 % loss, ticks
+/// that got two Commands of one device (the newer applied) and ticks that got none (jitter
+/// bunches arrivals), and the device's own reordered Commands (superseded, counted).
+#[test]
+fn with_jitter_each_device_keeps_its_own_commands() {
+    let spec: Impairment = "loss=0.05,delay=2ms,jitter=1ms,seed=3".parse().unwrap();
+    let mut rig = Rig::new(|_| {}, |c| c.impairment = spec);
+    let applied0 = rig.server.stats().commands_applied;
+    let n = 2000u64;
+    for i in 0..n {
+        rig.vt.advance_by(1_000_000);
+        let _ = rig.master.read();
+        let _ = rig.slave.read();
+        let f = reprise_hal::MasterCommand {
+            force_n: Vec3::new(0.001 * (i % 10) as f64, 0.0, 0.0),
+        };
+        rig.master.command(&f).unwrap();
+        rig.slave
+            .command(&track(Vec3::new(1e-5 * i as f64, 0.0, 0.0)))
+            .unwrap();
+        let now = rig.now();
+        rig.server.poll_once(now);
+    }
+    let s = rig.server.stats();
+    println!("server: {}\n{s:?}", s.link);
+    let applied = (s.commands_applied - applied0) as f64 / (2 * n) as f64;
+    // At most one Command per device per server tick is applied; 5 % are lost; a tick whose
+    // Command was delayed past the next one's is superseded, not applied.
+    assert!(
+        applied > 0.65,
+        "applied {:.1} % of device-ticks",
+        applied * 100.0
+    );
+    assert!(s.commands_superseded > 0, "{s:?}");
+    assert!(s.link.late > 100, "jitter reorders: {}", s.link);
+    assert!(!rig.link.is_lost());
+}

@@ -41,6 +41,12 @@ fn check(s: &DemoSummary) {
     );
     // Bumpless: the commanded slave position is continuous at every switch.
     assert!(s.worst_jump_m < 1e-3, "worst jump {} m", s.worst_jump_m);
+    // ... and so is its velocity (measured 1.4 mm/s at the skill's start in the direct demo).
+    assert!(
+        s.worst_velocity_jump_mps < 1e-2,
+        "worst velocity jump {} m/s",
+        s.worst_velocity_jump_mps
+    );
     assert!(s.files.summary.exists() && s.files.skill.exists() && s.files.skill_json.exists());
     for f in s.files.figures.iter().chain(&s.files.mcap) {
         assert!(f.exists(), "{}", f.display());

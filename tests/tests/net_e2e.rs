@@ -49,12 +49,20 @@ fn takes_and_skill_survive_five_percent_loss_and_two_ms_delay() {
     assert_eq!(s.takeovers, 1);
     assert_eq!(s.trips, 0);
     assert!(s.worst_jump_m < 1e-3, "worst jump {} m", s.worst_jump_m);
+    // ... and so is its velocity (measured 1.4 mm/s at the skill's start in the direct demo).
+    assert!(
+        s.worst_velocity_jump_mps < 2e-2,
+        "worst velocity jump {} m/s",
+        s.worst_velocity_jump_mps
+    );
 
     // The impairment was really applied, at about its rate, and the link held.
     assert!(link.states > 0 && link.server_commands_applied > 0);
     assert!(link.impair_dropped > 0, "{link:?}");
     assert!(link.lost > 0 && link.server_lost > 0, "{link:?}");
-    let state_loss = link.lost as f64 / (link.received + link.lost) as f64;
+    // States offered = received + lost + late (a late State is dropped, newest wins, and is
+    // not lost); Commands offered = sent (after the impairer) + lost.
+    let state_loss = link.lost as f64 / (link.received + link.lost + link.late) as f64;
     let command_loss = link.server_lost as f64 / (link.sent + link.server_lost) as f64;
     for (what, rate) in [("states", state_loss), ("commands", command_loss)] {
         assert!(

@@ -210,6 +210,9 @@ pub struct SwitchSummary {
     /// Jump of the commanded slave position across the switch (this tick against the
     /// previous), m; `None` when either tick commanded no setpoint.
     pub jump_m: Option<f64>,
+    /// Jump of the commanded slave velocity across the switch, m/s; `None` as for `jump_m`.
+    #[serde(default)]
+    pub velocity_jump_mps: Option<f64>,
     /// Largest step of the commanded slave position over the blend that follows
     /// (transfer blend + 50 ms), m.
     pub blend_step_max_m: Option<f64>,
@@ -224,6 +227,9 @@ pub struct LinkSummary {
     pub received: u64,
     /// Datagrams lost (sequence gaps) seen by the client.
     pub lost: u64,
+    /// Datagrams that reached the client after a newer one (dropped: newest wins).
+    #[serde(default)]
+    pub late: u64,
     /// Datagrams rejected by the client.
     pub rejected: u64,
     /// States the client accepted.
@@ -237,6 +243,13 @@ pub struct LinkSummary {
     /// Datagrams lost (sequence gaps) seen by the server.
     #[serde(default)]
     pub server_lost: u64,
+    /// Datagrams that reached the server after a newer one (Commands among them are still
+    /// applied when their device had nothing newer).
+    #[serde(default)]
+    pub server_late: u64,
+    /// Late Commands the server dropped because their device already had a newer one.
+    #[serde(default)]
+    pub server_commands_superseded: u64,
     /// Datagrams the impairers of both ends dropped on purpose (loss, cut, overflow).
     #[serde(default)]
     pub impair_dropped: u64,
@@ -330,6 +343,9 @@ pub struct DemoSummary {
     pub takeovers: usize,
     /// Worst commanded-position jump at a switch between controllers, m.
     pub worst_jump_m: f64,
+    /// Worst commanded-velocity jump at a switch between controllers, m/s.
+    #[serde(default)]
+    pub worst_velocity_jump_mps: f64,
     /// Safety trips during the run.
     pub trips: usize,
     /// Ticks of the run on which the safety layer clamped, per limit: workspace, speed, force,
@@ -574,6 +590,13 @@ fn setpoint(c: &SlaveCommand) -> Option<Vec3> {
     }
 }
 
+fn velocity_setpoint(c: &SlaveCommand) -> Option<Vec3> {
+    match c {
+        SlaveCommand::Impedance(i) => Some(i.velocity_mps),
+        SlaveCommand::Idle => None,
+    }
+}
+
 fn cause_str(c: Cause) -> String {
     match c {
         Cause::Startup => "startup".into(),
@@ -603,6 +626,13 @@ pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
                 (Some(a), Some(b)) => Some((b - a).norm()),
                 _ => None,
             };
+            let velocity_jump_mps = match (
+                prev.and_then(|p| velocity_setpoint(&p.slave_cmd)),
+                velocity_setpoint(&f.slave_cmd),
+            ) {
+                (Some(a), Some(b)) => Some((b - a).norm()),
+                _ => None,
+            };
             let end_ns = f.time_ns + ((blend_s + 0.05) * 1e9) as u64;
             let mut step_max: Option<f64> = None;
             let mut last = setpoint(&f.slave_cmd);
@@ -624,6 +654,7 @@ pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
                 to: to.as_str().into(),
                 cause: cause_str(cause),
                 jump_m,
+                velocity_jump_mps,
                 blend_step_max_m: step_max,
             });
         }
@@ -977,13 +1008,19 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         .filter(|s| s.cause != "startup")
         .filter_map(|s| s.jump_m)
         .fold(0.0, f64::max);
+    let worst_velocity_jump_mps = sw
+        .iter()
+        .filter(|s| s.cause != "startup")
+        .filter_map(|s| s.velocity_jump_mps)
+        .fold(0.0, f64::max);
     progress(Progress::End {
         stage: Stage::Run,
         message: format!(
-            "{} hand-over(s), {} takeover(s), worst jump {:.3} mm",
+            "{} hand-over(s), {} takeover(s), worst jump {:.3} mm, {:.1} mm/s",
             segments.len(),
             takeovers,
-            worst_jump_m * 1e3
+            worst_jump_m * 1e3,
+            worst_velocity_jump_mps * 1e3
         ),
     });
 
@@ -1126,6 +1163,7 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         switches: sw,
         takeovers,
         worst_jump_m,
+        worst_velocity_jump_mps,
         trips,
         clamps,
         record_loop: LoopSummary {
@@ -1169,12 +1207,15 @@ fn merge_links(
         sent: 0,
         received: 0,
         lost: 0,
+        late: 0,
         rejected: 0,
         states: 0,
         links_lost: 0,
         server_commands_applied: 0,
         server_watchdog_trips: 0,
         server_lost: 0,
+        server_late: 0,
+        server_commands_superseded: 0,
         impair_dropped: 0,
     };
     for n in [a, b].into_iter().flatten() {
@@ -1182,6 +1223,7 @@ fn merge_links(
             s.sent += c.link.sent;
             s.received += c.link.received;
             s.lost += c.link.lost;
+            s.late += c.link.late;
             s.rejected += c.link.rejected.total();
             s.states += c.states;
             s.links_lost += c.links_lost;
@@ -1192,6 +1234,8 @@ fn merge_links(
             s.server_commands_applied += sv.commands_applied;
             s.server_watchdog_trips += sv.watchdog_trips;
             s.server_lost += sv.link.lost;
+            s.server_late += sv.link.late;
+            s.server_commands_superseded += sv.commands_superseded;
             s.impair_dropped +=
                 sv.impair.dropped_loss + sv.impair.dropped_cut + sv.impair.dropped_overflow;
         }

@@ -25,7 +25,7 @@ use super::message::{
     LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
 };
 use super::stats::{LinkStats, RejectReason};
-use super::transport::{bind_udp, Link, Recv, DEFAULT_SOCKET_BUFFER};
+use super::transport::{bind_udp, Admission, Link, Recv, DEFAULT_SOCKET_BUFFER};
 use super::watchdog::{Watchdog, DEFAULT_WATCHDOG_NS};
 use crate::device::{Device, Master, Slave};
 use crate::error::{Error, ErrorKind};
@@ -111,6 +111,9 @@ pub struct ServerStats {
     pub commands_refused: u64,
     /// Commands dropped because the device is held.
     pub commands_ignored_held: u64,
+    /// Late Commands dropped because their device had already received a newer Command (or a
+    /// newer lifecycle request). A late Command whose device has nothing newer is acted on.
+    pub commands_superseded: u64,
     /// Lifecycle requests performed (repeats answered from memory are not counted).
     pub lifecycle_requests: u64,
     /// Watchdog trips.
@@ -235,6 +238,9 @@ struct Served<X: Side> {
     last_good: Option<X::State>,
     held: bool,
     command_error: Option<ErrorKind>,
+    /// Sequence number of the newest datagram of the session acted on for this device (a
+    /// Command or a lifecycle request): older Commands for it are superseded.
+    newest_seq: u64,
 }
 
 impl<X: Side> Served<X> {
@@ -249,6 +255,7 @@ impl<X: Side> Served<X> {
             last_good: None,
             held: false,
             command_error: None,
+            newest_seq: 0,
         }
     }
 
@@ -261,8 +268,13 @@ impl<X: Side> Served<X> {
         }
     }
 
-    /// A valid command arrived.
-    fn command(&mut self, now_ns: u64, c: X::Command, stats: &mut ServerStats) {
+    /// A valid command arrived in datagram `seq`: newest wins per device.
+    fn command(&mut self, now_ns: u64, seq: u64, c: X::Command, stats: &mut ServerStats) {
+        if seq <= self.newest_seq {
+            stats.commands_superseded += 1;
+            return;
+        }
+        self.newest_seq = seq;
         if self.held {
             stats.commands_ignored_held += 1;
             return;
@@ -318,6 +330,7 @@ impl<X: Side> Served<X> {
         }
         self.watchdog.disarm();
         self.pending = None;
+        self.newest_seq = 0;
     }
 
     fn lifecycle(
@@ -599,14 +612,20 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
                     self.link.stats.reject(RejectReason::WrongSession);
                     return;
                 };
-                if !self.link.admit(now_ns, header, s.id) {
-                    return;
+                // Newest wins — per device for Commands: the master's and the slave's Commands
+                // share the client's sequence numbers, so with jitter one device's Command often
+                // arrives after the other's newer one. Every other late datagram is dropped (a
+                // late lifecycle request could repeat an operation already superseded).
+                match self.link.admit_verdict(now_ns, header, s.id) {
+                    Some(Admission::Newest) => {}
+                    Some(Admission::Late) if kind == MessageKind::Command => {}
+                    _ => return,
                 }
                 s.last_heard_ns = now_ns;
                 self.session = Some(s);
                 match kind {
-                    MessageKind::Command => self.command(now_ns, s),
-                    MessageKind::LifecycleRequest => self.lifecycle(now_ns, s),
+                    MessageKind::Command => self.command(now_ns, header.seq, s),
+                    MessageKind::LifecycleRequest => self.lifecycle(now_ns, header.seq, s),
                     MessageKind::Bye => {
                         if self.link.decode::<Bye>().is_some() {
                             self.end_session(now_ns, None);
@@ -727,7 +746,7 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         self.link.flush(now_ns, s.peer);
     }
 
-    fn command(&mut self, now_ns: u64, s: Session) {
+    fn command(&mut self, now_ns: u64, seq: u64, s: Session) {
         let Some(c) = self.link.decode::<CommandMsg>() else {
             return;
         };
@@ -735,13 +754,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         let mut unexpected = false;
         if let Some(mc) = c.master {
             match self.master.as_mut().filter(|_| s.roles.master()) {
-                Some(m) => m.command(now_ns, mc, stats),
+                Some(m) => m.command(now_ns, seq, mc, stats),
                 None => unexpected = true,
             }
         }
         if let Some(sc) = c.slave {
             match self.slave.as_mut().filter(|_| s.roles.slave()) {
-                Some(sl) => sl.command(now_ns, sc, stats),
+                Some(sl) => sl.command(now_ns, seq, sc, stats),
                 None => unexpected = true,
             }
         }
@@ -750,10 +769,24 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         }
     }
 
-    fn lifecycle(&mut self, now_ns: u64, mut s: Session) {
+    fn lifecycle(&mut self, now_ns: u64, seq: u64, mut s: Session) {
         let Some(req) = self.link.decode::<LifecycleRequest>() else {
             return;
         };
+        // A lifecycle request is a barrier for its device: Commands sent before it, arriving
+        // late, are superseded.
+        match req.target {
+            Target::Master => {
+                if let Some(m) = self.master.as_mut() {
+                    m.newest_seq = m.newest_seq.max(seq);
+                }
+            }
+            Target::Slave => {
+                if let Some(sl) = self.slave.as_mut() {
+                    sl.newest_seq = sl.newest_seq.max(seq);
+                }
+            }
+        }
         let reply = match s
             .last_reply
             .filter(|r| r.id == req.id && r.target == req.target)

@@ -10,6 +10,16 @@ use super::key::Key;
 use super::sequence::{SeqVerdict, SeqWindow};
 use super::stats::{LinkStats, RejectReason};
 use serde::de::DeserializeOwned;
+
+/// How [`Link::admit_verdict`] admitted a datagram of the session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Admission {
+    /// The newest datagram of the session so far.
+    Newest,
+    /// Not seen before and inside the window, but a newer one came first.
+    Late,
+}
+
 use serde::Serialize;
 use socket2::{Domain, Protocol, Socket, Type};
 use std::io;
@@ -267,29 +277,41 @@ impl Link {
     /// newest datagram of the session (then it is counted as received and its timestamp is
     /// echoed from now on); otherwise it is counted by reason and must be dropped.
     pub fn admit(&mut self, now_ns: u64, header: &Header, session: u64) -> bool {
+        self.admit_verdict(now_ns, header, session) == Some(Admission::Newest)
+    }
+
+    /// [`Self::admit`], telling a *late* datagram (authentic, in the window, not seen before,
+    /// but after a newer one; counted `late`) apart from one to drop (`None`, counted by
+    /// reason). The server acts on late Commands for a device whose own newest they are.
+    pub fn admit_verdict(
+        &mut self,
+        now_ns: u64,
+        header: &Header,
+        session: u64,
+    ) -> Option<Admission> {
         if session == 0 || header.session != session {
             self.stats.reject(RejectReason::WrongSession);
-            return false;
+            return None;
         }
         match self.window.observe(header.seq) {
             SeqVerdict::Newer { gap } => {
                 self.stats.lost += gap;
                 self.stats.received += 1;
                 self.note_echo(now_ns, header);
-                true
+                Some(Admission::Newest)
             }
             SeqVerdict::Late => {
                 self.stats.late += 1;
                 self.stats.lost = self.stats.lost.saturating_sub(1);
-                false
+                Some(Admission::Late)
             }
             SeqVerdict::Duplicate => {
                 self.stats.duplicate += 1;
-                false
+                None
             }
             SeqVerdict::Stale => {
                 self.stats.reject(RejectReason::Stale);
-                false
+                None
             }
         }
     }

@@ -188,26 +188,38 @@ pub fn render(s: &DemoSummary) -> String {
         s.cycles_with_all_four, s.autonomous_cycles, s.takeovers, s.trips
     ));
     o.push_str(&format!(
-        "  worst commanded-position jump at a switch: {:.4} mm\n",
-        s.worst_jump_m * 1e3
+        "  worst commanded jump at a switch: position {:.4} mm, velocity {:.2} mm/s\n",
+        s.worst_jump_m * 1e3,
+        s.worst_velocity_jump_mps * 1e3
     ));
     o.push_str(&format!(
         "  safety clamps (ticks): workspace {}, speed {}, force {}, master force {}\n",
         s.clamps[0], s.clamps[1], s.clamps[2], s.clamps[3]
     ));
     for (name, l) in [("record", &s.record_loop), ("run", &s.run_loop)] {
+        // On the virtual clock no time passes while a tick computes (that keeps the logs
+        // reproducible byte for byte), so the compute figures are only meaningful with --realtime.
+        let compute = if s.options.realtime {
+            format!(
+                "compute p50/p99/max {:.1}/{:.1}/{:.1} µs",
+                l.compute_us[0], l.compute_us[1], l.compute_us[2]
+            )
+        } else {
+            "compute not timed on the virtual clock (--realtime times it; per-tick cost: docs/performance.md)".to_string()
+        };
         o.push_str(&format!(
-            "\nLoop ({name}): {} ticks, {} overruns, period p50/p99/max {:.0}/{:.0}/{:.0} µs, compute p50/p99/max {:.1}/{:.1}/{:.1} µs, {} device errors, {} frames dropped",
+            "\nLoop ({name}): {} ticks, {} overruns, period p50/p99/max {:.0}/{:.0}/{:.0} µs, {compute}, {} device errors, {} frames dropped",
             l.ticks, l.overruns, l.period_us[0], l.period_us[1], l.period_us[2],
-            l.compute_us[0], l.compute_us[1], l.compute_us[2], l.device_errors, l.frames_dropped
+            l.device_errors, l.frames_dropped
         ));
     }
     o.push('\n');
     if let Some(l) = &s.link {
         o.push_str(&format!(
-            "Link: {} sent, {} received, {} lost, {} rejected, {} states, link lost {} time(s); server applied {} commands, lost {}, {} watchdog trip(s); impairers dropped {}\n",
-            l.sent, l.received, l.lost, l.rejected, l.states, l.links_lost,
-            l.server_commands_applied, l.server_lost, l.server_watchdog_trips, l.impair_dropped
+            "Link: {} sent, {} received, {} lost, {} late, {} rejected, {} states, link lost {} time(s); server applied {} commands, lost {}, late {} ({} superseded), {} watchdog trip(s); impairers dropped {}\n",
+            l.sent, l.received, l.lost, l.late, l.rejected, l.states, l.links_lost,
+            l.server_commands_applied, l.server_lost, l.server_late, l.server_commands_superseded,
+            l.server_watchdog_trips, l.impair_dropped
         ));
     }
     let f = &s.files;
