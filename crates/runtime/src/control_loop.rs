@@ -6,7 +6,9 @@
 //!    (or, with device pacing, for a new slave sample: its `seq` changes, or the timeout passes).
 //! 2. **Read** the master, then the slave. A failed read counts an error for that device, pushes
 //!    [`Event::DeviceError`] and leaves `*_fresh = false` with the last good state.
-//! 3. **Decide**: [`TickHandler::tick`] (the supervisor: the active controller, then safety).
+//! 3. **Decide**: [`TickHandler::tick`] (the supervisor: the active controller, then safety); if the
+//!    handler asks ([`TickHandler::take_enable_request`]: an engage after a fault), both devices
+//!    are enabled again before the write (a recovery step that may block, never steady state).
 //! 4. **Write** the slave command, then the master command; failures are counted and pushed as
 //!    events like read failures.
 //! 5. **Probe** fills the frame's `aux` channel; command-line take requests become
@@ -396,6 +398,25 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
         };
         // 3. decide
         let out = self.handler.tick(&input, &mut events);
+        if self.handler.take_enable_request() {
+            // Recovery (an engage after a fault), not steady state: `enable` is idempotent on
+            // an enabled device and, over the network, clears a latched link loss and the
+            // server's hold. Failures are device errors like any other.
+            if let Err(e) = self.slave.enable() {
+                self.stats.slave.write_errors += 1;
+                events.push(Event::DeviceError {
+                    role: DeviceRole::Slave,
+                    kind: e.kind(),
+                });
+            }
+            if let Err(e) = self.master.enable() {
+                self.stats.master.write_errors += 1;
+                events.push(Event::DeviceError {
+                    role: DeviceRole::Master,
+                    kind: e.kind(),
+                });
+            }
+        }
         // 4. write
         let slave_cmd_ok = match self.slave.command(&out.slave) {
             Ok(()) => true,

@@ -23,7 +23,11 @@
 //!   The active controller's command then goes through [`Safety::filter`]; a trip there replaces
 //!   the command by the safe one and goes to Hold in the same tick.
 //! - **Hold is left only by an explicit engage** ([`Command::Engage`]); `disengage` is refused in
-//!   Hold.
+//!   Hold. An engage that arrives while the measured state is stale or faulted (a trip condition
+//!   that lasts, e.g. after a network cut: the link stays latched lost until a device is enabled
+//!   again) asks the loop to re-enable the devices ([`TickHandler::take_enable_request`]) and
+//!   waits up to [`ENGAGE_WAIT_S`] for the condition to clear; then it engages (cause: command),
+//!   else it is refused.
 //! - **Transitions** come from the stylus (primary button: start/stop a demonstration take,
 //!   [`Event::TakeStarted`]/[`Event::TakeStopped`], in Teleop; secondary button held: clutch), from
 //!   [`Command`]s (the allocation-free [`CommandInbox`], fed by the command socket), and from
@@ -58,6 +62,10 @@ use std::sync::Arc;
 
 /// Commands taken from the inbox per tick at most (the rest wait for the next tick).
 const MAX_COMMANDS_PER_TICK: usize = 8;
+
+/// How long an engage refused by a lasting trip condition waits, after asking the loop to
+/// re-enable the devices, for the condition to clear, s.
+pub const ENGAGE_WAIT_S: f64 = 0.5;
 
 /// What the supervisor does when the loop starts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -199,6 +207,10 @@ pub struct Supervisor {
     started: bool,
     pending_finish: bool,
     mode_changed_this_tick: bool,
+    /// An engage waiting for a trip condition to clear, until this time, s.
+    engage_waiting_until_s: Option<f64>,
+    /// The loop is asked to re-enable the devices (taken by `take_enable_request`).
+    enable_requested: bool,
 }
 
 impl std::fmt::Debug for Supervisor {
@@ -280,6 +292,8 @@ impl Supervisor {
             started: false,
             pending_finish: false,
             mode_changed_this_tick: false,
+            engage_waiting_until_s: None,
+            enable_requested: false,
         })
     }
 
@@ -459,7 +473,12 @@ impl Supervisor {
         use ActiveController as A;
         let accepted = match (cmd, self.active) {
             (Command::Engage, A::Teleop) => true,
-            (Command::Engage, _) if trip_active => false,
+            (Command::Engage, _) if trip_active => {
+                // Counted (accepted or refused) when the wait ends.
+                self.engage_waiting_until_s = Some(input.t_s + ENGAGE_WAIT_S);
+                self.enable_requested = true;
+                return;
+            }
             (Command::Engage, _) => {
                 self.switch(Target::TeleopAligning, Cause::Command, input, events);
                 true
@@ -592,6 +611,10 @@ impl Supervisor {
 }
 
 impl TickHandler for Supervisor {
+    fn take_enable_request(&mut self) -> bool {
+        std::mem::take(&mut self.enable_requested)
+    }
+
     fn tick(&mut self, input: &TickInput, events: &mut Events) -> TickOutput {
         self.mode_changed_this_tick = false;
         if !self.started {
@@ -629,6 +652,24 @@ impl TickHandler for Supervisor {
         if let Some(r) = trip {
             if self.active != ActiveController::Hold {
                 self.switch(Target::Hold, Cause::Trip(r), input, events);
+            }
+        }
+
+        // An engage waiting for the devices to come back (see `ENGAGE_WAIT_S`).
+        if let Some(until) = self.engage_waiting_until_s {
+            if self.active == ActiveController::Teleop {
+                self.engage_waiting_until_s = None;
+            } else if trip.is_none() {
+                self.engage_waiting_until_s = None;
+                self.status.commands_accepted += 1;
+                self.switch(Target::TeleopAligning, Cause::Command, input, events);
+            } else if input.t_s > until {
+                self.engage_waiting_until_s = None;
+                self.status.commands_rejected += 1;
+                tracing::info!(
+                    mode = self.mode().as_str(),
+                    "supervisor: engage refused (the devices did not come back)"
+                );
             }
         }
 

@@ -218,4 +218,13 @@ pub trait TickHandler {
     /// Compute this tick's commands from `input`, pushing whatever happened to `events`.
     /// Must not allocate, block or do I/O.
     fn tick(&mut self, input: &TickInput, events: &mut Events) -> TickOutput;
+
+    /// Whether the loop should enable both devices again after this tick (asked at most once
+    /// per request; the default never asks). The supervisor asks when an engage arrives while
+    /// the measured state is stale — a network link latched lost after a cut comes back only
+    /// through a device `enable`. The loop calls `enable` on both devices before sending this
+    /// tick's commands; it may block (a network round trip): it is never asked in steady state.
+    fn take_enable_request(&mut self) -> bool {
+        false
+    }
 }

@@ -13,7 +13,7 @@ mod supervisor_common;
 
 use proptest::prelude::*;
 use reprise_hal::{SlaveCommand, Vec3};
-use reprise_runtime::supervisor::{ActiveController, Command};
+use reprise_runtime::supervisor::{ActiveController, Command, ENGAGE_WAIT_S};
 use reprise_runtime::{Config, Event, Events, Mode, TickHandler};
 use supervisor_common::*;
 
@@ -91,13 +91,20 @@ fn run(actions: Vec<(Action, u32)>) -> Result<Vec<Mode>, TestCaseError> {
     let (lo, hi) = sup.safety().safety_box_m();
     let f_max = sup.safety().max_force_n();
     let mut prev_mode = Mode::Disabled;
+    // Global tick of the latest engage sent (an engage refused by a lasting trip condition
+    // waits up to ENGAGE_WAIT_S for it to clear).
+    let mut tick: u64 = 0;
+    let mut last_engage: Option<u64> = None;
+    let wait_ticks = (ENGAGE_WAIT_S / plant.dt_s).ceil() as u64 + 1;
     for (action, ticks) in actions {
-        let mut engage_sent = false;
         if let Action::Send(cmd) = action {
             let _ = sup.submit(cmd);
-            engage_sent = cmd == Command::Engage;
+            if cmd == Command::Engage {
+                last_engage = Some(tick);
+            }
         }
-        for k in 0..ticks {
+        for _ in 0..ticks {
+            tick += 1;
             let map = *sup.teleop().map();
             match action {
                 Action::Move(x, y, z) => {
@@ -158,13 +165,14 @@ fn run(actions: Vec<(Action, u32)>) -> Result<Vec<Mode>, TestCaseError> {
             if ev.iter().any(|e| matches!(e, Event::Tripped(_))) {
                 prop_assert_eq!(out.mode, Mode::Hold);
             }
-            // Hold is left only by an engage (sent just before this tick).
+            // Hold is left only by an engage (sent at most ENGAGE_WAIT_S before this tick).
             if prev_mode == Mode::Hold && out.mode != Mode::Hold {
                 prop_assert!(
-                    engage_sent && k == 0,
+                    last_engage.is_some_and(|e| tick - e <= wait_ticks),
                     "left Hold for {:?} without an engage",
                     out.mode
                 );
+                last_engage = None;
             }
             prev_mode = out.mode;
             if !visited.contains(&out.mode) {

@@ -5,7 +5,7 @@ mod supervisor_common;
 
 use reprise_hal::{Buttons, Vec3};
 use reprise_runtime::supervisor::{ActiveController, Command, Supervisor};
-use reprise_runtime::{Cause, Config, Event, Mode, TripReason};
+use reprise_runtime::{Cause, Config, Event, Mode, TickHandler, TripReason};
 use supervisor_common::*;
 
 fn engaged() -> (Supervisor, Plant) {
@@ -170,9 +170,46 @@ fn a_watchdog_trip_goes_to_hold_and_an_engage_is_refused_while_the_slave_is_sile
         sup.status().hold_cause,
         Some(Cause::Trip(TripReason::Watchdog))
     );
+    // An engage while the slave is silent does not engage: it asks the loop to enable the
+    // devices again (once) and waits for the slave to come back.
     sup.submit(Command::Engage).unwrap();
     assert_eq!(step(&mut sup, &mut plant).0.mode, Mode::Hold);
+    assert!(sup.take_enable_request());
+    assert!(!sup.take_enable_request());
+    for _ in 0..50 {
+        assert_eq!(step(&mut sup, &mut plant).0.mode, Mode::Hold);
+    }
     plant.slave_fresh = true;
+    let (out, ev) = step(&mut sup, &mut plant);
+    assert_eq!(out.mode, Mode::TeleopAligning);
+    assert!(ev.iter().any(|e| matches!(
+        e,
+        Event::ModeChanged {
+            from: Mode::Hold,
+            to: Mode::TeleopAligning,
+            cause: Cause::Command
+        }
+    )));
+}
+
+#[test]
+fn an_engage_waiting_for_a_silent_slave_is_refused_after_half_a_second() {
+    let (mut sup, mut plant) = engaged();
+    plant.slave_fresh = false;
+    assert!(run_until(&mut sup, &mut plant, Mode::Hold, 100));
+    let rejected = sup.status().commands_rejected;
+    sup.submit(Command::Engage).unwrap();
+    // ENGAGE_WAIT_S = 0.5 s of 1 ms ticks, then refused.
+    for _ in 0..600 {
+        assert_eq!(step(&mut sup, &mut plant).0.mode, Mode::Hold);
+    }
+    assert!(sup.take_enable_request());
+    assert_eq!(sup.status().commands_rejected, rejected + 1);
+    // The slave comes back: no late engage; Hold waits for a new one.
+    plant.slave_fresh = true;
+    for _ in 0..50 {
+        assert_eq!(step(&mut sup, &mut plant).0.mode, Mode::Hold);
+    }
     sup.submit(Command::Engage).unwrap();
     assert_eq!(step(&mut sup, &mut plant).0.mode, Mode::TeleopAligning);
 }
