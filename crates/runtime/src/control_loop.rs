@@ -5,7 +5,8 @@
 //! 1. **Wait** for the tick's absolute deadline `anchor + k·period` on the [`Clock`]
 //!    (or, with device pacing, for a new slave sample: its `seq` changes, or the timeout passes).
 //! 2. **Read** the master, then the slave. A failed read counts an error for that device, pushes
-//!    [`Event::DeviceError`] and leaves `*_fresh = false` with the last good state.
+//!    [`Event::DeviceError`] and leaves `*_fresh = false` with the last good state; a device whose
+//!    status is not `Enabled` is not fresh either.
 //! 3. **Decide**: [`TickHandler::tick`] (the supervisor: the active controller, then safety); if the
 //!    handler asks ([`TickHandler::take_enable_request`]: an engage after a fault), both devices
 //!    are enabled again before the write (a recovery step that may block, never steady state).
@@ -56,7 +57,7 @@ use crate::realtime;
 use crate::recorder::RecorderSink;
 use crate::stats::{LiveSnapshot, LiveStats, LoopStats};
 use crate::tick::{Event, Events, TickHandler, TickInput};
-use reprise_hal::{DeviceRole, Error as _, Master, MasterState, Slave, SlaveState};
+use reprise_hal::{DeviceRole, DeviceStatus, Error as _, Master, MasterState, Slave, SlaveState};
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::Arc;
 
@@ -387,6 +388,12 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
                 false
             }
         };
+        // A device that is not enabled is not fresh, whatever its read returned: a faulted
+        // device, a remote device its server holds (its commands stopped arriving: a one-way
+        // cut), a latched link loss, a device disabled behind the loop's back. The supervisor's
+        // watchdog then sends the cell to Hold, and an engage re-enables the devices.
+        let master_fresh = master_fresh && self.master.status() == DeviceStatus::Enabled;
+        let slave_fresh = slave_fresh && self.slave.status() == DeviceStatus::Enabled;
         let input = TickInput {
             tick: self.tick,
             t_s: wake_ns as f64 * 1e-9,

@@ -105,6 +105,10 @@ impl FakeSlave {
     pub fn set_position(&mut self, p: Vec3) {
         self.position_m = p;
     }
+    /// Force the lifecycle status, e.g. a fault (test set-up).
+    pub fn set_status(&mut self, status: DeviceStatus) {
+        self.status = status;
+    }
 }
 
 /// A started fake master and slave sharing a fresh [`VirtualTime`] (which nothing advances
