@@ -1,7 +1,8 @@
 //! The demo end to end over an impaired network (issue 6): the teleoperated takes are recorded
 //! and the skill is run through the network backend on loopback (127.0.0.1) with 5 % loss and
 //! 2 ms ± 1 ms delay on both directions, and still every full take and every complete
-//! autonomous cycle enters all four holes, with no watchdog trip and no lost link.
+//! autonomous cycle enters all four holes, with no watchdog trip and no lost link; and a second
+//! run with the same seeds writes the same logs, byte for byte.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise::demo::{self, DemoOptions};
@@ -82,4 +83,28 @@ fn takes_and_skill_survive_five_percent_loss_and_two_ms_delay() {
     assert_eq!(link.links_lost, 0, "{link:?}");
     assert_eq!(link.server_watchdog_trips, 0, "{link:?}");
     assert_eq!(s.options.impairment, Some(impairment));
+
+    // Reproducible, impairment included: blocking calls (handshake, lifecycle requests) wait
+    // on the network's own time through the client's waiter, never on the wall clock, so the
+    // same seed gives the same logs, byte for byte.
+    let again = demo::run(
+        &DemoOptions {
+            out_dir: dir.path().join("again"),
+            ..opts.clone()
+        },
+        &mut |_| {},
+    )
+    .unwrap();
+    for (a, b) in [
+        (&s.files.record_log, &again.files.record_log),
+        (&s.files.run_log, &again.files.run_log),
+    ] {
+        assert!(
+            std::fs::read(a).unwrap() == std::fs::read(b).unwrap(),
+            "{} and {} differ",
+            a.display(),
+            b.display()
+        );
+    }
+    assert_eq!(again.link, s.link);
 }

@@ -21,7 +21,7 @@
 use anyhow::{bail, Context, Result};
 use reprise_hal::net::{
     ClientConfig, ClientStats, DeviceServer, Impairment, Key, NetError, NetLink, NetMaster,
-    NetSlave, Roles, ServerConfig, ServerHandle, ServerStats,
+    NetSlave, Roles, ServerConfig, ServerHandle, ServerStats, Waiter,
 };
 use reprise_hal::{
     Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
@@ -33,7 +33,7 @@ use reprise_sim::{
     SimSlaveConfig, TakeSpec, WorldConfig,
 };
 use std::net::{SocketAddr, ToSocketAddrs};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 /// An error of any backend; callers match on [`reprise_hal::Error::kind`].
@@ -426,15 +426,14 @@ fn lock_server(s: &SharedServer) -> MutexGuard<'_, DeviceServer<SimMaster, SimSl
 }
 
 /// The time of the network path of a loopback cell on virtual time: the loop's time plus an
-/// offset that only [`pumped`] moves. Virtual time stands still during a blocking client call
-/// (handshake, lifecycle request), so a delayed datagram would never fall due; with an
-/// impairment, `pumped` lets the network's time run on (slowly) instead. Without one the offset
-/// stays zero and the network runs exactly on the loop's time.
+/// offset that only the client's [`Waiter`] moves. Virtual time stands still during a blocking
+/// client call (handshake, lifecycle request) — the simulated devices do not move — so the
+/// waiter, called by the blocking call instead of sleeping, polls the server and moves the
+/// network's time on by [`WAIT_STEP_NS`]: retransmissions, delayed datagrams of an impaired
+/// link and timeouts then fall due, all on the one thread, so that runs are reproducible.
 pub struct NetTime {
     base: SharedTime,
     offset_ns: AtomicU64,
-    /// How far one pump moves the offset, ns (0 without an impairment).
-    step_ns: u64,
 }
 
 impl TimeSource for NetTime {
@@ -445,26 +444,14 @@ impl TimeSource for NetTime {
     }
 }
 
-/// How far the network's time runs per pump of a blocking call on an impaired lockstep link, ns
-/// (pumps are 200 µs of wall time apart: the network's time runs at half speed).
-const PUMP_STEP_NS: u64 = 100_000;
+/// How far the network's time moves per wait step of a blocking call on a lockstep link, ns.
+const WAIT_STEP_NS: u64 = 100_000;
 
-/// Run `f` (a blocking client call: handshake, lifecycle request) while another thread polls
-/// `server` at the network's time `net` (virtual time does not move, so the simulated devices do
-/// not either; the network's time moves only if the link is impaired, see [`NetTime`]).
-fn pumped<R>(server: &SharedServer, net: &NetTime, f: impl FnOnce() -> R) -> R {
-    let stop = AtomicBool::new(false);
-    std::thread::scope(|sc| {
-        sc.spawn(|| {
-            while !stop.load(Ordering::Acquire) {
-                lock_server(server).poll_once(net.now_ns());
-                net.offset_ns.fetch_add(net.step_ns, Ordering::AcqRel);
-                std::thread::sleep(std::time::Duration::from_micros(200));
-            }
-        });
-        let r = f();
-        stop.store(true, Ordering::Release);
-        r
+/// The waiter of a lockstep loopback link (see [`NetTime`]).
+fn lockstep_waiter(server: SharedServer, net: Arc<NetTime>) -> Waiter {
+    Waiter::new(move || {
+        lock_server(&server).poll_once(net.now_ns());
+        net.offset_ns.fetch_add(WAIT_STEP_NS, Ordering::AcqRel);
     })
 }
 
@@ -484,8 +471,6 @@ pub struct LoopbackMaster {
 /// The client slave of a loopback cell on virtual time (see [`LoopbackMaster`]).
 pub struct LoopbackSlave {
     client: NetSlave,
-    server: SharedServer,
-    time: Arc<NetTime>,
 }
 
 macro_rules! loopback_device {
@@ -499,24 +484,19 @@ macro_rules! loopback_device {
                 self.client.status()
             }
             fn open(&mut self) -> Result<(), NetError> {
-                let c = &mut self.client;
-                pumped(&self.server, &self.time, || c.open())
+                self.client.open()
             }
             fn calibrate(&mut self) -> Result<(), NetError> {
-                let c = &mut self.client;
-                pumped(&self.server, &self.time, || c.calibrate())
+                self.client.calibrate()
             }
             fn enable(&mut self) -> Result<(), NetError> {
-                let c = &mut self.client;
-                pumped(&self.server, &self.time, || c.enable())
+                self.client.enable()
             }
             fn disable(&mut self) -> Result<(), NetError> {
-                let c = &mut self.client;
-                pumped(&self.server, &self.time, || c.disable())
+                self.client.disable()
             }
             fn close(&mut self) -> Result<(), NetError> {
-                let c = &mut self.client;
-                pumped(&self.server, &self.time, || c.close())
+                self.client.close()
             }
         }
     };
@@ -613,14 +593,10 @@ pub fn sim_cell(
         let net = Arc::new(NetTime {
             base: time,
             offset_ns: AtomicU64::new(0),
-            step_ns: if impairment.is_some_and(|i| !i.is_none()) {
-                PUMP_STEP_NS
-            } else {
-                0
-            },
         });
+        cc.waiter = Some(lockstep_waiter(shared.clone(), net.clone()));
         let net_shared: SharedTime = net.clone();
-        let link = pumped(&shared, &net, || NetLink::connect_with_time(cc, net_shared))
+        let link = NetLink::connect_with_time(cc, net_shared)
             .with_context(|| format!("cannot connect to the loopback device server at {addr}"))?;
         let (m, s) = link
             .split()
@@ -630,11 +606,7 @@ pub fn sim_cell(
             server: shared.clone(),
             time: net.clone(),
         };
-        let mut slave = LoopbackSlave {
-            client: s,
-            server: shared.clone(),
-            time: net,
-        };
+        let mut slave = LoopbackSlave { client: s };
         master
             .start()
             .context("cannot start the master over the loopback link")?;

@@ -64,6 +64,29 @@ pub struct ClientConfig {
     pub name: String,
     /// Socket buffer size, bytes.
     pub socket_buffer_bytes: usize,
+    /// Called instead of sleeping while a blocking call (handshake, lifecycle request) waits
+    /// for its answer; with it, the call's timeouts and retransmissions run on the link's time
+    /// source instead of the wall clock. A simulation that steps the server itself sets it (to
+    /// poll the server and move its virtual time on), which makes blocking calls deterministic.
+    /// The waiter must move the link's time on, or a lost answer is waited for forever.
+    pub waiter: Option<Waiter>,
+}
+
+/// See [`ClientConfig::waiter`].
+#[derive(Clone)]
+pub struct Waiter(std::sync::Arc<dyn Fn() + Send + Sync>);
+
+impl Waiter {
+    /// A waiter calling `f` once per wait step.
+    pub fn new(f: impl Fn() + Send + Sync + 'static) -> Self {
+        Self(std::sync::Arc::new(f))
+    }
+}
+
+impl std::fmt::Debug for Waiter {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Waiter(..)")
+    }
 }
 
 impl ClientConfig {
@@ -82,6 +105,7 @@ impl ClientConfig {
             impairment: Impairment::none(),
             name: format!("reprise-hal {}", env!("CARGO_PKG_VERSION")),
             socket_buffer_bytes: DEFAULT_SOCKET_BUFFER,
+            waiter: None,
         }
     }
 
@@ -137,6 +161,24 @@ impl Core {
         self.time.now_ns()
     }
 
+    /// Time a blocking call has waited since `start` (wall, and link time at the start), ns: on
+    /// the link's time source when a [`Waiter`] is set, else on the wall clock.
+    fn waited_ns(&self, start: (Instant, u64)) -> u64 {
+        if self.cfg.waiter.is_some() {
+            self.now().saturating_sub(start.1)
+        } else {
+            u64::try_from(start.0.elapsed().as_nanos()).unwrap_or(u64::MAX)
+        }
+    }
+
+    /// One wait step of a blocking call: the waiter, or a short sleep.
+    fn wait_step(&self, pause: Duration) {
+        match &self.cfg.waiter {
+            Some(w) => (w.0)(),
+            None => std::thread::sleep(pause),
+        }
+    }
+
     fn handshake(&mut self) -> Result<(), NetError> {
         let server = self.cfg.server;
         let mut nonce_bytes = [0u8; 8];
@@ -151,30 +193,30 @@ impl Core {
             watchdog_ns: self.cfg.watchdog_ns,
             client_name: self.cfg.name.clone(),
         };
-        let start = Instant::now();
-        let timeout = Duration::from_nanos(self.cfg.connect_timeout_ns);
-        let retransmit = Duration::from_nanos(self.cfg.retransmit_ns.max(1_000_000));
-        let mut next_send = start;
+        let start = (Instant::now(), self.now());
+        let timeout = self.cfg.connect_timeout_ns;
+        let retransmit = self.cfg.retransmit_ns.max(1_000_000);
+        let mut next_send = 0;
         self.session = 0;
         self.master = None;
         self.slave = None;
         self.reply = None;
         // Phase 1: Hello until Welcome (or Reject).
         let welcome = loop {
-            let wall = Instant::now();
-            if wall.duration_since(start) > timeout {
-                return Err(self.connect_timeout(start));
+            let waited = self.waited_ns(start);
+            if waited > timeout {
+                return Err(self.connect_timeout(waited));
             }
             let now = self.now();
-            if wall >= next_send {
+            if waited >= next_send {
                 self.link.send(now, server, MessageKind::Hello, 0, &hello)?;
-                next_send = wall + retransmit;
+                next_send = waited.saturating_add(retransmit);
             }
             self.link.flush(now, server);
             if let Some(w) = self.handshake_answer(now, nonce)? {
                 break w;
             }
-            std::thread::sleep(Duration::from_micros(100));
+            self.wait_step(Duration::from_micros(100));
         };
         self.session = welcome.session;
         self.master_info = welcome.master;
@@ -189,19 +231,20 @@ impl Core {
             if self.has_states() {
                 break;
             }
-            if Instant::now().duration_since(start) > timeout {
-                return Err(self.connect_timeout(start));
+            let waited = self.waited_ns(start);
+            if waited > timeout {
+                return Err(self.connect_timeout(waited));
             }
-            std::thread::sleep(Duration::from_micros(100));
+            self.wait_step(Duration::from_micros(100));
         }
         self.stats.handshakes += 1;
         Ok(())
     }
 
-    fn connect_timeout(&self, start: Instant) -> NetError {
+    fn connect_timeout(&self, waited_ns: u64) -> NetError {
         NetError::ConnectTimeout {
             server: self.cfg.server,
-            waited_ms: u64::try_from(start.elapsed().as_millis()).unwrap_or(u64::MAX),
+            waited_ms: waited_ns / 1_000_000,
         }
     }
 
@@ -377,15 +420,15 @@ impl Core {
             target,
             op,
         };
-        let start = Instant::now();
-        let timeout = Duration::from_nanos(self.cfg.request_timeout_ns);
-        let retransmit = Duration::from_nanos(self.cfg.retransmit_ns.max(1_000_000));
-        let mut next_send = start;
+        let start = (Instant::now(), self.now());
+        let timeout = self.cfg.request_timeout_ns;
+        let retransmit = self.cfg.retransmit_ns.max(1_000_000);
+        let mut next_send = 0;
         let mut sends = 0u64;
         let reply = loop {
-            let wall = Instant::now();
+            let waited = self.waited_ns(start);
             let now = self.now();
-            if wall >= next_send {
+            if waited >= next_send {
                 self.link.send(
                     now,
                     self.cfg.server,
@@ -394,7 +437,7 @@ impl Core {
                     &req,
                 )?;
                 sends += 1;
-                next_send = wall + retransmit;
+                next_send = waited.saturating_add(retransmit);
             }
             self.pump(now);
             if let Some(r) = self.reply.filter(|r| r.id == req.id && r.target == target) {
@@ -403,10 +446,10 @@ impl Core {
             if let Some(r) = self.ended {
                 return Err(NetError::SessionEnded(r));
             }
-            if wall.duration_since(start) > timeout {
+            if waited > timeout {
                 return Err(NetError::RequestTimeout { op, target });
             }
-            std::thread::sleep(Duration::from_micros(50));
+            self.wait_step(Duration::from_micros(50));
         };
         self.stats.retransmits += sends.saturating_sub(1);
         let engaged = op == LifecycleOp::Enable && reply.result.is_ok();

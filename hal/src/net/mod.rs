@@ -61,7 +61,7 @@ pub mod stats;
 mod transport;
 pub mod watchdog;
 
-pub use client::{ClientConfig, ClientStats, NetLink, NetMaster, NetSlave};
+pub use client::{ClientConfig, ClientStats, NetLink, NetMaster, NetSlave, Waiter};
 pub use error::NetError;
 pub use header::{MessageKind, PROTOCOL_VERSION};
 pub use impair::{Impairment, JitterDist};
