@@ -1,10 +1,13 @@
-//! DTW of two 3-D series of 1 000, 4 000 and 8 000 samples, with and without the warping path.
+//! DTW of two 3-D series of 1 000, 4 000 and 8 000 samples: distance only, with the warping path
+//! in a reused workspace, and with the path in a fresh workspace per call (allocation included,
+//! as dtaidistance does).
 //!
 //! Data: two smooth closed 3-D curves of the peg-in-hole kind (a loop with a vertical dip), the
 //! second one traversed with a non-uniform speed profile and a small spatial offset, so the
 //! optimal path is far from the diagonal. Reference point (issue 7): dtaidistance's C
 //! implementation takes about 0.3 s for 8 000 samples without the path and 0.7 s with it on the
-//! project's machine.
+//! project's machine (issue 10 asks for 3× that with the path; `bench/run.sh` measures both sides
+//! on the same data). `REPRISE_SIMD=baseline` times the portable kernel instead of AVX-512.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
@@ -50,21 +53,21 @@ fn bench_dtw(c: &mut Criterion) {
                     .len()
             })
         });
+        // A fresh workspace per call: what a one-off call costs, allocation included.
+        group.bench_with_input(BenchmarkId::new("path_fresh_workspace", n), &n, |bch, _| {
+            bch.iter(|| {
+                DtwWorkspace::new()
+                    .align(black_box(sa), black_box(sb), &o)
+                    .unwrap()
+                    .path
+                    .len()
+            })
+        });
     }
-    // A fresh workspace per call: what a one-off call costs, allocation included.
     let a = take(8000, 0.0, 0.0);
     let b = take(8000, 0.6, 0.002);
     let (sa, sb) = (Series::new(&a, 3).unwrap(), Series::new(&b, 3).unwrap());
     group.throughput(Throughput::Elements(8000 * 8000));
-    group.bench_function("path_fresh_workspace/8000", |bch| {
-        bch.iter(|| {
-            DtwWorkspace::new()
-                .align(black_box(sa), black_box(sb), &DtwOptions::default())
-                .unwrap()
-                .path
-                .len()
-        })
-    });
     group.bench_function("path_band_800/8000", |bch| {
         let o = DtwOptions::default().with_band(800);
         bch.iter(|| {

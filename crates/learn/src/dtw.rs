@@ -34,22 +34,39 @@
 //! # Cost and memory
 //!
 //! Time is `O(n·m)` (`O(n·w)` with a band). [`DtwWorkspace::distance`] keeps two rows of `m`
-//! accumulated costs. [`DtwWorkspace::align`] also keeps one direction byte per admissible cell
-//! (`n·m` bytes without a band, 64 MB for 8 000 × 8 000, instead of the 512 MB of a full `f64`
-//! cost matrix) and backtracks through it. A workspace keeps its buffers between calls: repeated
-//! calls on series no longer than before do not allocate. The input series are never copied into
-//! a matrix; the workspace keeps one transposed copy of the reference (`m·d` values) so that the
-//! hot loop reads it with vector-friendly contiguous loads.
+//! accumulated costs. [`DtwWorkspace::align`] also keeps the *directions* of every admissible cell
+//! — which predecessor won, two bits (AVX-512 kernel) or one byte (portable kernel) a cell, 16 MB
+//! or 64 MB for 8 000 × 8 000, instead of the 512 MB of a full `f64` cost matrix — and backtracks
+//! through them. A workspace keeps its buffers between calls: repeated calls on series no longer
+//! than before do not allocate; a fresh one reserves the directions without zeroing them (the
+//! kernel appends them as it goes). The input series are never copied into a matrix; the
+//! workspace keeps one transposed copy of the reference (`m·d` values) so that the hot loop reads
+//! it with contiguous vector loads.
 //!
 //! # How it is fast
 //!
 //! `D(i, j)` depends on `D(i, j−1)`, so a row-by-row loop is one long chain of dependent
-//! `min` + `add` (about eight cycles a cell). The kernel instead sweeps strips of [`LANES`] rows at
-//! once along a staircase: at step `s`, lane `k` computes cell `(i+k, s−k)`, whose left neighbour is
-//! its own previous result and whose upper and diagonal neighbours are the previous results of lane
-//! `k−1`. The lanes are independent within a step, so the processor overlaps them. `min` is written
-//! as a compare-and-select (inputs are checked finite, so no NaN handling is needed) and the band
-//! and matrix edges are applied by masking only in the few steps where a lane is outside them.
+//! `min` + `add` (about eight cycles a cell). The kernels instead sweep strips of `L` rows at once
+//! along a staircase: at step `s`, lane `k` computes cell `(i+k, s−k)`, whose left neighbour is
+//! its own previous result and whose upper and diagonal neighbours are the previous results of
+//! lane `k−1`. The lanes are independent within a step, so one step is a few vector instructions
+//! and the processor overlaps the steps' independent parts (the local costs) with the dependent
+//! chain. `min` is a compare-and-select (inputs are checked finite, so no NaN handling is needed),
+//! and the band and matrix edges are applied by masking only in the few steps where a lane is
+//! outside them.
+//!
+//! There are two kernels, chosen at run time ([`simd::level`](crate::simd::level), so
+//! `REPRISE_SIMD=baseline` forces the portable one):
+//!
+//! - on x86-64 with AVX-512F, strips of [`LANES`] = 16 rows held in two 8-lane registers, written
+//!   with `std::arch` intrinsics; the directions come straight from the compare masks, two bits a
+//!   cell;
+//! - everywhere else, plain Rust over `[f64; 8]` arrays (strips of 8 rows: what fits the 16
+//!   registers of baseline x86-64), one direction byte a cell.
+//!
+//! Both do the same floating-point operations in the same order (no fused multiply-add), so they
+//! return bit-identical distances and identical paths; the tests check both against a full-matrix
+//! reference, ties included.
 //!
 //! # Example
 //! ```
@@ -66,8 +83,8 @@
 
 use thiserror::Error;
 
-/// Number of rows the kernel sweeps at once (a power of two).
-pub const LANES: usize = 8;
+/// Rows the AVX-512 kernel sweeps at once (the portable kernel sweeps 8).
+pub const LANES: usize = 16;
 const INF: f64 = f64::INFINITY;
 /// Band radius that stands for "no band" (large, yet far from overflow when added to an index).
 const NO_BAND: usize = usize::MAX / 4;
@@ -205,7 +222,7 @@ impl<'a> Series<'a> {
         if dim == 0 {
             return Err(DtwError::ZeroDimension);
         }
-        if data.len() % dim != 0 {
+        if !data.len().is_multiple_of(dim) {
             return Err(DtwError::Ragged {
                 len: data.len(),
                 dim,
@@ -271,27 +288,67 @@ impl AlignmentRef<'_> {
 /// Buffers reused between DTW calls, so that repeated calls do not allocate.
 #[derive(Debug, Clone, Default)]
 pub struct DtwWorkspace {
-    /// Accumulated costs of the row above the current strip; column `j` at index `j + LANES`.
+    /// Accumulated costs of the row above the current strip; column `j` at index `j + L`, `L`
+    /// the strip height of the kernel.
     prev: Vec<f64>,
     /// Accumulated costs of the strip's last row, same layout.
     next: Vec<f64>,
     /// The reference, one column per dimension, time reversed and padded (see `fill_columns`).
     cols: Vec<f64>,
-    /// The strip's query samples, dimension-major: `lanes[dd·LANES + k]`.
+    /// The strip's query samples, dimension-major: `lanes[dd·L + k]`.
     lanes: Vec<f64>,
-    /// Directions, strip after strip, step after step, `LANES` bytes a step.
+    /// Directions, strip after strip, step after step, in the kernel's [`Layout`].
     dirs: Vec<u8>,
-    /// For each strip: offset of its directions in `dirs` and its first step.
+    /// For each strip: offset of its first code in `dirs` and its first step.
     strips: Vec<(usize, usize)>,
+    /// Strip height and direction layout of the kernel that filled `dirs`.
+    strip_rows: usize,
+    layout: Layout,
     /// The last path, first pair first.
     path: Vec<(usize, usize)>,
+    /// Run the portable kernel even where the AVX-512 one could (the tests compare the two).
+    portable_only: bool,
 }
 
-/// Direction bits of a cell: bit 0 set when the vertical predecessor beat the diagonal one, bit 1
-/// set when the left predecessor beat both. The step taken back is left if bit 1 is set, else up
-/// if bit 0 is set, else diagonal.
-const UP_BIT: u8 = 1;
-const LEFT_BIT: u8 = 2;
+/// How a kernel stores the directions of one step of a strip of `L` rows. Either way a lane has
+/// an "up" bit, set when its vertical predecessor beat its diagonal one (`up < diag`), and a
+/// "left" bit, set when its left predecessor beat both (`left < min(up, diag)`). The step taken
+/// back is left if the left bit is set, else up if the up bit is, else diagonal: ties go to the
+/// diagonal, then to the vertical step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+enum Layout {
+    /// `L` bytes, byte `k` for lane `k`: bit 0 its up bit, bit 1 its left bit (the portable
+    /// kernel: what it can produce cheaply without vector masks).
+    #[default]
+    Bytes,
+    /// `L / 4` bytes, a little-endian integer: bit `k` is lane `k`'s up bit, bit `L + k` its
+    /// left bit (the AVX-512 kernel, straight from its compare masks): two bits a cell.
+    Packed,
+}
+
+impl Layout {
+    fn step_bytes(self, rows: usize) -> usize {
+        match self {
+            Layout::Bytes => rows,
+            Layout::Packed => rows / 4,
+        }
+    }
+    /// The (up, left) bits of lane `k` of a step stored as `bytes`.
+    fn bits(self, bytes: &[u8], rows: usize, k: usize) -> Option<(bool, bool)> {
+        match self {
+            Layout::Bytes => bytes.get(k).map(|&b| (b & 1 != 0, b & 2 != 0)),
+            Layout::Packed => {
+                let code = (bytes.iter().rev()).fold(0u64, |code, &b| code << 8 | u64::from(b));
+                Some(((code >> k) & 1 != 0, (code >> (rows + k)) & 1 != 0))
+            }
+        }
+    }
+}
+
+/// Steps a kernel collects on the stack before appending their codes to `dirs` in one go.
+const BATCH: usize = 64;
+/// Strip height of the portable kernel (what fits the 16 SSE registers of baseline x86-64).
+const PORTABLE_LANES: usize = 8;
 
 /// The geometry of one problem, checked.
 #[derive(Debug, Clone, Copy)]
@@ -371,12 +428,13 @@ impl DtwWorkspace {
         options: &DtwOptions,
     ) -> Result<f64, DtwError> {
         let p = check(query, reference, options)?;
-        let (distance, _) = self.run(&p, reference.data, options.cost, false);
+        let backend = Backend::select(self.portable_only);
+        let (distance, _) = self.run(&p, reference.data, options.cost, false, backend);
         Ok(distance)
     }
 
     /// The DTW distance of `query` to `reference` and the warping path, borrowed from this
-    /// workspace until its next use.
+    /// workspace until its next use. Memory: two bits per cell in the band, plus the path.
     pub fn align(
         &mut self,
         query: Series<'_>,
@@ -384,8 +442,15 @@ impl DtwWorkspace {
         options: &DtwOptions,
     ) -> Result<AlignmentRef<'_>, DtwError> {
         let p = check(query, reference, options)?;
-        self.plan_directions(&p)?;
-        let (distance, j_end) = self.run(&p, reference.data, options.cost, true);
+        let backend = Backend::select(self.portable_only);
+        let bytes = self.plan_directions(&p, backend.lanes(), backend.layout())?;
+        let (distance, j_end) = self.run(&p, reference.data, options.cost, true, backend);
+        if self.dirs.len() != bytes {
+            return Err(DtwError::Internal {
+                i: p.n - 1,
+                j: j_end,
+            });
+        }
         self.backtrack(&p, j_end)?;
         Ok(AlignmentRef {
             distance,
@@ -393,60 +458,69 @@ impl DtwWorkspace {
         })
     }
 
-    /// Lay out the direction storage of every strip; fails before computing anything if it
-    /// cannot be allocated.
-    fn plan_directions(&mut self, p: &Problem<'_>) -> Result<(), DtwError> {
+    /// Lay out the directions of every strip of `rows` rows and reserve room for them; fails
+    /// before computing anything if they cannot be allocated. Returns their size in bytes.
+    fn plan_directions(
+        &mut self,
+        p: &Problem<'_>,
+        rows: usize,
+        layout: Layout,
+    ) -> Result<usize, DtwError> {
+        let step_bytes = layout.step_bytes(rows);
         self.strips.clear();
-        let mut total: usize = 0;
-        let mut overflow = false;
+        (self.strip_rows, self.layout) = (rows, layout);
+        let mut total: Option<usize> = Some(0);
         let mut i = 0;
         while i < p.n {
-            let rows = LANES.min(p.n - i);
-            let (s0, s1) = p.steps(i, rows);
-            self.strips.push((total, s0));
-            match (s1 - s0 + 1)
-                .checked_mul(LANES)
-                .and_then(|c| total.checked_add(c))
-            {
-                Some(t) => total = t,
-                None => {
-                    overflow = true;
-                    total = usize::MAX;
-                    break;
-                }
-            }
-            i += LANES;
+            let (s0, s1) = p.steps(i, rows.min(p.n - i));
+            let Some(t) = total else { break };
+            self.strips.push((t, s0));
+            total = (s1 - s0 + 1)
+                .checked_mul(step_bytes)
+                .and_then(|b| t.checked_add(b));
+            i += rows;
         }
         let too_large = DtwError::TooLarge {
             n: p.n,
             m: p.m,
-            bytes: total,
+            bytes: total.unwrap_or(usize::MAX),
         };
-        if overflow {
+        let Some(total) = total else {
             return Err(too_large);
-        }
-        if self.dirs.len() < total {
-            self.dirs
-                .try_reserve(total - self.dirs.len())
-                .map_err(|_| too_large)?;
-            self.dirs.resize(total, 0);
-        }
-        Ok(())
+        };
+        // The kernel appends the codes: no zeroing, and no reallocation on reuse.
+        self.dirs.clear();
+        self.dirs.try_reserve_exact(total).map_err(|_| too_large)?;
+        Ok(total)
     }
 
-    /// Fill the accumulated-cost rows; returns the distance and the end column.
-    fn run(&mut self, p: &Problem<'_>, b: &[f64], cost: LocalCost, path: bool) -> (f64, usize) {
-        // Dispatch to monomorphised kernels: the dimension as a constant for the usual 1–3, the
-        // cost and the direction recording as type-level switches.
+    /// Fill the accumulated-cost rows; returns the distance and the end column. With `path`,
+    /// appends every strip's direction codes to `dirs` (reserved by `plan_directions`).
+    fn run(
+        &mut self,
+        p: &Problem<'_>,
+        b: &[f64],
+        cost: LocalCost,
+        path: bool,
+        backend: Backend,
+    ) -> (f64, usize) {
+        // Monomorphised kernels: the dimension as a constant for the usual 1–3, the cost and the
+        // direction recording as type-level switches.
         macro_rules! go {
             ($dc:literal) => {
                 match (cost, path) {
                     (LocalCost::SquaredEuclidean, false) => {
-                        self.run_with::<false, false, $dc>(p, b)
+                        self.run_kernel::<false, false, $dc>(p, b, backend)
                     }
-                    (LocalCost::SquaredEuclidean, true) => self.run_with::<false, true, $dc>(p, b),
-                    (LocalCost::Euclidean, false) => self.run_with::<true, false, $dc>(p, b),
-                    (LocalCost::Euclidean, true) => self.run_with::<true, true, $dc>(p, b),
+                    (LocalCost::SquaredEuclidean, true) => {
+                        self.run_kernel::<false, true, $dc>(p, b, backend)
+                    }
+                    (LocalCost::Euclidean, false) => {
+                        self.run_kernel::<true, false, $dc>(p, b, backend)
+                    }
+                    (LocalCost::Euclidean, true) => {
+                        self.run_kernel::<true, true, $dc>(p, b, backend)
+                    }
                 }
             };
         }
@@ -458,121 +532,105 @@ impl DtwWorkspace {
         }
     }
 
-    #[inline(always)]
-    fn run_with<const EUCLID: bool, const PATH: bool, const D: usize>(
+    fn run_kernel<const EUCLID: bool, const PATH: bool, const D: usize>(
         &mut self,
         p: &Problem<'_>,
         b: &[f64],
+        backend: Backend,
+    ) -> (f64, usize) {
+        match backend {
+            Backend::Portable => {
+                self.run_with::<PORTABLE_LANES>(p, b, portable::strip::<EUCLID, PATH, D>)
+            }
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx512 => self.run_with::<{ avx512::LANES }>(p, b, |strip, dirs| {
+                // SAFETY: `Backend::select` returns `Avx512` only when `simd::level()` found
+                // AVX-512F (with `is_x86_feature_detected!`), the one feature the kernel enables.
+                unsafe { avx512::strip::<EUCLID, PATH, D>(strip, dirs) }
+            }),
+        }
+    }
+
+    /// The strip loop around a kernel sweeping `L` rows at once.
+    fn run_with<const L: usize>(
+        &mut self,
+        p: &Problem<'_>,
+        b: &[f64],
+        mut kernel: impl FnMut(&mut Strip<'_, L>, &mut Vec<u8>),
     ) -> (f64, usize) {
         let (n, m, d) = (p.n, p.m, p.d);
-        let row_len = m + 2 * LANES;
-        let col_len = m + 2 * (LANES - 1);
-        fill_columns(&mut self.cols, b, m, d, col_len);
+        let row_len = m + 2 * L;
+        let col_len = m + 2 * (L - 1);
+        fill_columns(&mut self.cols, b, m, d, L);
         for row in [&mut self.prev, &mut self.next] {
             row.clear();
             row.resize(row_len, INF);
         }
         // The virtual row −1: D(−1, −1) = 0 (closed begin), or D(−1, j) = 0 for all j (open).
-        let virtual_end = if p.open_begin { LANES + m } else { LANES };
-        for v in self.prev.iter_mut().take(virtual_end).skip(LANES - 1) {
+        let virtual_end = if p.open_begin { L + m } else { L };
+        for v in self.prev.iter_mut().take(virtual_end).skip(L - 1) {
             *v = 0.0;
         }
         self.lanes.clear();
-        self.lanes.resize(d * LANES, 0.0);
+        self.lanes.resize(d * L, 0.0);
 
         let mut i = 0;
-        let mut strip = 0;
         while i < n {
-            let rows = LANES.min(n - i);
+            let rows = L.min(n - i);
             // Query samples of the strip, dimension-major; rows past the end repeat the last one
             // (their lanes are masked).
-            for k in 0..LANES {
+            for k in 0..L {
                 let r = (i + k).min(n - 1);
                 let src = p.a.get(r * d..(r + 1) * d).unwrap_or(&[]);
                 for (dd, &v) in src.iter().enumerate() {
-                    if let Some(slot) = self.lanes.get_mut(dd * LANES + k) {
+                    if let Some(slot) = self.lanes.get_mut(dd * L + k) {
                         *slot = v;
                     }
                 }
             }
             // Admissible steps of each lane: lane k is inside the band and the matrix for
             // lo[k] ≤ s ≤ hi[k]; lanes past the last row never are.
-            let mut lo = [usize::MAX; LANES];
-            let mut hi = [0usize; LANES];
+            let mut lo = [usize::MAX; L];
+            let mut hi = [0usize; L];
             for k in 0..rows {
                 let (l, h) = p.band(i + k);
                 lo[k] = l + k;
                 hi[k] = h + k;
             }
             let (s0, s1) = p.steps(i, rows);
-            // Steps at which every lane is admissible (half-open), swept without masks.
-            let interior =
-                (rows == LANES && lo[LANES - 1] <= hi[0]).then(|| (lo[LANES - 1], hi[0] + 1));
-            let dirs: &mut [u8] = if PATH {
-                let base = self.strips.get(strip).map_or(0, |&(base, _)| base);
-                let len = (s1 - s0 + 1) * LANES;
-                self.dirs.get_mut(base..base + len).unwrap_or(&mut [])
-            } else {
-                &mut []
-            };
-            let mut fixed_a = [[0.0; LANES]; MAX_FIXED_D];
-            let mut fixed_cols: [&[f64]; MAX_FIXED_D] = [&[]; MAX_FIXED_D];
-            for (dd, (fa, chunk)) in fixed_a
-                .iter_mut()
-                .zip(self.lanes.chunks_exact(LANES))
-                .enumerate()
-            {
-                fa.copy_from_slice(chunk);
-                if let Some(slot) = fixed_cols.get_mut(dd) {
-                    *slot = self
-                        .cols
-                        .get(dd * col_len..(dd + 1) * col_len)
-                        .unwrap_or(&[]);
-                }
-            }
-            let mut k = Kernel::<EUCLID, PATH, D> {
-                fixed_a,
-                fixed_cols,
+            let mut strip = Strip {
                 prev: &self.prev,
                 next: &mut self.next,
                 cols: &self.cols,
-                lanes: &self.lanes,
-                dirs,
+                col_len,
+                a: &self.lanes,
                 d,
                 m,
-                col_len,
-                s0,
                 last: rows - 1,
                 lo,
                 hi,
-                out: [INF; LANES],
-                up_prev: [INF; LANES],
+                s0,
+                s1,
+                // Steps at which every lane is admissible (half-open), swept without masks.
+                interior: (rows == L && lo[L - 1] <= hi[0]).then(|| (lo[L - 1], hi[0] + 1)),
+                // Lane 0's diagonal at the first step is column s0 − 1 of the row above.
+                diag0: self.prev.get(s0 + L - 1).copied().unwrap_or(INF),
             };
-            // Lane 0's diagonal at the first step is column s0 − 1 of the row above.
-            k.up_prev[0] = k.prev.get(s0 + LANES - 1).copied().unwrap_or(INF);
-            match interior {
-                Some((a, b)) => {
-                    k.sweep::<true>(s0, a);
-                    k.sweep::<false>(a, b);
-                    k.sweep::<true>(b, s1 + 1);
-                }
-                None => k.sweep::<true>(s0, s1 + 1),
-            }
+            kernel(&mut strip, &mut self.dirs);
 
             core::mem::swap(&mut self.prev, &mut self.next);
-            if strip == 0 {
+            if i == 0 {
                 // `next` now holds the virtual row: forget it, so that columns the next strips
                 // do not write read as inadmissible.
                 self.next.fill(INF);
             }
-            i += LANES;
-            strip += 1;
+            i += L;
         }
 
         // `prev` holds row n − 1, valid inside its band.
         let (lo, hi) = p.band(n - 1);
         if p.open_end {
-            let row = self.prev.get(lo + LANES..hi + LANES + 1).unwrap_or(&[]);
+            let row = self.prev.get(lo + L..hi + L + 1).unwrap_or(&[]);
             let mut best = (INF, hi);
             for (j, &v) in (lo..).zip(row) {
                 if v < best.0 {
@@ -581,29 +639,30 @@ impl DtwWorkspace {
             }
             best
         } else {
-            (self.prev.get(m - 1 + LANES).copied().unwrap_or(INF), m - 1)
+            (self.prev.get(m - 1 + L).copied().unwrap_or(INF), m - 1)
         }
     }
 
     /// Follow the directions back from `(n − 1, j_end)` into `self.path`.
     fn backtrack(&mut self, p: &Problem<'_>, j_end: usize) -> Result<(), DtwError> {
         self.path.clear();
+        let (rows, layout) = (self.strip_rows.max(1), self.layout);
+        let step_bytes = layout.step_bytes(rows);
         let (mut i, mut j) = (p.n - 1, j_end);
         loop {
             self.path.push((i, j));
             if i == 0 && (p.open_begin || j == 0) {
                 break;
             }
-            let dir = self
+            let k = i % rows;
+            let (up, left) = self
                 .strips
-                .get(i / LANES)
+                .get(i / rows)
                 .and_then(|&(base, s0)| {
-                    let k = i % LANES;
-                    let s = (j + k).checked_sub(s0)?;
-                    self.dirs.get(base + s * LANES + k).copied()
+                    let at = base + (j + k).checked_sub(s0)? * step_bytes;
+                    layout.bits(self.dirs.get(at..at + step_bytes)?, rows, k)
                 })
                 .ok_or(DtwError::Internal { i, j })?;
-            let (left, up) = (dir & LEFT_BIT != 0, dir & UP_BIT != 0);
             match (left, up) {
                 (true, _) if j > 0 => j -= 1,
                 (false, true) if i > 0 => i -= 1,
@@ -619,149 +678,499 @@ impl DtwWorkspace {
     }
 }
 
-/// Lay out the reference for the kernel: one column of `col_len = m + 2(LANES − 1)` values per
-/// dimension, time reversed and padded with `LANES − 1` zeros at each end, so that
-/// `col[u] = b[m − 1 − (u − (LANES − 1))]`. Lane `k` at step `s` needs `b[s − k]`, which is
-/// `col[m + LANES − 2 − s + k]`: the lanes of one step read `LANES` consecutive values.
-fn fill_columns(cols: &mut Vec<f64>, b: &[f64], m: usize, d: usize, col_len: usize) {
+/// Lay out the reference for a kernel of `L` lanes: one column of `col_len = m + 2(L − 1)`
+/// values per dimension, time reversed and padded with `L − 1` zeros at each end, so that
+/// `col[u] = b[m − 1 − (u − (L − 1))]`. Lane `k` at step `s` needs `b[s − k]`, which is
+/// `col[m + L − 2 − s + k]`: the lanes of one step read `L` consecutive values.
+fn fill_columns(cols: &mut Vec<f64>, b: &[f64], m: usize, d: usize, lanes: usize) {
+    let col_len = m + 2 * (lanes - 1);
     cols.clear();
     cols.resize(d * col_len, 0.0);
     for (dd, col) in cols.chunks_exact_mut(col_len).enumerate() {
-        let body = col.iter_mut().skip(LANES - 1).take(m);
+        let body = col.iter_mut().skip(lanes - 1).take(m);
         for (slot, sample) in body.zip(b.chunks_exact(d).rev()) {
             *slot = sample.get(dd).copied().unwrap_or(0.0);
         }
     }
 }
 
-/// The state of one strip sweep.
-struct Kernel<'a, const EUCLID: bool, const PATH: bool, const D: usize> {
-    /// The strip's query samples for a dimension `D ≤ MAX_FIXED_D` known at compile time.
-    fixed_a: [[f64; LANES]; MAX_FIXED_D],
-    /// The reference columns for a dimension known at compile time.
-    fixed_cols: [&'a [f64]; MAX_FIXED_D],
-    prev: &'a [f64],
-    next: &'a mut [f64],
-    cols: &'a [f64],
-    lanes: &'a [f64],
-    dirs: &'a mut [u8],
-    d: usize,
-    m: usize,
-    col_len: usize,
-    /// First step of the strip (the origin of `dirs`).
-    s0: usize,
-    /// Lane of the strip's last row (its results go to `next`).
-    last: usize,
-    lo: [usize; LANES],
-    hi: [usize; LANES],
-    /// Each lane's result at the previous step (the left neighbour of its next cell).
-    out: [f64; LANES],
-    /// The upper neighbour each lane used at the previous step (its next diagonal).
-    up_prev: [f64; LANES],
+/// Which kernel sweeps the strips. Both compute bit-identical costs, distances and paths.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Backend {
+    /// Plain Rust over `[f64; 8]` arrays, for every target.
+    Portable,
+    /// `std::arch` AVX-512F intrinsics, strips of 16 rows in two 8-lane registers.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
 }
 
-impl<const EUCLID: bool, const PATH: bool, const D: usize> Kernel<'_, EUCLID, PATH, D> {
+impl Backend {
+    /// AVX-512 where [`simd::level`](crate::simd::level) allows it, else portable.
+    fn select(portable_only: bool) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if !portable_only && crate::simd::level() == crate::simd::Level::Avx512 {
+            return Backend::Avx512;
+        }
+        let _ = portable_only;
+        Backend::Portable
+    }
+    /// How it stores directions.
+    fn layout(self) -> Layout {
+        match self {
+            Backend::Portable => Layout::Bytes,
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx512 => Layout::Packed,
+        }
+    }
+    /// Strip height.
+    fn lanes(self) -> usize {
+        match self {
+            Backend::Portable => PORTABLE_LANES,
+            #[cfg(target_arch = "x86_64")]
+            Backend::Avx512 => avx512::LANES,
+        }
+    }
+}
+
+/// One strip of `L` rows, as a kernel sees it.
+struct Strip<'a, const L: usize> {
+    /// Accumulated costs of the row above; column `j` at index `j + L`.
+    prev: &'a [f64],
+    /// Where the strip's last row goes, same layout.
+    next: &'a mut [f64],
+    /// The reference columns, `col_len` values per dimension (see [`fill_columns`]).
+    cols: &'a [f64],
+    col_len: usize,
+    /// The strip's query samples, dimension-major: `a[dd·L + k]`.
+    a: &'a [f64],
+    d: usize,
+    m: usize,
+    /// Lane of the strip's last row (its results go to `next`).
+    last: usize,
+    /// Lane `k` is admissible at the steps `lo[k] ..= hi[k]`.
+    lo: [usize; L],
+    hi: [usize; L],
+    /// First and last step.
+    s0: usize,
+    s1: usize,
+    /// Steps at which every lane is admissible (half-open), swept without masks.
+    interior: Option<(usize, usize)>,
+    /// Lane 0's diagonal neighbour at the first step.
+    diag0: f64,
+}
+
+impl<const L: usize> Strip<'_, L> {
+    /// The sub-slices steps `s..end` read and write: the row above at columns `s..end`, the
+    /// last row's cells they write, and for each dimension `dd < D` (the others repeat the
+    /// first) the reference values, whose `L`-windows taken from the back are the steps'.
+    #[inline(always)]
+    fn batch<const D: usize>(
+        &mut self,
+        s: usize,
+        end: usize,
+    ) -> (&[f64], &mut [f64], [&[f64]; MAX_FIXED_D]) {
+        // Step t reads reference columns u0 .. u0 + L with u0 = m + L − 2 − t.
+        let u_lo = self.m + L - 1 - end;
+        let len = end - s + L - 1;
+        let regions = core::array::from_fn(|dd| {
+            let at = if dd < D { dd } else { 0 } * self.col_len + u_lo;
+            self.cols.get(at..at + len).unwrap_or(&[])
+        });
+        let prev = self.prev.get(s + L..end + L).unwrap_or(&[]);
+        let last = self.last;
+        let next = self
+            .next
+            .get_mut(s + L - last..end + L - last)
+            .unwrap_or(&mut []);
+        (prev, next, regions)
+    }
+}
+
+/// The kernel in plain Rust: what runs where AVX-512 does not, and the reference the AVX-512 kernel
+/// is tested against.
+mod portable {
+    use super::{Strip, BATCH, INF, MAX_FIXED_D, PORTABLE_LANES as L};
+
+    /// The lanes' state between steps.
+    struct State {
+        /// Each lane's result at the previous step (the left neighbour of its next cell).
+        out: [f64; L],
+        /// The upper neighbour each lane used at the previous step (its next diagonal).
+        up_prev: [f64; L],
+    }
+
+    /// Sweep a whole strip: the few steps at its ends where some lane is outside the band or
+    /// the matrix with masks, the others without.
+    pub(super) fn strip<const EUCLID: bool, const PATH: bool, const D: usize>(
+        st: &mut Strip<'_, L>,
+        dirs: &mut Vec<u8>,
+    ) {
+        let mut state = State {
+            out: [INF; L],
+            up_prev: [INF; L],
+        };
+        state.up_prev[0] = st.diag0;
+        let mut fixed_a = [[0.0; L]; MAX_FIXED_D];
+        for (fa, chunk) in fixed_a.iter_mut().zip(st.a.chunks_exact(L)) {
+            fa.copy_from_slice(chunk);
+        }
+        let (s0, s1) = (st.s0, st.s1);
+        match st.interior {
+            Some((a, b)) => {
+                sweep::<EUCLID, PATH, true, D>(st, &fixed_a, &mut state, s0, a, dirs);
+                sweep::<EUCLID, PATH, false, D>(st, &fixed_a, &mut state, a, b, dirs);
+                sweep::<EUCLID, PATH, true, D>(st, &fixed_a, &mut state, b, s1 + 1, dirs);
+            }
+            None => sweep::<EUCLID, PATH, true, D>(st, &fixed_a, &mut state, s0, s1 + 1, dirs),
+        }
+    }
+
     /// Steps `sa..sb`. `MASKED` applies the band and the matrix edges lane by lane; without it
     /// every lane must be admissible at every step.
     #[inline(always)]
-    fn sweep<const MASKED: bool>(&mut self, sa: usize, sb: usize) {
-        if sa >= sb {
-            return;
-        }
-        let count = sb - sa;
-        // Row above: column s at index s + LANES. Output: column s − last at s − last + LANES.
-        let ups = self
-            .prev
-            .get(sa + LANES..)
-            .unwrap_or(&[])
-            .iter()
-            .take(count);
-        let outs = self
-            .next
-            .get_mut(sa + LANES - self.last..)
-            .unwrap_or(&mut [])
-            .iter_mut();
-        let mut dirs = self
-            .dirs
-            .get_mut((sa - self.s0) * LANES..)
-            .unwrap_or(&mut [])
-            .chunks_exact_mut(LANES);
-        let d = self.d;
-        let last = self.last & (LANES - 1);
-        let mut out = self.out;
-        let mut up_prev = self.up_prev;
-        for ((s, &up0), dst) in (sa..sb).zip(ups).zip(outs) {
-            // Local costs of the step's cells: lane k is (i + k, s − k).
-            let u0 = self.m + LANES - 2 - s;
-            let mut c = [0.0f64; LANES];
-            if D > 0 {
-                // Dimension known at compile time: unrolled, no per-dimension checks.
-                for dd in 0..D.min(MAX_FIXED_D) {
-                    let Some(Ok(w)) = self.fixed_cols[dd]
-                        .get(u0..u0 + LANES)
-                        .map(<&[f64; LANES]>::try_from)
-                    else {
-                        continue;
-                    };
-                    let a = &self.fixed_a[dd];
-                    for k in 0..LANES {
-                        let diff = a[k] - w[k];
-                        c[k] += diff * diff;
+    fn sweep<const EUCLID: bool, const PATH: bool, const MASKED: bool, const D: usize>(
+        st: &mut Strip<'_, L>,
+        fixed_a: &[[f64; L]; MAX_FIXED_D],
+        state: &mut State,
+        sa: usize,
+        sb: usize,
+        dirs: &mut Vec<u8>,
+    ) {
+        let (lo, hi, last_lane) = (st.lo, st.hi, st.last);
+        let (a, d, m, col_len) = (st.a, st.d, st.m, st.col_len);
+        let cols = st.cols;
+        let mut buf = [[0u8; L]; BATCH];
+        let mut s = sa;
+        while s < sb {
+            let end = sb.min(s + BATCH);
+            let count = end - s;
+            let (prev, next, [r0, r1, r2]) = st.batch::<D>(s, end);
+            let slots = buf.iter_mut().zip(s..end).zip(prev).zip(next);
+            let windows = r0
+                .windows(L)
+                .rev()
+                .zip(r1.windows(L).rev())
+                .zip(r2.windows(L).rev());
+            for ((((slot, t), &above), dst), ((x0, x1), x2)) in slots.zip(windows) {
+                let mut c = [0.0f64; L];
+                if D > 0 {
+                    // Dimension known at compile time: the reference windows of this step.
+                    for (dd, x) in [x0, x1, x2].into_iter().enumerate().take(D) {
+                        if let (Some(x), Some(a)) = (x.first_chunk::<L>(), fixed_a.get(dd)) {
+                            accumulate(&mut c, dd == 0, a, x);
+                        }
+                    }
+                } else {
+                    let u0 = m + L - 2 - t;
+                    for dd in 0..d {
+                        let x = cols.get(dd * col_len + u0..).and_then(|x| x.first_chunk());
+                        let a = a.get(dd * L..).and_then(|a| a.first_chunk());
+                        if let (Some(x), Some(a)) = (x, a) {
+                            accumulate(&mut c, dd == 0, a, x);
+                        }
                     }
                 }
-            }
-            for (a_dd, col) in self
-                .lanes
-                .chunks_exact(LANES)
-                .zip(self.cols.chunks_exact(self.col_len))
-                .take(if D == 0 { d } else { 0 })
-            {
-                let (Some(w), Ok(a)) = (col.get(u0..u0 + LANES), <&[f64; LANES]>::try_from(a_dd))
-                else {
-                    continue;
+                if EUCLID {
+                    for ck in &mut c {
+                        *ck = ck.sqrt();
+                    }
+                }
+                if MASKED {
+                    for ((ck, &lo), &hi) in c.iter_mut().zip(&lo).zip(&hi) {
+                        let admissible = lo <= t && t <= hi;
+                        *ck = if admissible { *ck } else { INF };
+                    }
+                }
+                recur::<PATH>(state, &c, above, slot);
+                // The strip's last row: the last lane, unless the strip is the short last one
+                // (which is swept masked throughout).
+                *dst = if MASKED {
+                    state.out.get(last_lane).copied().unwrap_or(INF)
+                } else {
+                    state.out[L - 1]
                 };
-                let Ok(w) = <&[f64; LANES]>::try_from(w) else {
-                    continue;
-                };
-                for k in 0..LANES {
-                    let diff = a[k] - w[k];
-                    c[k] += diff * diff;
-                }
             }
-            if EUCLID {
-                for ck in &mut c {
-                    *ck = ck.sqrt();
-                }
-            }
-            if MASKED {
-                for ((ck, &lo), &hi) in c.iter_mut().zip(&self.lo).zip(&self.hi) {
-                    let admissible = lo <= s && s <= hi;
-                    *ck = if admissible { *ck } else { INF };
-                }
-            }
-            let mut up = [0.0f64; LANES];
-            up[0] = up0;
-            up[1..].copy_from_slice(&out[..LANES - 1]);
-            let mut dir = [0u8; LANES];
-            for k in 0..LANES {
-                let diag = up_prev[k];
-                let from_up = up[k] < diag;
-                let vertical = if from_up { up[k] } else { diag };
-                let from_left = out[k] < vertical;
-                let best = if from_left { out[k] } else { vertical };
-                out[k] = c[k] + best;
-                dir[k] = from_up as u8 | ((from_left as u8) << 1);
-            }
-            up_prev = up;
-            *dst = out[last];
             if PATH {
-                if let Some(chunk) = dirs.next() {
-                    chunk.copy_from_slice(&dir);
-                }
+                dirs.extend_from_slice(buf.get(..count).unwrap_or(&[]).as_flattened());
+            }
+            s = end;
+        }
+    }
+
+    /// `c += (a − x)²` lane by lane (`c = (a − x)²` for the first dimension).
+    #[inline(always)]
+    fn accumulate(c: &mut [f64; L], first: bool, a: &[f64; L], x: &[f64; L]) {
+        for k in 0..L {
+            let diff = a[k] - x[k];
+            c[k] = if first {
+                diff * diff
+            } else {
+                c[k] + diff * diff
+            };
+        }
+    }
+
+    /// The recurrence of one step from its cells' local costs `c` and the row above's value at
+    /// its column; with `PATH`, writes the step's directions to `dir`, one byte a lane (see
+    /// [`Layout::Bytes`](super::Layout::Bytes)).
+    #[inline(always)]
+    fn recur<const PATH: bool>(state: &mut State, c: &[f64; L], above: f64, dir: &mut [u8; L]) {
+        let mut up = [0.0f64; L];
+        up[0] = above;
+        up[1..].copy_from_slice(&state.out[..L - 1]);
+        for k in 0..L {
+            let diag = state.up_prev[k];
+            let left = state.out[k];
+            let from_up = up[k] < diag;
+            let vertical = if from_up { up[k] } else { diag };
+            let from_left = left < vertical;
+            let best = if from_left { left } else { vertical };
+            state.out[k] = c[k] + best;
+            if PATH {
+                dir[k] = from_up as u8 | (from_left as u8) << 1;
             }
         }
-        self.out = out;
-        self.up_prev = up_prev;
+        state.up_prev = up;
+    }
+}
+
+/// The kernel with AVX-512F intrinsics: a strip's 16 lanes are two registers of 8 `f64`. It gives
+/// the same bits as [`portable`]: the local costs and the sums are the same operations in the same
+/// order (no fused multiply-add); `vminpd(x, y)` is exactly `if x < y { x } else { y }`, and the
+/// minimum of three values is the same value in any order (no NaN, no −0); the directions come
+/// from the same strict comparisons.
+///
+/// The intrinsics are stable since Rust 1.89, as is the `avx512f` target feature that
+/// [`simd`](crate::simd) already enables, so this crate needs 1.89 whatever `rust-version` says.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::incompatible_msrv)]
+mod avx512 {
+    use super::{Strip, BATCH, INF, MAX_FIXED_D};
+    use core::arch::x86_64::*;
+
+    /// Rows of a strip: two registers of 8 lanes.
+    pub(super) const LANES: usize = super::LANES;
+    const _: () = assert!(LANES == 16);
+
+    /// The lanes' state between steps: lanes 0–7 in `[0]`, 8–15 in `[1]`.
+    struct State {
+        /// Each lane's result at the previous step.
+        out: [__m512d; 2],
+        /// The upper neighbour each lane used at the previous step.
+        up_prev: [__m512d; 2],
+    }
+
+    /// What stays fixed during a strip.
+    struct Consts {
+        /// The query samples for a dimension known at compile time.
+        fixed_a: [[__m512d; 2]; MAX_FIXED_D],
+        /// Per-lane admissible steps.
+        lo: [__m512i; 2],
+        hi: [__m512i; 2],
+        /// Index of the strip's last lane, for `vpermt2pd`.
+        last: __m512i,
+    }
+
+    /// Eight values from `v[at..]`; +∞ past the end (never happens: the callers' buffers are
+    /// padded, and an infinite cost would only make a cell inadmissible).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn load8(v: &[f64], at: usize) -> __m512d {
+        match v.get(at..).and_then(|w| w.first_chunk::<8>()) {
+            Some(w) => _mm512_set_pd(w[7], w[6], w[5], w[4], w[3], w[2], w[1], w[0]),
+            None => _mm512_set1_pd(INF),
+        }
+    }
+
+    /// Sixteen consecutive values as two registers (+∞ if `w` is short, as in [`load8`]).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn load16(w: &[f64]) -> [__m512d; 2] {
+        match w.first_chunk::<LANES>() {
+            Some(w) => [
+                _mm512_set_pd(w[7], w[6], w[5], w[4], w[3], w[2], w[1], w[0]),
+                _mm512_set_pd(w[15], w[14], w[13], w[12], w[11], w[10], w[9], w[8]),
+            ],
+            None => [_mm512_set1_pd(INF); 2],
+        }
+    }
+
+    /// Eight step bounds as unsigned 64-bit lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn bounds(v: &[usize; LANES], half: usize) -> __m512i {
+        let g = |k: usize| v.get(8 * half + k).map_or(u64::MAX, |&x| x as u64) as i64;
+        _mm512_set_epi64(g(7), g(6), g(5), g(4), g(3), g(2), g(1), g(0))
+    }
+
+    /// Sweep a whole strip, as [`portable::strip`](super::portable) does.
+    ///
+    /// Only call it on a CPU with AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) fn strip<const EUCLID: bool, const PATH: bool, const D: usize>(
+        st: &mut Strip<'_, LANES>,
+        dirs: &mut Vec<u8>,
+    ) {
+        let inf = _mm512_set1_pd(INF);
+        let mut state = State {
+            out: [inf; 2],
+            // Lane 0's diagonal at the first step, +∞ for the others.
+            up_prev: [_mm512_mask_blend_pd(1, inf, _mm512_set1_pd(st.diag0)), inf],
+        };
+        let k = Consts {
+            fixed_a: core::array::from_fn(|dd| {
+                [load8(st.a, dd * LANES), load8(st.a, dd * LANES + 8)]
+            }),
+            lo: [bounds(&st.lo, 0), bounds(&st.lo, 1)],
+            hi: [bounds(&st.hi, 0), bounds(&st.hi, 1)],
+            last: _mm512_set1_epi64(st.last as i64),
+        };
+        let (s0, s1) = (st.s0, st.s1);
+        match st.interior {
+            Some((a, b)) => {
+                sweep::<EUCLID, PATH, true, D>(st, &k, &mut state, s0, a, dirs);
+                sweep::<EUCLID, PATH, false, D>(st, &k, &mut state, a, b, dirs);
+                sweep::<EUCLID, PATH, true, D>(st, &k, &mut state, b, s1 + 1, dirs);
+            }
+            None => sweep::<EUCLID, PATH, true, D>(st, &k, &mut state, s0, s1 + 1, dirs),
+        }
+    }
+
+    /// Steps `sa..sb`, in batches whose inputs are sliced once (no bounds checks in the loop for
+    /// the dimensions known at compile time).
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn sweep<const EUCLID: bool, const PATH: bool, const MASKED: bool, const D: usize>(
+        st: &mut Strip<'_, LANES>,
+        k: &Consts,
+        state: &mut State,
+        sa: usize,
+        sb: usize,
+        dirs: &mut Vec<u8>,
+    ) {
+        let (a, d, m, col_len) = (st.a, st.d, st.m, st.col_len);
+        let cols = st.cols;
+        let zero = [_mm512_setzero_pd(); 2];
+        let mut buf = [[0u8; LANES / 4]; BATCH];
+        let mut s = sa;
+        while s < sb {
+            let end = sb.min(s + BATCH);
+            let count = end - s;
+            let (prev, next, [r0, r1, r2]) = st.batch::<D>(s, end);
+            let slots = buf.iter_mut().zip(s..end).zip(prev).zip(next);
+            let windows = (r0.windows(LANES).rev())
+                .zip(r1.windows(LANES).rev())
+                .zip(r2.windows(LANES).rev());
+            for ((((slot, t), &above), dst), ((x0, x1), x2)) in slots.zip(windows) {
+                let mut c = zero;
+                if D > 0 {
+                    // Dimension known at compile time: the reference windows of this step.
+                    c = accumulate(true, c, k.fixed_a[0], load16(x0));
+                    if D > 1 {
+                        c = accumulate(false, c, k.fixed_a[1], load16(x1));
+                    }
+                    if D > 2 {
+                        c = accumulate(false, c, k.fixed_a[2], load16(x2));
+                    }
+                } else {
+                    let u0 = m + LANES - 2 - t;
+                    for dd in 0..d {
+                        let a = [load8(a, dd * LANES), load8(a, dd * LANES + 8)];
+                        let x = load16(cols.get(dd * col_len + u0..).unwrap_or(&[]));
+                        c = accumulate(dd == 0, c, a, x);
+                    }
+                }
+                let (code, last) = recur::<EUCLID, PATH, MASKED>(k, state, c, above, t);
+                if PATH {
+                    *slot = code.to_le_bytes();
+                }
+                *dst = last;
+            }
+            if PATH {
+                dirs.extend_from_slice(buf.get(..count).unwrap_or(&[]).as_flattened());
+            }
+            s = end;
+        }
+    }
+
+    /// `c + (a − x)²` lane by lane, or `(a − x)²` alone for the first dimension.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn accumulate(
+        first: bool,
+        [c0, c1]: [__m512d; 2],
+        [a0, a1]: [__m512d; 2],
+        [x0, x1]: [__m512d; 2],
+    ) -> [__m512d; 2] {
+        let (d0, d1) = (_mm512_sub_pd(a0, x0), _mm512_sub_pd(a1, x1));
+        let (q0, q1) = (_mm512_mul_pd(d0, d0), _mm512_mul_pd(d1, d1));
+        if first {
+            [q0, q1]
+        } else {
+            [_mm512_add_pd(c0, q0), _mm512_add_pd(c1, q1)]
+        }
+    }
+
+    /// The recurrence of one step from its cells' squared distances `c` and the row above's
+    /// value at its column; returns the step's directions and the last lane's result.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn recur<const EUCLID: bool, const PATH: bool, const MASKED: bool>(
+        k: &Consts,
+        state: &mut State,
+        [mut c0, mut c1]: [__m512d; 2],
+        above: f64,
+        t: usize,
+    ) -> (u32, f64) {
+        let inf = _mm512_set1_pd(INF);
+        let [out0, out1] = state.out;
+        let [upp0, upp1] = state.up_prev;
+        if EUCLID {
+            (c0, c1) = (_mm512_sqrt_pd(c0), _mm512_sqrt_pd(c1));
+        }
+        if MASKED {
+            let tv = _mm512_set1_epi64(t as i64);
+            let in0 = _mm512_cmple_epu64_mask(k.lo[0], tv) & _mm512_cmple_epu64_mask(tv, k.hi[0]);
+            let in1 = _mm512_cmple_epu64_mask(k.lo[1], tv) & _mm512_cmple_epu64_mask(tv, k.hi[1]);
+            c0 = _mm512_mask_blend_pd(in0, inf, c0);
+            c1 = _mm512_mask_blend_pd(in1, inf, c1);
+        }
+        // Upper neighbours: lane 0 reads the row above, lane k the result of lane k − 1.
+        let above = _mm512_set1_pd(above);
+        let up0 = _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(
+            _mm512_castpd_si512(out0),
+            _mm512_castpd_si512(above),
+        ));
+        let up1 = _mm512_castsi512_pd(_mm512_alignr_epi64::<7>(
+            _mm512_castpd_si512(out1),
+            _mm512_castpd_si512(out0),
+        ));
+        // best = min(up, diag, left): the same value in any order (no NaN, no −0).
+        let (best0, best1, code) = if PATH {
+            // With the directions, ties resolved as in `portable`: `up < diag`, then
+            // `left < min(up, diag)`, both strict.
+            let v0 = _mm512_min_pd(up0, upp0);
+            let v1 = _mm512_min_pd(up1, upp1);
+            let fu0 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(up0, upp0);
+            let fu1 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(up1, upp1);
+            let fl0 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(out0, v0);
+            let fl1 = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(out1, v1);
+            let code =
+                u32::from(fu0) | u32::from(fu1) << 8 | u32::from(fl0) << 16 | u32::from(fl1) << 24;
+            (_mm512_min_pd(out0, v0), _mm512_min_pd(out1, v1), code)
+        } else {
+            // Without them, min(diag, left) first, in parallel with the lane shift that makes
+            // `up`: the chain from one step's results to the next is one `vminpd` shorter.
+            let best0 = _mm512_min_pd(_mm512_min_pd(upp0, out0), up0);
+            let best1 = _mm512_min_pd(_mm512_min_pd(upp1, out1), up1);
+            (best0, best1, 0)
+        };
+        let out0 = _mm512_add_pd(c0, best0);
+        let out1 = _mm512_add_pd(c1, best1);
+        state.out = [out0, out1];
+        state.up_prev = [up0, up1];
+        let last = _mm512_cvtsd_f64(_mm512_permutex2var_pd(out0, k.last, out1));
+        (code, last)
     }
 }
 
@@ -948,6 +1357,124 @@ mod tests {
         })
     }
 
+    /// The full-matrix recurrence with the kernel's tie rules (`up` must beat `diag` strictly,
+    /// `left` must beat both strictly; the first minimal column for an open end), and its
+    /// backtrack: the path the module must return, bit for bit.
+    fn reference_alignment(
+        a: &Series<'_>,
+        b: &Series<'_>,
+        o: &DtwOptions,
+    ) -> (f64, Vec<(usize, usize)>) {
+        let (n, m) = (a.len(), b.len());
+        let w = band_radius(n, m, o);
+        let mut dm = vec![vec![f64::INFINITY; m]; n];
+        let mut dir = vec![vec![(false, false); m]; n];
+        // Row −1: D(−1, −1) = 0, and D(−1, j) = 0 for every j with an open begin.
+        let virtual_row = |j: Option<usize>| match j {
+            None => 0.0,
+            Some(_) if o.open_begin => 0.0,
+            Some(_) => f64::INFINITY,
+        };
+        for i in 0..n {
+            for j in 0..m {
+                if i.abs_diff(j) > w {
+                    continue;
+                }
+                let mut sq = 0.0;
+                for (x, y) in a.sample(i).unwrap().iter().zip(b.sample(j).unwrap()) {
+                    sq += (x - y) * (x - y);
+                }
+                let c = match o.cost {
+                    LocalCost::SquaredEuclidean => sq,
+                    LocalCost::Euclidean => sq.sqrt(),
+                };
+                let (up, diag) = if i == 0 {
+                    (virtual_row(Some(j)), virtual_row(j.checked_sub(1)))
+                } else {
+                    let diag = j.checked_sub(1).map_or(f64::INFINITY, |jj| dm[i - 1][jj]);
+                    (dm[i - 1][j], diag)
+                };
+                let left = j.checked_sub(1).map_or(f64::INFINITY, |jj| dm[i][jj]);
+                let from_up = up < diag;
+                let vertical = if from_up { up } else { diag };
+                let from_left = left < vertical;
+                dm[i][j] = c + if from_left { left } else { vertical };
+                dir[i][j] = (from_up, from_left);
+            }
+        }
+        let (lo, hi) = (
+            (n - 1).saturating_sub(w),
+            (n - 1).saturating_add(w).min(m - 1),
+        );
+        let j_end = if o.open_end {
+            let mut best = (f64::INFINITY, hi);
+            for j in lo..=hi {
+                if dm[n - 1][j] < best.0 {
+                    best = (dm[n - 1][j], j);
+                }
+            }
+            best.1
+        } else {
+            m - 1
+        };
+        let mut path = vec![];
+        let (mut i, mut j) = (n - 1, j_end);
+        loop {
+            path.push((i, j));
+            if i == 0 && (o.open_begin || j == 0) {
+                break;
+            }
+            match dir[i][j] {
+                (_, true) => j -= 1,
+                (true, false) => i -= 1,
+                (false, false) => {
+                    i -= 1;
+                    j -= 1;
+                }
+            }
+        }
+        path.reverse();
+        (dm[n - 1][j_end], path)
+    }
+
+    /// Workspaces for every kernel this machine can run: the portable one, and the AVX-512 one
+    /// where the CPU has it (otherwise both are portable).
+    fn every_kernel() -> [DtwWorkspace; 2] {
+        [
+            DtwWorkspace::new(),
+            DtwWorkspace {
+                portable_only: true,
+                ..DtwWorkspace::default()
+            },
+        ]
+    }
+
+    /// Series of small integers: many exactly equal costs, so ties decide the path.
+    fn integer_pair(max_len: usize) -> impl Strategy<Value = (usize, Vec<f64>, Vec<f64>)> {
+        (1usize..=4, 1..=max_len, 1..=max_len).prop_flat_map(|(d, n, m)| {
+            (
+                Just(d),
+                prop::collection::vec((-2i32..=2).prop_map(f64::from), n * d),
+                prop::collection::vec((-2i32..=2).prop_map(f64::from), m * d),
+            )
+        })
+    }
+
+    fn assert_same_as_reference(
+        (d, a, b): (usize, Vec<f64>, Vec<f64>),
+        o: DtwOptions,
+    ) -> Result<(), TestCaseError> {
+        let (a, b) = (Series::new(&a, d).unwrap(), Series::new(&b, d).unwrap());
+        let (dist, path) = reference_alignment(&a, &b, &o);
+        for mut ws in every_kernel() {
+            let al = ws.align(a, b, &o).unwrap();
+            prop_assert_eq!(al.distance.to_bits(), dist.to_bits());
+            prop_assert_eq!(al.path, path.as_slice());
+            prop_assert_eq!(ws.distance(a, b, &o).unwrap().to_bits(), dist.to_bits());
+        }
+        Ok(())
+    }
+
     proptest! {
         #[test]
         fn distance_and_path_match_exhaustive_enumeration_on_small_series(
@@ -977,6 +1504,22 @@ mod tests {
             prop_assert!((al.distance - expected).abs() <= 1e-9 * (1.0 + expected));
             assert_valid_path(&a, &b, &o, &al);
         }
+
+        #[test]
+        fn paths_equal_the_reference_recurrence_exactly_with_many_ties(
+            pair in integer_pair(70), o in options(), wide in 0usize..40
+        ) {
+            let o = DtwOptions { band: o.band.map(|r| r + wide), ..o };
+            assert_same_as_reference(pair, o)?;
+        }
+
+        #[test]
+        fn paths_equal_the_reference_recurrence_exactly_on_real_valued_series(
+            pair in pair(70), o in options(), wide in 0usize..40
+        ) {
+            let o = DtwOptions { band: o.band.map(|r| r + wide), ..o };
+            assert_same_as_reference(pair, o)?;
+        }
     }
 
     /// A deterministic, non-repeating 3-D curve (distinct samples, so zero-cost paths are unique).
@@ -987,6 +1530,38 @@ mod tests {
                 [t.sin() + 0.01 * t, (1.3 * t).cos(), 0.05 * t]
             })
             .collect()
+    }
+
+    #[test]
+    fn both_kernels_give_the_reference_path_on_long_series_with_ties() {
+        // A curve against a time-warped copy, both rounded to a coarse grid: long strips (many
+        // batches of steps), band edges, and many equal costs.
+        let grid = |v: Vec<f64>| v.into_iter().map(|x| (x * 4.0).round()).collect::<Vec<_>>();
+        let a = grid(curve(300));
+        let b = grid(
+            (0..280)
+                .flat_map(|i| {
+                    let t = (i as f64 + 8.0 * (i as f64 * 0.02).sin()) * 0.37 * 300.0 / 280.0;
+                    [t.sin() + 0.01 * t, (1.3 * t).cos(), 0.05 * t]
+                })
+                .collect(),
+        );
+        for cost in [LocalCost::SquaredEuclidean, LocalCost::Euclidean] {
+            for band in [None, Some(25)] {
+                for (open_begin, open_end) in
+                    [(false, false), (true, false), (false, true), (true, true)]
+                {
+                    let o = DtwOptions {
+                        cost,
+                        band,
+                        open_begin,
+                        open_end,
+                    };
+                    assert_same_as_reference((3, a.clone(), b.clone()), o).unwrap();
+                    assert_same_as_reference((3, b.clone(), a.clone()), o).unwrap();
+                }
+            }
+        }
     }
 
     #[test]

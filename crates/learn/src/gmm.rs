@@ -285,7 +285,7 @@ pub fn log_sum_exp(a: &[f64]) -> f64 {
 }
 
 fn check_data(data: &[f64], d: usize, circular: &[bool]) -> Result<usize> {
-    if d == 0 || circular.len() != d || data.len() % d != 0 || data.is_empty() {
+    if d == 0 || circular.len() != d || !data.len().is_multiple_of(d) || data.is_empty() {
         return Err(LearnError::Usage(format!(
             "data of {} values cannot be {d}-dimensional rows (with {} circular flags)",
             data.len(),

@@ -293,9 +293,17 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
                 None
             };
             let wake_ns = self.clock.now_ns();
-            if let Some(p) = prev_wake {
-                self.stats.period.record(wake_ns.saturating_sub(p));
-            }
+            // The controllers step by the time that really passed (after a stall or an
+            // overrun, more than a period: ticks are skipped, not caught up, so the skill and
+            // the filters must integrate over the gap), within [½, 10] periods.
+            let step_ns = match prev_wake {
+                Some(p) => {
+                    let elapsed = wake_ns.saturating_sub(p);
+                    self.stats.period.record(elapsed);
+                    elapsed.clamp(period_ns / 2, period_ns.saturating_mul(10))
+                }
+                None => period_ns,
+            };
             prev_wake = Some(wake_ns);
             if !device_paced {
                 let late_ns = wake_ns.saturating_sub(deadline_ns);
@@ -307,11 +315,11 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
                 }
             }
             k += 1;
-            self.one_tick(wake_ns, period_ns, paced_read);
+            self.one_tick(wake_ns, step_ns, paced_read);
             let done_ns = self.clock.now_ns();
             self.stats.compute.record(done_ns.saturating_sub(wake_ns));
             self.stats.ticks += 1;
-            if self.stats.ticks % live_every == 0 {
+            if self.stats.ticks.is_multiple_of(live_every) {
                 self.control
                     .live
                     .publish(&LiveSnapshot::of(&self.stats, wake_ns));
@@ -351,7 +359,7 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
     fn one_tick(
         &mut self,
         wake_ns: u64,
-        period_ns: u64,
+        step_ns: u64,
         paced: Option<Result<SlaveState, S::Error>>,
     ) {
         let mut events = Events::default();
@@ -397,7 +405,7 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
         let input = TickInput {
             tick: self.tick,
             t_s: wake_ns as f64 * 1e-9,
-            dt_s: period_ns as f64 * 1e-9,
+            dt_s: step_ns as f64 * 1e-9,
             master: self.last_master,
             slave: self.last_slave,
             master_fresh,

@@ -35,7 +35,7 @@ impl FailEvery {
     fn check(&mut self) -> Result<(), DeviceError> {
         self.calls += 1;
         match self.kind {
-            Some(kind) if self.every > 0 && self.calls % self.every == 0 => {
+            Some(kind) if self.every > 0 && self.calls.is_multiple_of(self.every) => {
                 Err(DeviceError::new(kind, "injected failure"))
             }
             _ => Ok(()),

@@ -604,7 +604,7 @@ impl Supervisor {
         self.status.clamps = st.clamps();
         self.status.trips = st.trips;
         let every = self.cfg.status_every_ticks.max(1);
-        if self.mode_changed_this_tick || input.tick % every == 0 {
+        if self.mode_changed_this_tick || input.tick.is_multiple_of(every) {
             self.board.publish(&self.status);
         }
     }

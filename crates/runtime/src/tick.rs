@@ -15,7 +15,9 @@ pub struct TickInput {
     pub tick: u64,
     /// Loop time at this tick, s (from the loop's time source).
     pub t_s: f64,
-    /// Nominal period of the loop, s.
+    /// Time since the previous tick, s: the period on a virtual clock and on the first tick;
+    /// on a wall clock the measured wake-to-wake time, within ½ to 10 periods (more than one
+    /// after an overrun: skipped ticks are not caught up, so controllers integrate over the gap).
     pub dt_s: f64,
     /// Freshest master state (the last good one if `master_fresh` is false).
     pub master: MasterState,

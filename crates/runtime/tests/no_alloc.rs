@@ -67,7 +67,7 @@ impl TickHandler for Follow {
         if input.tick == self.from {
             COUNTING.with(|c| c.set(true));
         }
-        if input.tick % 500 == 0 {
+        if input.tick.is_multiple_of(500) {
             events.push(reprise_runtime::Event::Clamped { limit: 1 });
         }
         let cmd = ImpedanceCommand::hold(

@@ -860,7 +860,7 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
                     let now = time.now_ns();
                     before_tick(&mut server, now);
                     server.poll_once(time.now_ns());
-                    if server.stats.ticks % 16 == 0 {
+                    if server.stats.ticks.is_multiple_of(16) {
                         if let Ok(mut g) = shared2.try_lock() {
                             *g = server.stats();
                         }
