@@ -45,7 +45,13 @@ pub fn level() -> Level {
 
 #[cfg(target_arch = "x86_64")]
 fn detect() -> Level {
-    // `is_x86_feature_detected!` caches its answers: this is a few loads.
+    use std::sync::OnceLock;
+    static DETECTED: OnceLock<Level> = OnceLock::new();
+    *DETECTED.get_or_init(detect_now)
+}
+
+#[cfg(target_arch = "x86_64")]
+fn detect_now() -> Level {
     if std::is_x86_feature_detected!("avx512f")
         && std::is_x86_feature_detected!("avx512dq")
         && std::is_x86_feature_detected!("avx512vl")

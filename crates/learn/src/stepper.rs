@@ -114,15 +114,31 @@ pub struct SkillStepper {
     out: Vec<f64>,
     p_plus: Vec<f64>,
     p_minus: Vec<f64>,
+    /// The phase: for rhythmic kept wrapped in `[0, 2π)`, with the wraps counted in `turns`.
     phase: f64,
+    /// Rhythmic: times the phase has wrapped since the last reset.
+    turns: u64,
     start_phase: f64,
     s_end: f64,
+    /// The `dt` that `advance` was computed for (NaN: none yet).
+    advance_dt: f64,
+    /// The canonical system's step for `advance_dt`: the phase increment (rhythmic) or the
+    /// decay factor (discrete).
+    advance: f64,
 }
 
 impl SkillStepper {
-    /// Prepares a stepper for `skill` (allocates; call outside the loop).
+    /// Prepares a stepper for `skill` (allocates; call outside the loop). Refuses a skill whose
+    /// kind and canonical system disagree.
     pub fn new(skill: &Skill) -> Result<Self> {
         skill.validate()?;
+        if skill.kind != skill.dmp.canonical.kind() {
+            return Err(LearnError::Usage(format!(
+                "a {} skill with a {} canonical system",
+                skill.kind.as_str(),
+                skill.dmp.canonical.kind().as_str()
+            )));
+        }
         let d = skill.dof();
         let mut queries = Vec::new();
         let mut posterior = Vec::new();
@@ -189,8 +205,11 @@ impl SkillStepper {
             p_plus: vec![0.0; d],
             p_minus: vec![0.0; d],
             phase: canonical.initial_phase(),
+            turns: 0,
             start_phase: canonical.initial_phase(),
             s_end: canonical.phase_of_progress(1.0),
+            advance_dt: f64::NAN,
+            advance: 0.0,
         })
     }
 
@@ -222,8 +241,43 @@ impl SkillStepper {
             SkillKind::Rhythmic => wrap_2pi(phase),
             SkillKind::Discrete => phase.clamp(1e-300, 1.0),
         };
+        self.turns = 0;
         self.start_phase = self.phase;
         Ok(())
+    }
+
+    /// Advances the phase by `dt` (finite, non-negative) with the canonical system's exact
+    /// solution ([`CanonicalSystem::advance`], whose step is computed once per distinct `dt`).
+    /// A rhythmic phase stays wrapped in `[0, 2π)` and each wrap is counted, instead of letting
+    /// the phase grow (which costs a floating-point remainder per tick and loses precision).
+    fn advance_phase(&mut self, dt: f64) {
+        if dt != self.advance_dt {
+            self.advance_dt = dt;
+            self.advance = match self.kind {
+                // `advance(0, …)` is exactly the increment `τ ω dt`, `advance(1, …)` exactly
+                // the factor `exp(−τ α_s dt)`: the same step as advancing the phase directly.
+                SkillKind::Rhythmic => self.canonical.advance(0.0, self.tau, dt),
+                SkillKind::Discrete => self.canonical.advance(1.0, self.tau, dt),
+            };
+        }
+        match self.kind {
+            SkillKind::Rhythmic => {
+                let p = self.phase + self.advance;
+                if p < TAU {
+                    self.phase = p;
+                } else if p < 2.0 * TAU {
+                    // Exact (Sterbenz), and in [0, 2π).
+                    self.phase = p - TAU;
+                    self.turns += 1;
+                } else {
+                    // A step of more than a cycle.
+                    let w = wrap_2pi(p);
+                    self.turns = self.turns.saturating_add(((p - w) / TAU).round() as u64);
+                    self.phase = w;
+                }
+            }
+            SkillKind::Discrete => self.phase *= self.advance,
+        }
     }
 
     /// One tick of `dt` seconds. With `measured = Some((x, ẋ))` the step starts from the
@@ -256,10 +310,10 @@ impl SkillStepper {
                     self.xd[i] += a * dt;
                     self.x[i] += self.xd[i] * dt;
                 }
-                self.phase = self.canonical.advance(self.phase, self.tau, dt);
+                self.advance_phase(dt);
             }
             Reproduction::PositionGmr => {
-                self.phase = self.canonical.advance(self.phase, self.tau, dt);
+                self.advance_phase(dt);
                 let s = self.phase();
                 let h = 1e-3;
                 let rate = self.canonical.rate(s, self.tau);
@@ -307,18 +361,17 @@ impl SkillStepper {
     }
 
     /// Current phase (wrapped into `[0, 2π)` for rhythmic).
+    #[inline]
     pub fn phase(&self) -> f64 {
-        match self.kind {
-            SkillKind::Rhythmic => wrap_2pi(self.phase),
-            SkillKind::Discrete => self.phase,
-        }
+        self.phase
     }
 
     /// Full cycles completed since the last reset (rhythmic); for discrete, 1 once the phase has
     /// reached its end value (progress 1), else 0.
     pub fn cycles_completed(&self) -> u64 {
         match self.kind {
-            SkillKind::Rhythmic => ((self.phase - self.start_phase) / TAU + 1e-9)
+            SkillKind::Rhythmic => ((self.turns as f64 * TAU + self.phase - self.start_phase) / TAU
+                + 1e-9)
                 .floor()
                 .max(0.0) as u64,
             SkillKind::Discrete => u64::from(self.phase <= self.s_end * (1.0 + 1e-9)),
@@ -407,5 +460,122 @@ impl SkillStepper {
             }
         }
         best.1
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use crate::gmm::Gmm;
+    use crate::learn::{LearnOptions, Method};
+    use crate::skill::{DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, SkillModel};
+
+    /// One DOF, one component, constant forcing term: the phase is all that matters here.
+    fn skill(kind: SkillKind, canonical: CanonicalSystem) -> Skill {
+        let gmm = Gmm::new(
+            3,
+            vec![1.0],
+            vec![5.0, 0.1, 1.0],
+            vec![1.0, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1.0],
+            vec![false, false, kind == SkillKind::Rhythmic],
+        )
+        .unwrap();
+        Skill {
+            kind,
+            method: Method::EmDmp,
+            dof_names: vec!["x".into()],
+            units: vec!["m".into()],
+            dmp: DmpParams {
+                canonical,
+                gains: Gains::default(),
+                tau: 0.7,
+                goal: vec![0.1],
+                amplitude: vec![1.0],
+            },
+            model: SkillModel {
+                reproduction: Reproduction::Dmp,
+                groups: vec![ModelGroup {
+                    gmm,
+                    phase_dim: 2,
+                    dofs: vec![0],
+                    forcing_dims: Some(vec![0]),
+                    position_dims: Some(vec![1]),
+                }],
+            },
+            reference_period_s: 1.0 / 0.7,
+            reference_start: vec![0.2],
+            reference_start_velocity: vec![0.0],
+            reference_start_phase: canonical.initial_phase(),
+            start_phase_method: StartPhaseMethod::Posterior,
+            options: LearnOptions::new(kind),
+            provenance: Provenance {
+                software_version: "test".into(),
+                inputs: vec![InputRecord {
+                    name: "none".into(),
+                    blake3: String::new(),
+                    samples: 0,
+                    duration_s: 0.0,
+                }],
+                reference: 0,
+            },
+            summary: LearnSummary {
+                components: vec![1],
+                iterations: vec![0],
+                log_likelihood: vec![0.0],
+                spans: vec![],
+            },
+        }
+    }
+
+    #[test]
+    fn the_rhythmic_phase_stays_wrapped_and_counts_its_cycles() {
+        let sk = skill(SkillKind::Rhythmic, CanonicalSystem::rhythmic());
+        let mut st = SkillStepper::new(&sk).unwrap();
+        st.reset(5.0, &[0.2], &[0.0]).unwrap();
+        let c = sk.dmp.canonical;
+        // The unwrapped reference: the canonical system's own advance from the start.
+        let mut unwrapped = 5.0;
+        for i in 1..=20_000 {
+            let dt = if i % 7 == 0 { 2e-3 } else { 1e-3 };
+            let out = st.step(dt, None);
+            unwrapped = c.advance(unwrapped, sk.dmp.tau, dt);
+            assert!((0.0..TAU).contains(&out.phase), "{}", out.phase);
+            assert!((out.phase - wrap_2pi(unwrapped)).abs() < 1e-9 || i % 1000 != 0);
+        }
+        let expect = ((unwrapped - 5.0) / TAU + 1e-9).floor() as u64;
+        assert_eq!(st.cycles_completed(), expect);
+        assert!(expect >= 2);
+        // A step of several cycles at once (3.5 cycles).
+        let out = st.step(3.5 / 0.7, None);
+        unwrapped = c.advance(unwrapped, sk.dmp.tau, 3.5 / 0.7);
+        assert!((0.0..TAU).contains(&out.phase));
+        assert!((out.phase - wrap_2pi(unwrapped)).abs() < 1e-9);
+        let expect = ((unwrapped - 5.0) / TAU + 1e-9).floor() as u64;
+        assert_eq!(st.cycles_completed(), expect);
+        // A reset restarts the count.
+        st.reset(-0.5, &[0.2], &[0.0]).unwrap();
+        assert_eq!(st.cycles_completed(), 0);
+        assert!((st.phase() - (TAU - 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_discrete_phase_decays_exactly_as_the_canonical_system() {
+        let sk = skill(SkillKind::Discrete, CanonicalSystem::discrete(0.01));
+        let mut st = SkillStepper::new(&sk).unwrap();
+        st.reset(1.0, &[0.2], &[0.0]).unwrap();
+        let c = sk.dmp.canonical;
+        let mut s = 1.0;
+        for i in 0..3000 {
+            let dt = if i % 5 == 0 { 3e-3 } else { 1e-3 };
+            s = c.advance(s, sk.dmp.tau, dt);
+            assert_eq!(st.step(dt, None).phase, s);
+        }
+    }
+
+    #[test]
+    fn a_skill_whose_kind_and_clock_disagree_is_refused() {
+        let sk = skill(SkillKind::Rhythmic, CanonicalSystem::discrete(0.01));
+        assert!(SkillStepper::new(&sk).is_err());
     }
 }

@@ -158,6 +158,33 @@ pub enum ExecutorPhase {
     Done,
 }
 
+/// The inverse of a [`MasterToSlave`] map as one matrix: `x_m = A (x_s − o)`, `v_m = A v_s`
+/// with `A = Rᵀ / s` — the same map as [`MasterToSlave::inverse_position`] and
+/// [`MasterToSlave::inverse_velocity`] (to rounding) without a quaternion rotation and a division
+/// per vector every tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct InverseMap {
+    a: nalgebra::Matrix3<f64>,
+    offset_m: Vec3,
+}
+
+impl InverseMap {
+    fn new(map: &MasterToSlave) -> Self {
+        Self {
+            a: map.rotation.to_rotation_matrix().matrix().transpose() / map.scale,
+            offset_m: map.offset_m,
+        }
+    }
+
+    fn position(&self, slave_p_m: &Vec3) -> Vec3 {
+        self.a * (slave_p_m - self.offset_m)
+    }
+
+    fn velocity(&self, slave_v_mps: &Vec3) -> Vec3 {
+        self.a * slave_v_mps
+    }
+}
+
 /// The skill executor controller.
 pub struct SkillExecutor {
     cfg: ExecutorConfig,
@@ -165,6 +192,8 @@ pub struct SkillExecutor {
     stiffness_n_per_m: Vec3,
     damping_ns_per_m: Vec3,
     map: MasterToSlave,
+    /// `map`'s inverse as one matrix, for the per-tick guidance force.
+    inverse: InverseMap,
     phase: ExecutorPhase,
     elapsed_s: f64,
     finish_start_s: f64,
@@ -201,6 +230,7 @@ impl SkillExecutor {
             stiffness_n_per_m: Vec3::from(cfg.stiffness_n_per_m),
             damping_ns_per_m: Vec3::from(cfg.damping_ns_per_m),
             map: MasterToSlave::default(),
+            inverse: InverseMap::new(&MasterToSlave::default()),
             phase: ExecutorPhase::Done,
             elapsed_s: 0.0,
             finish_start_s: 0.0,
@@ -229,6 +259,7 @@ impl SkillExecutor {
     /// The master → slave map used for guidance (the teleop coupling's current one).
     pub fn set_map(&mut self, map: MasterToSlave) {
         self.map = map;
+        self.inverse = InverseMap::new(&map);
     }
 
     /// Whether haptic guidance is on.
@@ -285,8 +316,8 @@ impl SkillExecutor {
             return Vec3::zeros();
         }
         let m = &input.master;
-        let p_ref = self.map.inverse_position(&input.slave.position_m);
-        let v_ref = self.map.inverse_velocity(&input.slave.velocity_mps);
+        let p_ref = self.inverse.position(&input.slave.position_m);
+        let v_ref = self.inverse.velocity(&input.slave.velocity_mps);
         (p_ref - m.position_m) * self.cfg.guidance_stiffness_n_per_m
             + (v_ref - m.velocity_mps) * self.cfg.guidance_damping_ns_per_m
     }
@@ -311,8 +342,10 @@ impl Controller for SkillExecutor {
     fn tick(&mut self, input: &TickInput, _events: &mut Events) -> ControllerOutput {
         let dt = input.dt_s;
         self.elapsed_s += dt;
-        if matches!(self.phase, ExecutorPhase::Starting | ExecutorPhase::Running) {
-            self.last = self.primitive.step(dt);
+        // The new sample is used from this local rather than read back from `self.last`.
+        let last = if matches!(self.phase, ExecutorPhase::Starting | ExecutorPhase::Running) {
+            let sample = self.primitive.step(dt);
+            self.last = sample;
             if self.phase == ExecutorPhase::Starting && self.elapsed_s >= self.cfg.start_time_s {
                 self.phase = ExecutorPhase::Running;
             }
@@ -322,7 +355,10 @@ impl Controller for SkillExecutor {
                     self.begin_finishing();
                 }
             }
-        }
+            sample
+        } else {
+            self.last
+        };
         let (p, v, a) = match (self.phase, self.approach) {
             (ExecutorPhase::Finishing | ExecutorPhase::Done, Some(ap)) => {
                 let t = self.elapsed_s - self.finish_start_s;
@@ -331,11 +367,7 @@ impl Controller for SkillExecutor {
                 }
                 ap.at(t)
             }
-            _ => (
-                self.last.position_m,
-                self.last.velocity_mps,
-                self.last.acceleration_mps2,
-            ),
+            _ => (last.position_m, last.velocity_mps, last.acceleration_mps2),
         };
         ControllerOutput {
             slave: SlaveCommand::Impedance(ImpedanceCommand {

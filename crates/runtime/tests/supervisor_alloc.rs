@@ -1,5 +1,6 @@
 //! The supervisor's tick does not allocate: not in teleoperation, not in autonomous execution,
-//! not at switches, trips or commands. Counted with a global allocator that counts while armed.
+//! not at switches, trips or commands. Counted with a global allocator that counts while armed,
+//! on the ticking thread only.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod supervisor_common;
@@ -8,16 +9,20 @@ use reprise_hal::{Buttons, Vec3};
 use reprise_runtime::supervisor::Command;
 use reprise_runtime::{Config, Events, Mode, TickHandler};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU64, Ordering};
 use supervisor_common::*;
 
 struct Counting;
-static ARMED: AtomicBool = AtomicBool::new(false);
 static ALLOCS: AtomicU64 = AtomicU64::new(0);
+thread_local! {
+    // Armed on the ticking thread only: the test harness's own threads may allocate meanwhile.
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ARMED.load(Ordering::Relaxed) {
+        if ARMED.try_with(Cell::get).unwrap_or(false) {
             ALLOCS.fetch_add(1, Ordering::Relaxed);
         }
         // SAFETY: forwarded to the system allocator with the caller's layout.
@@ -50,9 +55,9 @@ fn no_tick_allocates_through_a_whole_session() {
             }
             ev.clear();
             let input = plant.input();
-            ARMED.store(true, Ordering::SeqCst);
+            ARMED.set(true);
             let out = sup.tick(&input, &mut ev);
-            ARMED.store(false, Ordering::SeqCst);
+            ARMED.set(false);
             plant.apply(&out);
             ticks += 1;
         }

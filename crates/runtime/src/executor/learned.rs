@@ -104,7 +104,10 @@ impl Primitive for LearnedSkill {
         };
         let phase = out.phase;
         if self.kind == SkillKind::Rhythmic {
-            self.travelled_rad += (phase - self.last_phase).rem_euclid(TAU);
+            // Both phases are in [0, 2π), so the difference is in (−2π, 2π): this is
+            // `rem_euclid(2π)` without the floating-point remainder.
+            let d = phase - self.last_phase;
+            self.travelled_rad += if d < 0.0 { d + TAU } else { d };
         }
         self.last_phase = phase;
         sample
