@@ -4,6 +4,10 @@
 //! `max_iterations = 1`: E-step, M-step and the closing E-step that scores the result (what
 //! scikit-learn's `fit(max_iter=1)` also does); `bench/run.sh` separates the per-iteration cost.
 //!
+//! `em_iteration_k20_shuffled`: the same fits on the same points in a scrambled order, where the
+//! E-step's bound (which works on blocks of 64 consecutive points) prunes next to nothing: the
+//! cost of the dense kernels.
+//!
 //! Also the whole phase-EM fit: default `learn` on four synthetic 15 s rhythmic takes at 1 kHz
 //! (`reprise_learn::synth`, the `speed` example's set). Target: under one second.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -28,12 +32,29 @@ fn curve_data(n: usize, d: usize) -> Vec<f64> {
     out
 }
 
+/// The rows of `data` (`d` wide) in a scrambled order (a fixed permutation).
+fn shuffled(data: &[f64], d: usize) -> Vec<f64> {
+    let n = data.len() / d;
+    let mut out = Vec::with_capacity(data.len());
+    for i in 0..n {
+        let j = (i * 7919) % n;
+        out.extend_from_slice(&data[j * d..(j + 1) * d]);
+    }
+    out
+}
+
 fn bench(c: &mut Criterion) {
-    let mut group = c.benchmark_group("em_iteration_k20");
+    bench_order(c, "em_iteration_k20", &[4000, 16000, 64000], false);
+    bench_order(c, "em_iteration_k20_shuffled", &[16000], true);
+}
+
+fn bench_order(c: &mut Criterion, name: &str, sizes: &[usize], shuffle: bool) {
+    let mut group = c.benchmark_group(name);
     group.sample_size(20);
     for &d in &[3usize, 7] {
-        for &n in &[4000usize, 16000, 64000] {
+        for &n in sizes {
             let data = curve_data(n, d);
+            let data = if shuffle { shuffled(&data, d) } else { data };
             let mut circ = vec![false; d];
             circ[d - 1] = true;
             let (init, _) = fit(

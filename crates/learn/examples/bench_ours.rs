@@ -91,6 +91,34 @@ fn main() -> Result<()> {
     let dir = Path::new(&dir);
     let quick = std::env::var("BENCH_QUICK").is_ok();
     let man: Value = read_json(&dir.join("manifest.json"))?;
+    // `BENCH_ONLY=dtw` (as for peers.py): time DTW alone, print `{"dtw": [...]}`.
+    if std::env::var("BENCH_ONLY").is_ok_and(|v| v == "dtw") {
+        let dtw = bench_dtw(dir, &man, quick)?;
+        println!("{}", serde_json::to_string_pretty(&json!({ "dtw": dtw }))?);
+        return Ok(());
+    }
+
+    // `BENCH_ONLY=gmr`, `dmp` or `gmr,dmp`: the GMR query and the DMP step alone (after one
+    // learn of the takes, for the skill), `{"gmr": {...}, "dmp": {...}}`.
+    if std::env::var("BENCH_ONLY").is_ok_and(|v| v.split(',').all(|t| t == "gmr" || t == "dmp")) {
+        let demos = man["takes"]
+            .as_array()
+            .context("manifest takes")?
+            .iter()
+            .map(|t| {
+                let f = t["file"].as_str().unwrap();
+                Demonstration::from_csv_bytes(f, &std::fs::read(dir.join(f))?)
+                    .map_err(anyhow::Error::from)
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let learned = learn(&demos, &LearnOptions::default(), &mut |_| {})?;
+        let (gmr, dmp) = bench_gmr_dmp(dir, &man, &learned.skill)?;
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({ "gmr": gmr, "dmp": dmp }))?
+        );
+        return Ok(());
+    }
 
     // EM: per iteration = (t(11 iterations) − t(1 iteration)) / 10, both warm-started from the
     // same model with tolerance 0; `fit1` is one fit_from call with max_iterations = 1 (E, M
@@ -132,6 +160,11 @@ fn main() -> Result<()> {
             "data_bytes": data.len() * 8, "loglik_after_1": ll1}));
         eprintln!("em n={n} d={d}: {:.3} ms/iter", (t11 - t1) / 10.0 * 1e3);
     }
+    // `BENCH_ONLY=em`: EM alone, `{"em": [...]}`.
+    if std::env::var("BENCH_ONLY").is_ok_and(|v| v == "em") {
+        println!("{}", serde_json::to_string_pretty(&json!({ "em": em }))?);
+        return Ok(());
+    }
 
     // Whole default learn on the four takes (parse + learn, and learn alone).
     let csv: Vec<(String, Vec<u8>)> = man["takes"]
@@ -162,8 +195,26 @@ fn main() -> Result<()> {
         peak_bytes(|| learn(&demos, &LearnOptions::default(), &mut |_| {}).unwrap());
     eprintln!("learn: {:.0} ms", t_learn * 1e3);
 
-    // GMR: one query at a time over 1 000 phases (we have no separate batch path: a batch is
-    // the same loop).
+    let (gmr, dmp) = bench_gmr_dmp(dir, &man, &learned.skill)?;
+
+    let dtw = bench_dtw(dir, &man, quick)?;
+
+    let r = json!({
+        "em": em,
+        "learn": {"parse_learn_s": t_parse_learn, "learn_s": t_learn, "peak_bytes": learn_peak,
+                  "rows": demos.iter().map(|d| d.len()).sum::<usize>(),
+                  "components": learned.report.components},
+        "gmr": gmr,
+        "dmp": dmp,
+        "dtw": dtw,
+    });
+    println!("{}", serde_json::to_string_pretty(&r)?);
+    Ok(())
+}
+
+/// GMR query (one at a time over 1 000 phases: we have no separate batch path, a batch is the
+/// same loop) and DMP step of `skill`: `({"query_s", "first"}, {"step_s"})`.
+fn bench_gmr_dmp(dir: &Path, man: &Value, skill: &reprise_learn::Skill) -> Result<(Value, Value)> {
     let g = &man["gmr"];
     let gmm: Gmm = read_json(&dir.join(g["model"].as_str().unwrap()))?;
     let phases = read_f64(&dir.join(g["phases"].as_str().unwrap()))?;
@@ -183,12 +234,10 @@ fn main() -> Result<()> {
     let gmr_first = out.to_vec();
 
     // DMP step: the learned skill's 1 kHz step (canonical system + GMR forcing + transformation).
-    let mut st = SkillStepper::new(&learned.skill)?;
-    let x0 = learned
-        .skill
-        .rollout(None, reprise_learn::RolloutLength::Cycles(0.1), 100.0)?;
+    let mut st = SkillStepper::new(skill)?;
+    let x0 = skill.rollout(None, reprise_learn::RolloutLength::Cycles(0.1), 100.0)?;
     let x0 = x0.x[0].clone();
-    let s0 = st.infer_start_phase(&x0, None, learned.skill.start_phase_method);
+    let s0 = st.infer_start_phase(&x0, None, skill.start_phase_method);
     st.reset(s0, &x0, &[0.0, 0.0, 0.0])?;
     let steps = 100_000;
     let t = median_s(5, || {
@@ -197,8 +246,14 @@ fn main() -> Result<()> {
         }
     });
     let dmp_step_s = t / steps as f64;
+    Ok((
+        json!({"query_s": gmr_query_s, "first": gmr_first}),
+        json!({"step_s": dmp_step_s}),
+    ))
+}
 
-    // DTW, distance only and with the path; a reused workspace, and a fresh one for the path.
+/// DTW, distance only and with the path; a reused workspace, and a fresh one for the path.
+fn bench_dtw(dir: &Path, man: &Value, quick: bool) -> Result<Vec<Value>> {
     let mut dtw = Vec::new();
     let mut ws = DtwWorkspace::new();
     for p in man["dtw"].as_array().context("manifest dtw")? {
@@ -227,18 +282,12 @@ fn main() -> Result<()> {
         let path_len = ws.align(sa, sb, &o)?.path.len();
         dtw.push(json!({"n": n, "distance_s": t_dist, "path_s": t_path,
             "path_fresh_s": t_path_fresh, "distance_sq": dist, "path_len": path_len}));
-        eprintln!("dtw n={n}: {:.1} ms path", t_path * 1e3);
+        eprintln!(
+            "dtw n={n}: {:.2} ms distance, {:.2} ms path, {:.2} ms path (fresh)",
+            t_dist * 1e3,
+            t_path * 1e3,
+            t_path_fresh * 1e3
+        );
     }
-
-    let r = json!({
-        "em": em,
-        "learn": {"parse_learn_s": t_parse_learn, "learn_s": t_learn, "peak_bytes": learn_peak,
-                  "rows": demos.iter().map(|d| d.len()).sum::<usize>(),
-                  "components": learned.report.components},
-        "gmr": {"query_s": gmr_query_s, "first": gmr_first},
-        "dmp": {"step_s": dmp_step_s},
-        "dtw": dtw,
-    });
-    println!("{}", serde_json::to_string_pretty(&r)?);
-    Ok(())
+    Ok(dtw)
 }

@@ -331,11 +331,12 @@ pub fn time_bin_init(
         ..crate::gmm::FitOptions::default()
     };
     let mut em = Em::new(data, d, circular, k, &fo)?;
-    for (i, &u) in progress.iter().enumerate() {
-        let b = ((u.clamp(0.0, 1.0) * k as f64).floor() as usize).min(k - 1);
-        em.resp[i * k + b] = 1.0;
-    }
-    em.m_step(data);
+    em.hard_assign(
+        progress
+            .iter()
+            .map(|&u| ((u.clamp(0.0, 1.0) * k as f64).floor() as usize).min(k - 1)),
+    );
+    em.m_step();
     Gmm::new(d, em.weights, em.means, em.covs, em.circular)
 }
 

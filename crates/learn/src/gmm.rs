@@ -6,16 +6,96 @@
 //! it enters a density (the paper's mapping into `[μ − π, μ + π)`), the mean is the circular mean
 //! `atan2(Σ r sin, Σ r cos)`, and the mean is stored in `[0, 2π)`.
 //!
-//! Numerics: log-sum-exp responsibilities; Cholesky factors, never inverses; a covariance floor
-//! `Σ_k + diag(ε_j)` with `ε_j = reg_relative·var_j + reg_absolute`; a component left with fewer
-//! than two points' worth of responsibility is re-seeded at the worst-explained point; stop on a
-//! relative log-likelihood change below `tolerance` or after `max_iterations`.
+//! Numerics: log-sum-exp responsibilities; Cholesky factors `Σ_k = L_k L_kᵀ` and their
+//! triangular inverses `L_k⁻¹` (the Mahalanobis term is `|L_k⁻¹(x − μ_k)|²`, never `Σ_k⁻¹`); a
+//! covariance floor `Σ_k + diag(ε_j)` with `ε_j = reg_relative·var_j + reg_absolute`; a component
+//! left with fewer than two points' worth of responsibility is re-seeded at the worst-explained
+//! point; stop on a relative log-likelihood change below `tolerance` or after `max_iterations`.
+//!
+//! Speed: EM ([`fit`], [`fit_from`]) and [`Gmm::log_likelihood`] run vectorised kernels
+//! (`gmm/kernels.rs`) over the data held transposed, by blocks of 64 points, compiled for the
+//! CPU's vector instructions through [`crate::simd`]; a component is skipped on a block when a
+//! bound from the block's extent puts it more than 37 nats below every point's best (which
+//! changes no result: such responsibilities are below the `e⁻³⁶` cut anyway), and responsibilities
+//! are stored only for the blocks where they are nonzero. Results are bit-identical at every
+//! instruction-set level.
 
 use crate::cholesky::{cholesky, forward_solve, log_det};
 use crate::circular::{wrap_2pi, wrap_pi};
 use crate::error::{LearnError, Result};
-use crate::kmeans::{kmeans_pp, spreads};
+use crate::kmeans::kmeans_pp;
+use crate::simd::{self, Level};
+use kernels::B;
 use serde::{Deserialize, Serialize};
+use std::f64::consts::{PI, TAU};
+
+mod kernels;
+
+/// Runs `$body` with `$M` the constant circular-layout mode `$mode` (`kernels::MODE_*`).
+macro_rules! with_mode {
+    ($mode:expr, $M:ident => $body:expr) => {
+        match $mode {
+            kernels::MODE_NONE => {
+                const $M: u8 = kernels::MODE_NONE;
+                $body
+            }
+            kernels::MODE_LAST => {
+                const $M: u8 = kernels::MODE_LAST;
+                $body
+            }
+            _ => {
+                const $M: u8 = kernels::MODE_ANY;
+                $body
+            }
+        }
+    };
+}
+
+/// Runs `$body` with `$D` the constant `$d` for `d ≤ 8` and `$M` the constant `$mode`; larger
+/// `d` run with `$D = 0` ("known at run time") and `$M = MODE_ANY`.
+macro_rules! with_dim_mode {
+    ($d:expr, $mode:expr, $D:ident, $M:ident => $body:expr) => {
+        match $d {
+            1 => {
+                const $D: usize = 1;
+                with_mode!($mode, $M => $body)
+            }
+            2 => {
+                const $D: usize = 2;
+                with_mode!($mode, $M => $body)
+            }
+            3 => {
+                const $D: usize = 3;
+                with_mode!($mode, $M => $body)
+            }
+            4 => {
+                const $D: usize = 4;
+                with_mode!($mode, $M => $body)
+            }
+            5 => {
+                const $D: usize = 5;
+                with_mode!($mode, $M => $body)
+            }
+            6 => {
+                const $D: usize = 6;
+                with_mode!($mode, $M => $body)
+            }
+            7 => {
+                const $D: usize = 7;
+                with_mode!($mode, $M => $body)
+            }
+            8 => {
+                const $D: usize = 8;
+                with_mode!($mode, $M => $body)
+            }
+            _ => {
+                const $D: usize = 0;
+                const $M: u8 = kernels::MODE_ANY;
+                $body
+            }
+        }
+    };
+}
 
 const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
@@ -209,19 +289,41 @@ impl Gmm {
         Ok(log_sum_exp(&lp))
     }
 
-    /// Total log-likelihood of `n × dim` row-major data.
+    /// Total log-likelihood of `n × dim` row-major data (a trailing partial row is ignored).
+    ///
+    /// Through the E-step kernel (vectorised over blocks of 64 points): per point
+    /// `m + ln Σ_k e^{ln p_k − m}` with `m` the largest `ln p_k`, terms below `e⁻³⁶` of it left
+    /// out (at most `K e⁻³⁶` relative in the sum).
     pub fn log_likelihood(&self, data: &[f64]) -> Result<f64> {
+        self.log_likelihood_at(data, simd::level())
+    }
+
+    /// [`Gmm::log_likelihood`] with the kernel at `level`.
+    fn log_likelihood_at(&self, data: &[f64], level: Level) -> Result<f64> {
         let (chol, lognorm) = self.factors()?;
-        let d = self.dim;
-        let mut z = vec![0.0; d];
-        let mut lp = vec![0.0; self.k()];
-        let mut total = 0.0;
-        for x in data.chunks_exact(d) {
-            for (k, l) in lp.iter_mut().enumerate() {
-                *l = self.component_log(k, x, &chol, &lognorm, &mut z);
-            }
-            total += log_sum_exp(&lp);
+        let (d, k) = (self.dim, self.k());
+        let x = Columns::new(data, d, &self.circular, false, level);
+        if x.n == 0 {
+            return Ok(0.0);
         }
+        let mut f = Factored::new(k, d);
+        f.chol = chol;
+        f.lognorm = lognorm;
+        for c in 0..k {
+            f.derive(c, self.cov(c), self.mean(c), &self.circular);
+        }
+        let mut best = vec![u32::MAX; x.blocks];
+        let total = run_e_step::<false>(
+            d,
+            level,
+            &x,
+            &f,
+            &self.circular,
+            &mut EScratch::new(k, d),
+            &mut kernels::Resps::default(),
+            &mut [],
+            &mut best,
+        );
         Ok(total)
     }
 
@@ -309,30 +411,367 @@ pub fn fit(
     k: usize,
     opts: &FitOptions,
 ) -> Result<(Gmm, FitReport)> {
+    fit_at(data, d, circular, k, opts, simd::level())
+}
+
+/// [`fit`] with the kernels at `level`.
+fn fit_at(
+    data: &[f64],
+    d: usize,
+    circular: &[bool],
+    k: usize,
+    opts: &FitOptions,
+    level: Level,
+) -> Result<(Gmm, FitReport)> {
     let n = check_data(data, d, circular)?;
     let k = k.clamp(1, n);
     let (centres, labels) = kmeans_pp(data, d, k, circular, opts.seed, opts.kmeans_iterations);
     // Initial model: hard responsibilities from the k-means labels, then one M-step.
-    let mut em = Em::new(data, d, circular, k, opts)?;
-    for (i, &l) in labels.iter().enumerate() {
-        em.resp[i * k + l] = 1.0;
-    }
+    let mut em = Em::new_at(data, d, circular, k, opts, level)?;
+    em.hard_assign(labels.iter().copied());
     em.means.copy_from_slice(&centres);
-    em.m_step(data);
-    em.run(data)
+    em.m_step();
+    em.run()
 }
 
 /// Runs EM from a given model (warm start); the model's `k`, `dim` and circular flags are kept.
 pub fn fit_from(init: &Gmm, data: &[f64], opts: &FitOptions) -> Result<(Gmm, FitReport)> {
+    fit_from_at(init, data, opts, simd::level())
+}
+
+/// [`fit_from`] with the kernels at `level`.
+fn fit_from_at(
+    init: &Gmm,
+    data: &[f64],
+    opts: &FitOptions,
+    level: Level,
+) -> Result<(Gmm, FitReport)> {
     check_data(data, init.dim, &init.circular)?;
-    let mut em = Em::new(data, init.dim, &init.circular, init.k(), opts)?;
+    let mut em = Em::new_at(data, init.dim, &init.circular, init.k(), opts, level)?;
     em.weights.copy_from_slice(&init.weights);
     em.means.copy_from_slice(&init.means);
     em.covs.copy_from_slice(&init.covs);
-    em.run(data)
+    em.run()
 }
 
-/// EM state and scratch for one data set (reused across iterations: no allocation per iteration).
+/// The data held transposed for the kernels: `d` columns of `np` values (the `n` points, then
+/// zeros up to a whole number of blocks of `B` = 64), circular columns wrapped to `[0, 2π)`,
+/// with each block's extent per dimension and, when asked for, `sin`/`cos` rows of the
+/// circular columns.
+struct Columns {
+    n: usize,
+    /// Points plus padding, and the number of blocks.
+    np: usize,
+    blocks: usize,
+    /// `d × np`.
+    cols: Vec<f64>,
+    /// `blocks × d`: centre and half-width of each block on each dimension (the shorter arc on
+    /// a circular one).
+    centre: Vec<f64>,
+    half: Vec<f64>,
+    /// `sin`, `cos` rows of each circular dimension in order (`2 × circular × np`), or empty.
+    trig: Vec<f64>,
+    /// `d`: wrap thresholds (`±π` circular, `±∞` linear).
+    hi: Vec<f64>,
+    lo: Vec<f64>,
+    /// Which `kernels::MODE_*` the circular flags are.
+    mode: u8,
+}
+
+impl Columns {
+    /// `data`: `n × d` row-major (a trailing partial row is ignored); `circ`: `d` flags.
+    fn new(data: &[f64], d: usize, circ: &[bool], with_trig: bool, level: Level) -> Self {
+        let n = data.len().checked_div(d).unwrap_or(0);
+        let circ_j = |j: usize| circ.get(j).copied().unwrap_or(false);
+        let blocks = n.div_ceil(B);
+        let np = blocks * B;
+        // Transposed block by block (the block's rows stay in L1 while its columns are written).
+        let mut cols = vec![0.0; d * np];
+        for (b, rows) in data.chunks(B * d).take(blocks).enumerate() {
+            for j in 0..d {
+                let Some(col) = cols.get_mut(j * np + b * B..j * np + b * B + B) else {
+                    continue;
+                };
+                let wrap = circ_j(j);
+                for (o, x) in col.iter_mut().zip(rows.chunks_exact(d)) {
+                    let v = x.get(j).copied().unwrap_or(0.0);
+                    *o = if wrap && !(0.0..TAU).contains(&v) {
+                        wrap_2pi(v)
+                    } else {
+                        v
+                    };
+                }
+            }
+        }
+        // Extent of each block on each dimension: [lo, hi] directly, or on a circular one the
+        // shorter of that arc and the one across the seam (values below π moved up 2π).
+        let mut centre = vec![0.0; blocks * d];
+        let mut half = vec![0.0; blocks * d];
+        simd::dispatch_at(
+            level,
+            #[inline(always)]
+            || {
+                for b in 0..blocks {
+                    let (s, e) = (b * B, (b * B + B).min(n));
+                    for j in 0..d {
+                        let col = &cols[j * np + s..j * np + e];
+                        let (lo, hi) = min_max(col, false);
+                        let (mut c, mut h) = (0.5 * (lo + hi), 0.5 * (hi - lo));
+                        if circ_j(j) {
+                            let (lo2, hi2) = min_max(col, true);
+                            if hi2 - lo2 < hi - lo {
+                                (c, h) = (0.5 * (lo2 + hi2), 0.5 * (hi2 - lo2));
+                            }
+                        }
+                        centre[b * d + j] = c;
+                        half[b * d + j] = h;
+                    }
+                }
+            },
+        );
+        let n_circ = (0..d).filter(|&j| circ_j(j)).count();
+        let mut trig = vec![0.0; if with_trig { 2 * n_circ * np } else { 0 }];
+        let mut t = 0;
+        for j in (0..d).filter(|&j| with_trig && circ_j(j)) {
+            let col = &cols[j * np..(j + 1) * np];
+            let (sn, cs) = trig[t * np..(t + 2) * np].split_at_mut(np);
+            simd::dispatch_at(
+                level,
+                #[inline(always)]
+                || {
+                    for ((s, c), &x) in sn.iter_mut().zip(cs.iter_mut()).zip(col) {
+                        (*s, *c) = kernels::sin_cos(x);
+                    }
+                },
+            );
+            t += 2;
+        }
+        let mode = if n_circ == 0 {
+            kernels::MODE_NONE
+        } else if n_circ == 1 && circ_j(d - 1) {
+            kernels::MODE_LAST
+        } else {
+            kernels::MODE_ANY
+        };
+        let hi = (0..d)
+            .map(|j| if circ_j(j) { PI } else { f64::INFINITY })
+            .collect();
+        let lo = (0..d)
+            .map(|j| if circ_j(j) { -PI } else { f64::NEG_INFINITY })
+            .collect();
+        Self {
+            n,
+            np,
+            blocks,
+            cols,
+            centre,
+            half,
+            trig,
+            hi,
+            lo,
+            mode,
+        }
+    }
+
+    fn data(&self) -> kernels::Data<'_> {
+        kernels::Data {
+            n: self.n,
+            np: self.np,
+            cols: &self.cols,
+            centre: &self.centre,
+            half: &self.half,
+        }
+    }
+
+    /// Per-dimension variance of the data (circular: about the circular mean, differences
+    /// wrapped; the mean 0 when the resultant vanishes), with 1 in place of a zero or
+    /// non-finite one (as `kmeans::spreads`). Needs `trig`.
+    fn variances(&self, circ: &[bool], level: Level) -> Vec<f64> {
+        simd::dispatch_at(
+            level,
+            #[inline(always)]
+            || self.variances_in(circ),
+        )
+    }
+
+    #[inline(always)]
+    fn variances_in(&self, circ: &[bool]) -> Vec<f64> {
+        let (n, np) = (self.n, self.np);
+        let nf = n as f64;
+        let mut t = 0;
+        let mut out = Vec::with_capacity(circ.len());
+        for (j, &cj) in circ.iter().enumerate() {
+            let col = &self.cols[j * np..j * np + n];
+            let var = if cj {
+                let (s, c) = (
+                    fixed_sum(&self.trig[t * np..t * np + n], |v| v),
+                    fixed_sum(&self.trig[(t + 1) * np..(t + 1) * np + n], |v| v),
+                );
+                t += 2;
+                let r = (s * s + c * c).sqrt() / nf;
+                let m = if s.is_finite() && c.is_finite() && r >= 1e-12 {
+                    wrap_2pi(s.atan2(c))
+                } else {
+                    0.0
+                };
+                fixed_sum(col, |v| {
+                    let d = v - m;
+                    let d = if d >= PI { d - TAU } else { d };
+                    let d = if d < -PI { d + TAU } else { d };
+                    d * d
+                }) / nf
+            } else {
+                let mean = fixed_sum(col, |v| v) / nf;
+                fixed_sum(col, |v| (v - mean) * (v - mean)) / nf
+            };
+            let s = var.sqrt();
+            let s = if s.is_finite() && s > 0.0 { s } else { 1.0 };
+            out.push(s * s);
+        }
+        out
+    }
+}
+
+/// `Σ f(vᵢ)` with eight interleaved partial sums combined in a fixed order.
+#[inline(always)]
+fn fixed_sum(v: &[f64], f: impl Fn(f64) -> f64) -> f64 {
+    let mut acc = [0.0f64; 8];
+    let mut it = v.chunks_exact(8);
+    for g in &mut it {
+        for l in 0..8 {
+            acc[l] += f(g[l]);
+        }
+    }
+    for (l, &x) in it.remainder().iter().enumerate() {
+        acc[l] += f(x);
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+}
+
+/// What the E-step reads of a model, derived from its Cholesky factors.
+struct Factored {
+    k: usize,
+    d: usize,
+    /// `k × d × d`: `L_k`, then `P_k = L_k⁻¹`.
+    chol: Vec<f64>,
+    prec: Vec<f64>,
+    /// `k`: `ln π_k − ½(d ln 2π + ln|Σ_k|)`.
+    lognorm: Vec<f64>,
+    /// `k × d`: `1/Σ_k,jj` and the means with circular coordinates wrapped to `[0, 2π)`.
+    inv_diag: Vec<f64>,
+    mu_w: Vec<f64>,
+}
+
+impl Factored {
+    fn new(k: usize, d: usize) -> Self {
+        Self {
+            k,
+            d,
+            chol: vec![0.0; k * d * d],
+            prec: vec![0.0; k * d * d],
+            lognorm: vec![0.0; k],
+            inv_diag: vec![0.0; k * d],
+            mu_w: vec![0.0; k * d],
+        }
+    }
+
+    /// Fills `prec`, `inv_diag` and `mu_w` of component `c` from its factor `chol`, covariance
+    /// and mean.
+    fn derive(&mut self, c: usize, cov: &[f64], mu: &[f64], circular: &[bool]) {
+        let d = self.d;
+        let l = &self.chol[c * d * d..(c + 1) * d * d];
+        // P = L⁻¹, column by column (forward substitution of the unit vectors).
+        let p = &mut self.prec[c * d * d..(c + 1) * d * d];
+        p.fill(0.0);
+        for j in 0..d {
+            p[j * d + j] = 1.0 / l[j * d + j];
+            for i in j + 1..d {
+                let mut s = 0.0;
+                for t in j..i {
+                    s -= l[i * d + t] * p[t * d + j];
+                }
+                p[i * d + j] = s / l[i * d + i];
+            }
+        }
+        for j in 0..d {
+            self.inv_diag[c * d + j] = 1.0 / cov[j * d + j];
+            self.mu_w[c * d + j] = if circular[j] { wrap_2pi(mu[j]) } else { mu[j] };
+        }
+    }
+
+    fn model<'a>(&'a self, x: &'a Columns, circular: &'a [bool]) -> kernels::Model<'a> {
+        kernels::Model {
+            k: self.k,
+            mu: &self.mu_w,
+            prec: &self.prec,
+            inv_diag: &self.inv_diag,
+            lognorm: &self.lognorm,
+            circular,
+            hi: &x.hi,
+            lo: &x.lo,
+        }
+    }
+}
+
+/// Scratch of the E-step kernel.
+struct EScratch {
+    tile: Vec<f64>,
+    pruned: Vec<bool>,
+    upper: Vec<f64>,
+    dyn_rows: Vec<f64>,
+}
+
+impl EScratch {
+    fn new(k: usize, d: usize) -> Self {
+        Self {
+            tile: vec![0.0; k * B],
+            pruned: vec![false; k],
+            upper: vec![0.0; k],
+            dyn_rows: vec![0.0; if d > 8 { d * B } else { 0 }],
+        }
+    }
+}
+
+/// Runs the E-step kernel for `d` dimensions at `level`; `STORE = false` computes the
+/// log-likelihood only (`resp` and `point_ll` are then left alone; `point_ll` may be empty).
+#[allow(clippy::too_many_arguments)]
+fn run_e_step<const STORE: bool>(
+    d: usize,
+    level: Level,
+    x: &Columns,
+    f: &Factored,
+    circular: &[bool],
+    s: &mut EScratch,
+    resp: &mut kernels::Resps,
+    point_ll: &mut [f64],
+    best: &mut [u32],
+) -> f64 {
+    let data = x.data();
+    let model = f.model(x, circular);
+    let mut out = kernels::EOut {
+        resp,
+        point_ll,
+        best,
+        tile: &mut s.tile,
+        pruned: &mut s.pruned,
+        upper: &mut s.upper,
+        dyn_rows: &mut s.dyn_rows,
+    };
+    with_dim_mode!(d, x.mode, D, M => simd::dispatch_at(
+        level,
+        #[inline(always)]
+        || kernels::e_step::<D, M, STORE>(d, &data, &model, &mut out)
+    ))
+}
+
+/// EM state and scratch for one data set (reused across iterations: no allocation per
+/// iteration).
+///
+/// Layout: the data is held transposed ([`Columns`]: `d` columns of `np` values, the `n`
+/// points then zeros up to a whole number of blocks of 64, circular columns wrapped to
+/// `[0, 2π)`), and the responsibilities sparse by blocks of 64 points ([`kernels::Resps`]: a
+/// component's values in a block are kept only where one is nonzero). Read them with
+/// [`Em::resp`], set hard ones with [`Em::hard_assign`].
 pub(crate) struct Em {
     pub d: usize,
     pub k: usize,
@@ -341,14 +780,22 @@ pub(crate) struct Em {
     pub weights: Vec<f64>,
     pub means: Vec<f64>,
     pub covs: Vec<f64>,
-    pub resp: Vec<f64>,
     pub floor: Vec<f64>,
     global_var: Vec<f64>,
-    chol: Vec<f64>,
-    lognorm: Vec<f64>,
+    x: Columns,
+    resp: kernels::Resps,
+    /// `np`: per-point log-likelihood from the last E-step.
     point_ll: Vec<f64>,
-    best: Vec<usize>,
-    inv_diag: Vec<f64>,
+    /// `blocks`: the component the E-step visits first in each block.
+    best: Vec<u32>,
+    f: Factored,
+    es: EScratch,
+    nk: Vec<f64>,
+    live: Vec<bool>,
+    sums: Vec<f64>,
+    coss: Vec<f64>,
+    acc: Vec<f64>,
+    level: Level,
     opts: FitOptions,
     reseeded: usize,
 }
@@ -361,9 +808,23 @@ impl Em {
         k: usize,
         opts: &FitOptions,
     ) -> Result<Self> {
-        let n = data.len() / d;
-        let sp = spreads(data, d, circular);
-        let global_var: Vec<f64> = sp.iter().map(|s| s * s).collect();
+        Self::new_at(data, d, circular, k, opts, simd::level())
+    }
+
+    /// [`Em::new`] with the kernels at `level`.
+    fn new_at(
+        data: &[f64],
+        d: usize,
+        circular: &[bool],
+        k: usize,
+        opts: &FitOptions,
+        level: Level,
+    ) -> Result<Self> {
+        let circ: Vec<bool> = (0..d)
+            .map(|j| circular.get(j).copied().unwrap_or(false))
+            .collect();
+        let x = Columns::new(data, d, &circ, true, level);
+        let global_var = x.variances(&circ, level);
         let floor: Vec<f64> = global_var
             .iter()
             .map(|v| opts.reg_relative.max(0.0) * v + opts.reg_absolute.max(1e-300))
@@ -373,25 +834,72 @@ impl Em {
                 "data spread is not finite (values too large?)".into(),
             ));
         }
+        let (n, np, blocks) = (x.n, x.np, x.blocks);
+        let tri = d * (d + 1) / 2;
         Ok(Self {
             d,
             k,
             n,
-            circular: circular.to_vec(),
+            circular: circ,
             weights: vec![1.0 / k as f64; k],
             means: vec![0.0; k * d],
             covs: vec![0.0; k * d * d],
-            resp: vec![0.0; n * k],
             floor,
             global_var,
-            chol: vec![0.0; k * d * d],
-            lognorm: vec![0.0; k],
-            point_ll: vec![0.0; n],
-            best: vec![0; n],
-            inv_diag: vec![0.0; k * d],
+            x,
+            // About three stored components per block on ordered data; grows when needed.
+            resp: kernels::Resps::with_capacity(blocks, k.min(3)),
+            point_ll: vec![0.0; np],
+            best: vec![u32::MAX; blocks],
+            f: Factored::new(k, d),
+            es: EScratch::new(k, d),
+            nk: vec![0.0; k],
+            live: vec![true; k],
+            sums: vec![0.0; d],
+            coss: vec![0.0; d],
+            acc: vec![0.0; (2 * d + 1).max(tri + d) * B],
+            level,
             opts: *opts,
             reseeded: 0,
         })
+    }
+
+    /// Responsibility of component `c` for point `i` (0 outside the data).
+    #[inline]
+    pub(crate) fn resp(&self, i: usize, c: usize) -> f64 {
+        if i >= self.n || c >= self.k {
+            return 0.0;
+        }
+        self.resp.get(i, c)
+    }
+
+    /// Hard responsibilities: point `i` wholly to component `labels[i]` (a label past `k`
+    /// leaves its point to no component; labels past the data are ignored).
+    pub(crate) fn hard_assign(&mut self, labels: impl IntoIterator<Item = usize>) {
+        let mut labels = labels.into_iter();
+        self.resp.clear();
+        let mut lab = [usize::MAX; B];
+        let mut comps: Vec<usize> = Vec::with_capacity(B);
+        for b in 0..self.x.blocks {
+            let len = B.min(self.n - b * B);
+            lab.fill(usize::MAX);
+            for l in lab.iter_mut().take(len) {
+                *l = labels.next().filter(|&c| c < self.k).unwrap_or(usize::MAX);
+            }
+            comps.clear();
+            comps.extend(lab.iter().copied().filter(|&c| c < self.k));
+            comps.sort_unstable();
+            comps.dedup();
+            for &c in &comps {
+                let mut r = [0.0; B];
+                for (v, &l) in r.iter_mut().zip(&lab) {
+                    *v = if l == c { 1.0 } else { 0.0 };
+                }
+                self.resp.push(c, b, true, &r);
+            }
+            self.resp.end_block();
+        }
+        self.resp.index(self.k);
     }
 
     fn into_model(self) -> Result<Gmm> {
@@ -399,12 +907,13 @@ impl Em {
     }
 
     /// Factors every covariance; a covariance that fails is given a growing floor, then reset
-    /// to the diagonal of the data's variance.
+    /// to the diagonal of the data's variance. Also the inverse factors `L⁻¹`, `1/Σ_jj`, the
+    /// log normalisers and the wrapped means the E-step reads.
     fn factor(&mut self) {
         let (d, k) = (self.d, self.k);
         for c in 0..k {
             let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
-            let l = &mut self.chol[c * d * d..(c + 1) * d * d];
+            let l = &mut self.f.chol[c * d * d..(c + 1) * d * d];
             let mut ok = cholesky(cov, d, l);
             let mut boost = 10.0;
             while !ok && boost < 1e9 {
@@ -424,310 +933,195 @@ impl Em {
                 cholesky(cov, d, l);
             }
             let w = self.weights[c].max(1e-300);
-            self.lognorm[c] = w.ln() - 0.5 * (d as f64 * LN_2PI + log_det(l, d));
+            self.f.lognorm[c] = w.ln() - 0.5 * (d as f64 * LN_2PI + log_det(l, d));
+            self.f.derive(
+                c,
+                &self.covs[c * d * d..(c + 1) * d * d],
+                &self.means[c * d..(c + 1) * d],
+                &self.circular,
+            );
         }
     }
 
     /// E-step: responsibilities; returns the total log-likelihood.
     ///
     /// `r_ik = π_k N(x_i; μ_k, Σ_k) / Σ_c π_c N(x_i; μ_c, Σ_c)` in log-sum-exp form, with
-    /// `ln N = ln π_k − ½(d ln 2π + ln|Σ_k|) − ½|L_k⁻¹(x_i − μ_k)|²`. The point loop is
-    /// monomorphised for `d ≤ 8` ([`Self::e_step_fixed`]); the arithmetic and its order are the
-    /// same for every `d`.
-    pub(crate) fn e_step(&mut self, data: &[f64]) -> f64 {
+    /// `ln π_k N = ln π_k − ½(d ln 2π + ln|Σ_k|) − ½|L_k⁻¹(x_i − μ_k)|²` (differences wrapped on
+    /// circular dimensions); responsibilities below `e⁻³⁶` of the point's largest are 0.
+    /// Vectorised over blocks of 64 points (`kernels::e_step`); a component that a bound from
+    /// the block's extent puts more than 37 nats below the block's best at every point is not
+    /// evaluated there, which changes only the work, never the result.
+    pub(crate) fn e_step(&mut self) -> f64 {
         self.factor();
-        let (d, k) = (self.d, self.k);
-        self.inv_diag.resize(k * d, 0.0);
-        for c in 0..k {
-            for j in 0..d {
-                self.inv_diag[c * d + j] = 1.0 / self.covs[c * d * d + j * d + j];
-            }
-        }
-        match d {
-            1 => self.e_step_fixed::<1>(data),
-            2 => self.e_step_fixed::<2>(data),
-            3 => self.e_step_fixed::<3>(data),
-            4 => self.e_step_fixed::<4>(data),
-            5 => self.e_step_fixed::<5>(data),
-            6 => self.e_step_fixed::<6>(data),
-            7 => self.e_step_fixed::<7>(data),
-            8 => self.e_step_fixed::<8>(data),
-            _ => self.e_step_fixed::<0>(data),
-        }
-    }
-
-    /// The E-step's point loop for `d = D` (`D = 0`: `d` known only at run time).
-    fn e_step_fixed<const D: usize>(&mut self, data: &[f64]) -> f64 {
-        let (d, k) = (if D == 0 { self.d } else { D }, self.k);
-        let mut z = [0.0f64; 64];
-        let mut zv = Vec::new();
-        let zbuf: &mut [f64] = if d <= 64 {
-            &mut z[..d]
-        } else {
-            zv.resize(d, 0.0);
-            &mut zv
-        };
-        // A component whose marginal bound max_j δ_j²/Σ_jj (each marginal Mahalanobis distance
-        // bounds the full one from below) puts it PRUNE_NATS below the best so far gets
-        // responsibility 0 (< e^-PRUNE_NATS relative) without its triangular solve.
-        const PRUNE_NATS: f64 = 36.0;
-        let (means, chol, lognorm, inv_diag, circular) = (
-            &self.means[..k * d],
-            &self.chol[..k * d * d],
-            &self.lognorm[..k],
-            &self.inv_diag[..k * d],
-            &self.circular[..d],
+        let ll = run_e_step::<true>(
+            self.d,
+            self.level,
+            &self.x,
+            &self.f,
+            &self.circular,
+            &mut self.es,
+            &mut self.resp,
+            &mut self.point_ll,
+            &mut self.best,
         );
-        let any_circular = circular.iter().any(|&c| c);
-        let mut total = 0.0;
-        for (i, x) in data.chunks_exact(d).take(self.n).enumerate() {
-            let r = &mut self.resp[i * k..(i + 1) * k];
-            let mut m = f64::NEG_INFINITY;
-            // Visit last iteration's most responsible component first: the bound then prunes most.
-            let first = self.best[i].min(k - 1);
-            let mut best = self.best[i];
-            for step in 0..k {
-                let c = if step == 0 {
-                    first
-                } else if step <= first {
-                    step - 1
-                } else {
-                    step
-                };
-                let mu = &means[c * d..(c + 1) * d];
-                let idg = &inv_diag[c * d..(c + 1) * d];
-                let mut bound = 0.0f64;
-                for j in 0..d {
-                    let dd = x[j] - mu[j];
-                    let dd = if any_circular && circular[j] {
-                        wrap_pi(dd)
-                    } else {
-                        dd
-                    };
-                    zbuf[j] = dd;
-                    bound = bound.max(dd * dd * idg[j]);
-                }
-                let upper = lognorm[c] - 0.5 * bound;
-                if upper < m - PRUNE_NATS {
-                    r[c] = f64::NEG_INFINITY;
-                    continue;
-                }
-                // Forward solve L y = δ in place (cholesky::forward_solve, same order).
-                let l = &chol[c * d * d..(c + 1) * d * d];
-                let mut q = 0.0;
-                for a in 0..d {
-                    let mut s = zbuf[a];
-                    for b in 0..a {
-                        s -= l[a * d + b] * zbuf[b];
-                    }
-                    let y = s / l[a * d + a];
-                    zbuf[a] = y;
-                }
-                for v in zbuf.iter() {
-                    q += v * v;
-                }
-                let lp = lognorm[c] - 0.5 * q;
-                r[c] = lp;
-                if lp > m {
-                    m = lp;
-                    best = c;
-                }
-            }
-            self.best[i] = best;
-            let mut s = 0.0;
-            for v in r.iter_mut() {
-                *v = if *v < m - PRUNE_NATS {
-                    0.0
-                } else {
-                    (*v - m).exp()
-                };
-                s += *v;
-            }
-            for v in r.iter_mut() {
-                *v /= s;
-            }
-            let ll = m + s.ln();
-            self.point_ll[i] = ll;
-            total += ll;
-        }
-        total
+        self.resp.index(self.k);
+        ll
     }
 
     /// M-step from the current responsibilities, with the covariance floor and re-seeding of
     /// empty components:
     ///
     /// `N_k = Σ_i r_ik`, `μ_k = Σ_i r_ik x_i / N_k` (circular: `atan2(Σ r sin x, Σ r cos x)`),
-    /// `Σ_k = Σ_i r_ik (x_i − μ_k)(x_i − μ_k)ᵀ / N_k + diag(ε)`.
+    /// `Σ_k = Σ_i r_ik (x_i − μ_k)(x_i − μ_k)ᵀ / N_k + diag(ε)`, responsibilities below 1e-12
+    /// counted as 0.
     ///
-    /// Two passes over the points (means, then covariances about the new means), each reading a
-    /// point's row of responsibilities once and adding into every component it touches; every
-    /// sum still runs over the points in order, so the result is the same as component by
-    /// component.
-    pub(crate) fn m_step(&mut self, data: &[f64]) {
-        match self.d {
-            1 => self.m_step_fixed::<1>(data),
-            2 => self.m_step_fixed::<2>(data),
-            3 => self.m_step_fixed::<3>(data),
-            4 => self.m_step_fixed::<4>(data),
-            5 => self.m_step_fixed::<5>(data),
-            6 => self.m_step_fixed::<6>(data),
-            7 => self.m_step_fixed::<7>(data),
-            8 => self.m_step_fixed::<8>(data),
-            _ => self.m_step_fixed::<0>(data),
+    /// Two vectorised passes per component over its row of responsibilities
+    /// (`kernels::first_moments`, then `kernels::second_moments` about the new mean), reading
+    /// only the blocks of 64 points where it has a responsibility of at least 1e-12; `sin`/`cos`
+    /// of the circular coordinates are computed once per [`Em`]. Empty components are
+    /// re-seeded between the passes, in component order.
+    pub(crate) fn m_step(&mut self) {
+        let (d, k, n, level) = (self.d, self.k, self.n, self.level);
+        let np = self.x.np;
+        // Pass 1: N_k and first moments, and the new means.
+        {
+            let data = self.x.data();
+            let (resp, circular, trig) = (&self.resp, &self.circular, &self.x.trig);
+            let (nk, sums, coss, means, acc) = (
+                &mut self.nk,
+                &mut self.sums,
+                &mut self.coss,
+                &mut self.means,
+                &mut self.acc,
+            );
+            simd::dispatch_at(
+                level,
+                #[inline(always)]
+                || {
+                    for c in 0..k {
+                        let nkc = kernels::first_moments(
+                            d,
+                            &data,
+                            resp.of(c),
+                            circular,
+                            trig,
+                            sums,
+                            coss,
+                            acc,
+                        );
+                        nk[c] = nkc;
+                        for j in 0..d {
+                            let (s, cs) = (sums[j], coss[j]);
+                            let m = &mut means[c * d + j];
+                            if circular[j] {
+                                if s.abs() + cs.abs() > 0.0 {
+                                    *m = wrap_2pi(s.atan2(cs));
+                                }
+                            } else if nkc > 0.0 {
+                                *m = s / nkc;
+                            }
+                        }
+                    }
+                },
+            );
         }
-    }
-
-    fn m_step_fixed<const D: usize>(&mut self, data: &[f64]) {
-        let (d, k, n) = (if D == 0 { self.d } else { D }, self.k, self.n);
-        let mut nk = vec![0.0; k];
-        for i in 0..n {
-            for c in 0..k {
-                nk[c] += self.resp[i * k + c];
-            }
-        }
-        // Re-seed empty components first, in component order (as the per-component loop did).
-        let mut live = vec![true; k];
+        // Re-seed empty components, in component order.
         for c in 0..k {
-            if !(nk[c] >= 2.0f64.min(n as f64 / k as f64 * 0.5)) {
+            self.live[c] = true;
+            if !(self.nk[c] >= 2.0f64.min(n as f64 / k as f64 * 0.5)) {
                 // Empty: re-seed at the worst-explained point with a small diagonal covariance.
-                let worst = (0..n)
-                    .min_by(|&a, &b| self.point_ll[a].total_cmp(&self.point_ll[b]))
-                    .unwrap_or(0);
-                self.means[c * d..(c + 1) * d].copy_from_slice(&data[worst * d..(worst + 1) * d]);
-                self.point_ll[worst] = f64::INFINITY; // do not pick the same point twice
+                let worst = self.worst_point();
+                for j in 0..d {
+                    self.means[c * d + j] = self.x.cols.get(j * np + worst).copied().unwrap_or(0.0);
+                }
+                if let Some(p) = self.point_ll.get_mut(worst) {
+                    *p = f64::INFINITY; // do not pick the same point twice
+                }
                 let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
-                cov.iter_mut().for_each(|v| *v = 0.0);
+                cov.fill(0.0);
                 let shrink = 1.0 / (k as f64 * k as f64);
                 for j in 0..d {
                     cov[j * d + j] = self.global_var[j] * shrink + self.floor[j];
                 }
-                nk[c] = 1.0;
+                self.nk[c] = 1.0;
                 self.reseeded += 1;
-                live[c] = false;
+                self.live[c] = false;
             }
         }
-        let circular = &self.circular[..d];
-        // Pass 1: first moments (sums; sin and cos sums on circular dimensions).
-        let mut sums = vec![0.0; k * d];
-        let mut sin = vec![0.0; k * d];
-        let mut cos = vec![0.0; k * d];
-        let mut sc = [(0.0f64, 0.0f64); 64];
-        let mut scv = Vec::new();
-        let scbuf: &mut [(f64, f64)] = if d <= 64 {
-            &mut sc[..d]
-        } else {
-            scv.resize(d, (0.0, 0.0));
-            &mut scv
-        };
-        for (i, x) in data.chunks_exact(d).take(n).enumerate() {
-            let r = &self.resp[i * k..(i + 1) * k];
-            let mut trig = false;
-            for c in 0..k {
-                let rc = r[c];
-                if !live[c] || rc < 1e-12 {
-                    continue;
-                }
-                if !trig {
-                    for j in 0..d {
-                        if circular[j] {
-                            scbuf[j] = (x[j].sin(), x[j].cos());
-                        }
-                    }
-                    trig = true;
-                }
-                let (su, si, co) = (
-                    &mut sums[c * d..(c + 1) * d],
-                    &mut sin[c * d..(c + 1) * d],
-                    &mut cos[c * d..(c + 1) * d],
-                );
-                for j in 0..d {
-                    if circular[j] {
-                        si[j] += rc * scbuf[j].0;
-                        co[j] += rc * scbuf[j].1;
-                    } else {
-                        su[j] += rc * x[j];
-                    }
-                }
-            }
-        }
+        // Pass 2: second moments of the live components about their new means.
         for c in 0..k {
-            if !live[c] {
-                continue;
-            }
             for j in 0..d {
-                let (s, cs) = (sin[c * d + j], cos[c * d + j]);
-                self.means[c * d + j] = if circular[j] {
-                    if s.abs() + cs.abs() > 0.0 {
-                        wrap_2pi(s.atan2(cs))
-                    } else {
-                        self.means[c * d + j]
-                    }
-                } else {
-                    sums[c * d + j] / nk[c]
-                };
+                let mu = self.means[c * d + j];
+                self.f.mu_w[c * d + j] = if self.circular[j] { wrap_2pi(mu) } else { mu };
             }
-            self.covs[c * d * d..(c + 1) * d * d]
-                .iter_mut()
-                .for_each(|v| *v = 0.0);
         }
-        // Pass 2: second moments about the new means (lower triangle).
-        let mut diff = [0.0f64; 64];
-        let mut diffv = Vec::new();
-        let dbuf: &mut [f64] = if d <= 64 {
-            &mut diff[..d]
-        } else {
-            diffv.resize(d, 0.0);
-            &mut diffv
-        };
-        for (i, x) in data.chunks_exact(d).take(n).enumerate() {
-            let r = &self.resp[i * k..(i + 1) * k];
-            for c in 0..k {
-                let rc = r[c];
-                if !live[c] || rc < 1e-12 {
-                    continue;
-                }
-                let mu = &self.means[c * d..(c + 1) * d];
-                for j in 0..d {
-                    let dd = x[j] - mu[j];
-                    dbuf[j] = if circular[j] { wrap_pi(dd) } else { dd };
-                }
-                let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
-                for a in 0..d {
-                    let ra = rc * dbuf[a];
-                    for b in 0..=a {
-                        cov[a * d + b] += ra * dbuf[b];
+        {
+            let data = self.x.data();
+            let (resp, live, mu_w, hi, lo) =
+                (&self.resp, &self.live, &self.f.mu_w, &self.x.hi, &self.x.lo);
+            let (covs, acc) = (&mut self.covs, &mut self.acc);
+            with_dim_mode!(d, self.x.mode, D, M => simd::dispatch_at(
+                level,
+                #[inline(always)]
+                || {
+                    for c in 0..k {
+                        if !live[c] {
+                            continue;
+                        }
+                        kernels::second_moments::<D, M>(
+                            d,
+                            &data,
+                            resp.of(c),
+                            &mu_w[c * d..(c + 1) * d],
+                            hi,
+                            lo,
+                            &mut covs[c * d * d..(c + 1) * d * d],
+                            acc,
+                        );
                     }
                 }
-            }
+            ));
         }
         for c in 0..k {
-            if !live[c] {
+            if !self.live[c] {
                 continue;
             }
+            let nk = self.nk[c];
             let cov = &mut self.covs[c * d * d..(c + 1) * d * d];
             for a in 0..d {
                 for b in 0..=a {
-                    let v = cov[a * d + b] / nk[c];
+                    let v = cov[a * d + b] / nk;
                     cov[a * d + b] = v;
                     cov[b * d + a] = v;
                 }
                 cov[a * d + a] += self.floor[a];
             }
         }
-        let total: f64 = nk.iter().sum();
+        let total: f64 = self.nk.iter().sum();
         for c in 0..k {
-            self.weights[c] = nk[c] / total;
+            self.weights[c] = self.nk[c] / total;
         }
     }
 
-    fn run(mut self, data: &[f64]) -> Result<(Gmm, FitReport)> {
+    /// The first point of least log-likelihood in the last E-step (0 before any).
+    fn worst_point(&self) -> usize {
+        let mut worst = (0, f64::INFINITY);
+        for (i, &v) in self.point_ll.iter().take(self.n).enumerate() {
+            if v.total_cmp(&worst.1).is_lt() {
+                worst = (i, v);
+            }
+        }
+        worst.0
+    }
+
+    fn run(mut self) -> Result<(Gmm, FitReport)> {
         let mut prev = f64::NEG_INFINITY;
         let mut iterations = 0;
         let mut converged = false;
-        let mut ll = self.e_step(data);
+        let mut ll = self.e_step();
         while iterations < self.opts.max_iterations {
-            self.m_step(data);
-            ll = self.e_step(data);
+            self.m_step();
+            ll = self.e_step();
             iterations += 1;
             if !ll.is_finite() {
                 return Err(LearnError::Numerical(
@@ -752,6 +1146,34 @@ impl Em {
             },
         ))
     }
+}
+
+/// Smallest and largest of `v` (`(+∞, −∞)` when empty); `shift`: of the values below π moved
+/// up by 2π.
+#[inline(always)]
+fn min_max(v: &[f64], shift: bool) -> (f64, f64) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 8], [f64::NEG_INFINITY; 8]);
+    let f = |x: f64| if shift && x < PI { x + TAU } else { x };
+    let mut it = v.chunks_exact(8);
+    for g in &mut it {
+        for l in 0..8 {
+            let x = f(g[l]);
+            lo[l] = if x < lo[l] { x } else { lo[l] };
+            hi[l] = if x > hi[l] { x } else { hi[l] };
+        }
+    }
+    for (l, &x) in it.remainder().iter().enumerate() {
+        let x = f(x);
+        lo[l] = if x < lo[l] { x } else { lo[l] };
+        hi[l] = if x > hi[l] { x } else { hi[l] };
+    }
+    let lo = lo
+        .iter()
+        .fold(f64::INFINITY, |a, &x| if x < a { x } else { a });
+    let hi = hi
+        .iter()
+        .fold(f64::NEG_INFINITY, |a, &x| if x > a { x } else { a });
+    (lo, hi)
 }
 
 /// Number of free parameters of a `k`-component full-covariance GMM in `d` dimensions:
@@ -875,6 +1297,133 @@ mod tests {
         let (g, _) = fit(&data, 1, &[false], 10, &FitOptions::default()).unwrap();
         assert!(g.k() <= 3);
         g.validate().unwrap();
+    }
+
+    /// A noisy closed curve in `d` dimensions, `circular` dimensions as phases, `n` points in
+    /// order along the curve (`shuffle`: in a scrambled order).
+    fn curve(n: usize, d: usize, circular: &[bool], shuffle: bool, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut out = Vec::with_capacity(n * d);
+        for i in 0..n {
+            let i = if shuffle { (i * 7919) % n } else { i };
+            let s = TAU * i as f64 / n as f64;
+            for (j, &c) in circular.iter().enumerate() {
+                let z: f64 = StandardNormal.sample(&mut rng);
+                out.push(if c {
+                    (s * (j % 2 + 1) as f64 + 0.05 * z).rem_euclid(TAU)
+                } else {
+                    ((j + 1) as f64 * s).sin() + 0.3 * (j as f64 * s).cos() + 0.05 * z
+                });
+            }
+        }
+        out
+    }
+
+    fn layouts() -> Vec<Vec<bool>> {
+        let last = |d: usize| (0..d).map(|j| j + 1 == d).collect::<Vec<bool>>();
+        vec![
+            last(3),
+            last(7),
+            vec![false; 4],
+            vec![true, false, true, false, false],
+            last(10),
+            vec![true],
+        ]
+    }
+
+    #[test]
+    fn every_simd_level_fits_the_same_model() {
+        for circ in layouts() {
+            let d = circ.len();
+            // Not a multiple of the 64-point block, so the padding is exercised.
+            let data = curve(2_011, d, &circ, false, 4);
+            let o = FitOptions {
+                max_iterations: 6,
+                tolerance: 0.0,
+                seed: 3,
+                ..FitOptions::default()
+            };
+            let base = fit_at(&data, d, &circ, 9, &o, Level::Baseline).unwrap();
+            let warm = fit_from_at(&base.0, &data, &o, Level::Baseline).unwrap();
+            let ll = base.0.log_likelihood_at(&data, Level::Baseline).unwrap();
+            for level in [Level::Avx2, Level::Avx512] {
+                assert_eq!(
+                    fit_at(&data, d, &circ, 9, &o, level).unwrap(),
+                    base,
+                    "{circ:?} {level:?}"
+                );
+                assert_eq!(
+                    fit_from_at(&base.0, &data, &o, level).unwrap(),
+                    warm,
+                    "{circ:?} {level:?}"
+                );
+                assert_eq!(
+                    base.0.log_likelihood_at(&data, level).unwrap(),
+                    ll,
+                    "{circ:?} {level:?}"
+                );
+            }
+        }
+    }
+
+    /// The E-step against a direct per-point evaluation (forward solves, every component, the
+    /// same cut at e⁻³⁶), in data order and shuffled (where the block bound prunes little).
+    #[test]
+    fn the_e_step_matches_a_direct_evaluation() {
+        for circ in layouts() {
+            let mut stored = [0usize; 2];
+            for shuffle in [false, true] {
+                let d = circ.len();
+                let data = curve(1_500, d, &circ, shuffle, 5);
+                let o = FitOptions {
+                    max_iterations: 4,
+                    seed: 1,
+                    ..FitOptions::default()
+                };
+                let (g, _) = fit(&data, d, &circ, 8, &o).unwrap();
+                let mut em = Em::new(&data, d, &circ, g.k(), &o).unwrap();
+                em.weights.copy_from_slice(g.weights());
+                em.means.copy_from_slice(&g.means);
+                em.covs.copy_from_slice(&g.covs);
+                let total = em.e_step();
+                stored[shuffle as usize] = em.resp.len();
+                let (chol, lognorm) = g.factors().unwrap();
+                let mut z = vec![0.0; d];
+                let mut lp = vec![0.0; g.k()];
+                let mut want_total = 0.0;
+                for (i, x) in data.chunks_exact(d).enumerate() {
+                    for (c, l) in lp.iter_mut().enumerate() {
+                        *l = g.component_log(c, x, &chol, &lognorm, &mut z);
+                    }
+                    let m = lp.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    let e: Vec<f64> = lp
+                        .iter()
+                        .map(|&v| if v < m - 36.0 { 0.0 } else { (v - m).exp() })
+                        .collect();
+                    let s: f64 = e.iter().sum();
+                    want_total += m + s.ln();
+                    assert!(
+                        (em.point_ll[i] - (m + s.ln())).abs() < 1e-9,
+                        "{circ:?} point {i}"
+                    );
+                    for c in 0..g.k() {
+                        let (got, want) = (em.resp(i, c), e[c] / s);
+                        assert!(
+                            (got - want).abs() < 1e-12,
+                            "{circ:?} {shuffle} r({i}, {c}) = {got}, not {want}"
+                        );
+                    }
+                }
+                assert!(
+                    (total - want_total).abs() < 1e-9 * want_total.abs(),
+                    "{total} vs {want_total}"
+                );
+                let ll = g.log_likelihood(&data).unwrap();
+                assert!((ll - want_total).abs() < 1e-9 * want_total.abs());
+            }
+            // In data order a block of 64 neighbours has few components: fewer stored blocks.
+            assert!(stored[0] < stored[1], "{circ:?}: stored {stored:?}");
+        }
     }
 
     #[test]

@@ -641,10 +641,8 @@ fn phase_bin_init(
             ..FitOptions::default()
         },
     )?;
-    for (i, &l) in labels.iter().enumerate() {
-        em.resp[i * k + l] = 1.0;
-    }
-    em.m_step(data);
+    em.hard_assign(labels.iter().copied());
+    em.m_step();
     Gmm::new(d, em.weights, em.means, em.covs, em.circular)
 }
 
@@ -709,7 +707,7 @@ fn paper_em_step(g: &Gmm, data: &[f64], incomplete: &[bool], opts: &PhaseEmOptio
         em.means[c * d..(c + 1) * d].copy_from_slice(g.mean(c));
         em.covs[c * d * d..(c + 1) * d * d].copy_from_slice(g.cov(c));
     }
-    em.e_step(data);
+    em.e_step();
     let pred = MissingPredictor::new(g)?;
     let n = data.len() / d;
     let mut weights = vec![0.0; k];
@@ -728,7 +726,7 @@ fn paper_em_step(g: &Gmm, data: &[f64], incomplete: &[bool], opts: &PhaseEmOptio
             }
         };
         for i in 0..n {
-            let r = em.resp[i * k + c];
+            let r = em.resp(i, c);
             if r < 1e-12 {
                 continue;
             }
@@ -764,7 +762,7 @@ fn paper_em_step(g: &Gmm, data: &[f64], incomplete: &[bool], opts: &PhaseEmOptio
         let mu: Vec<f64> = means[c * d..(c + 1) * d].to_vec();
         let cov = &mut covs[c * d * d..(c + 1) * d * d];
         for i in 0..n {
-            let r = em.resp[i * k + c];
+            let r = em.resp(i, c);
             if r < 1e-12 {
                 continue;
             }

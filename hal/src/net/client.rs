@@ -20,7 +20,7 @@ use super::message::{
     LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
 };
 use super::stats::{LinkStats, RejectReason};
-use super::transport::{bind_udp, Link, Recv, DEFAULT_SOCKET_BUFFER};
+use super::transport::{bind_udp, Admission, Link, Recv, DEFAULT_SOCKET_BUFFER};
 use super::watchdog::{Watchdog, DEFAULT_WATCHDOG_NS};
 use crate::device::{Device, Master, Slave};
 use crate::error::{DeviceError, ErrorKind};
@@ -347,8 +347,13 @@ impl Core {
         }
         match kind {
             MessageKind::State | MessageKind::LifecycleReply | MessageKind::Bye => {
-                if !self.link.admit(now, header, self.session) {
-                    return;
+                // Newest wins for States. A reply or a Bye is acted on even when late: the
+                // server sends a State every tick, so with jitter a reply is often overtaken by
+                // the next States, and dropping it would cost a retransmission every time.
+                match self.link.admit_verdict(now, header, self.session) {
+                    Some(Admission::Newest) => {}
+                    Some(Admission::Late) if kind != MessageKind::State => {}
+                    _ => return,
                 }
                 match kind {
                     MessageKind::State => {
