@@ -565,22 +565,8 @@ fn take_from_frames(frames: &[Frame], index: usize, csv_path: &Path) -> Result<R
     let name = csv_path
         .file_name()
         .and_then(|s| s.to_str())
-        .unwrap_or("take.csv")
-        .to_string();
-    let demo = Demonstration::from_csv_bytes(&name, &csv)?;
-    if demo.len() != frames.len() {
-        bail!(
-            "take {index}: {} rows exported from {} frames",
-            demo.len(),
-            frames.len()
-        );
-    }
-    Ok(RecordedTake {
-        index,
-        demo,
-        truth_phase_rad: frames.iter().map(|f| f.aux[0]).collect(),
-        truth_progress_rad: frames.iter().map(|f| f.aux[2]).collect(),
-    })
+        .unwrap_or("take.csv");
+    crate::session::take_from_csv(frames, index, name, &csv)
 }
 
 fn setpoint(c: &SlaveCommand) -> Option<Vec3> {

@@ -279,8 +279,18 @@ fn take_from_frames(frames: &[Frame], index: usize, log_path: &Path) -> Result<R
         .file_stem()
         .and_then(|s| s.to_str())
         .unwrap_or("take");
-    let name = format!("{stem}-take{index}.csv");
-    let demo = Demonstration::from_csv_bytes(&name, &csv)?;
+    take_from_csv(frames, index, &format!("{stem}-take{index}.csv"), &csv)
+}
+
+/// A take as its exported CSV bytes `csv` (named `name` in errors) read back as a
+/// demonstration, with the ground truth of each row from `frames`.
+pub fn take_from_csv(
+    frames: &[Frame],
+    index: usize,
+    name: &str,
+    csv: &[u8],
+) -> Result<RecordedTake> {
+    let demo = Demonstration::from_csv_bytes(name, csv)?;
     if demo.len() != frames.len() {
         bail!(
             "take {index}: {} rows exported from {} frames",
