@@ -4,7 +4,7 @@
 //! loopback (the demo's default), and the same seed gives the same summary.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise::demo::{self, DemoOptions, DemoSummary};
+use reprise_cell::demo::{self, DemoOptions, DemoSummary};
 
 /// Short settings: the default operator (8 s cycle), two autonomous cycles around the takeover.
 fn short(out: &std::path::Path, network: bool) -> DemoOptions {

@@ -2,13 +2,13 @@
 //! for several cycles on the slave through the supervisor; every complete cycle enters all four
 //! holes; the operator takes over mid-cycle and the slave follows the operator without a jump.
 //!
-//! The recording goes through `reprise::session::record_takes` (the path `reprise record` →
+//! The recording goes through `reprise_cell::session::record_takes` (the path `reprise record` →
 //! `reprise export` takes), learning through `reprise_learn::learn`, the run through the
 //! demo's hand-over session; every figure asserted is computed here from the run's log.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise::demo::{self, DemoOptions};
-use reprise::session::{self, SimCell};
+use reprise_cell::demo::{self, DemoOptions};
+use reprise_cell::session::{self, SimCell};
 use reprise_hal::{SlaveCommand, Vec3};
 use reprise_learn::{learn, Demonstration, Method};
 use reprise_runtime::log::{read_log, Frame};
@@ -48,7 +48,7 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
     let demos: Vec<Demonstration> = rec.takes.iter().map(|t| t.demo.clone()).collect();
     let learned = learn(
         &demos,
-        &reprise::experiment::learn_options(Method::EmDmp, 3),
+        &reprise_cell::experiment::learn_options(Method::EmDmp, 3),
         &mut |_| {},
     )
     .unwrap();

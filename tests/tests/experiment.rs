@@ -3,7 +3,7 @@
 //! through the supervisor, scoring, figures) in seconds, and deterministic for a seed.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise::experiment::{self, ExperimentOptions};
+use reprise_cell::experiment::{self, ExperimentOptions};
 use reprise_learn::Method;
 
 fn small(out: &std::path::Path) -> ExperimentOptions {

@@ -7,7 +7,7 @@
 //! `crates/runtime/tests/supervisor_transitions.rs`.)
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise::devices::{self, Devices, NetMode};
+use reprise_cell::devices::{self, Devices, NetMode};
 use reprise_hal::net::Impairment;
 use reprise_hal::{Device, SlaveCommand};
 use reprise_runtime::log::{read_log, LogHeader};

@@ -5,7 +5,7 @@
 //! run with the same seeds writes the same logs, byte for byte.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise::demo::{self, DemoOptions};
+use reprise_cell::demo::{self, DemoOptions};
 use reprise_hal::net::Impairment;
 
 #[test]

@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
-use reprise::demo::{self, DemoOptions, DemoSummary, Progress};
+use reprise_cell::demo::{self, DemoOptions, DemoSummary, Progress};
 use reprise_hal::net::Impairment;
 use std::io::IsTerminal;
 use std::path::PathBuf;

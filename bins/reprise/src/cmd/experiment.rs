@@ -2,7 +2,7 @@
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
-use reprise::experiment::{self, ExperimentOptions, Progress};
+use reprise_cell::experiment::{self, ExperimentOptions, Progress};
 use reprise_learn::Method;
 use std::io::IsTerminal;
 use std::path::PathBuf;

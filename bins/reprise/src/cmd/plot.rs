@@ -1,7 +1,7 @@
 //! `reprise plot`: the figures for any takes and skills.
 
 use anyhow::{Context, Result};
-use reprise::plot::{self, Track};
+use reprise_cell::plot::{self, Track};
 use reprise_learn::{learn, read_demonstrations, RolloutLength, Skill};
 use reprise_sim::WorldConfig;
 use std::path::PathBuf;

@@ -3,7 +3,7 @@
 
 use crate::devices;
 use anyhow::{Context, Result};
-use reprise::demo::{autonomous_runs, holes_per_window, switches};
+use reprise_cell::demo::{autonomous_runs, holes_per_window, switches};
 use reprise_hal::Device;
 use reprise_runtime::command_socket::CommandSocket;
 use reprise_runtime::executor::LearnedSkill;
@@ -108,7 +108,7 @@ pub fn run(args: Args) -> Result<()> {
         let op: OperatorConfig = toml::Value::Table(table)
             .try_into()
             .context("invalid [simulation.operator]")?;
-        let script = reprise::demo::takeover_script(
+        let script = reprise_cell::demo::takeover_script(
             &cfg,
             &world,
             &op,

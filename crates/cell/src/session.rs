@@ -13,7 +13,7 @@
 //! script action index]`.
 //!
 //! ```no_run
-//! use reprise::session::{SimCell, record_takes, run_skill};
+//! use reprise_cell::session::{SimCell, record_takes, run_skill};
 //! use reprise_sim::{Action, TakeSpec};
 //! # fn main() -> anyhow::Result<()> {
 //! let cell = SimCell::default();
