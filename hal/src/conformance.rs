@@ -6,7 +6,7 @@
 //!    stiffness and damping), a workspace box with `min < max` on every axis, the right role.
 //! 2. **Lifecycle**: a new device is `Closed`; `calibrate`/`enable` before `open` are refused with
 //!    `InvalidState`; `read` before `open` is refused with `InvalidState`; `enable` before
-//!    `calibrate` is refused (`NotCalibrated` or `InvalidState`); commands before `enable` are refused
+//!    `calibrate` is refused with `InvalidState`; commands before `enable` are refused
 //!    with `NotEnabled` (`InvalidState` also accepted while closed); every step called twice is not
 //!    an error; `status` follows each step; `disable` stops commands; `close` disables (after a
 //!    re-open, commands are refused until enabled again).
@@ -474,7 +474,7 @@ fn run_suite<D: Subject>(
     role: DeviceRole,
 ) -> Result<ConformanceReport, ConformanceFailure> {
     use DeviceStatus::{Calibrated, Closed, Enabled, Opened};
-    use ErrorKind::{InvalidState, NotCalibrated, NotEnabled};
+    use ErrorKind::{InvalidState, NotEnabled};
     let mut run = Run {
         advance,
         cfg: *cfg,
@@ -505,7 +505,7 @@ fn run_suite<D: Subject>(
     let r = d.send_zero();
     run.refused("command before calibrate", r, &[NotEnabled])?;
     let r = d.enable();
-    run.refused("enable before calibrate", r, &[NotCalibrated, InvalidState])?;
+    run.refused("enable before calibrate", r, &[InvalidState])?;
     run.status("refused enable keeps Opened", &d, &[Opened])?;
 
     let r = d.calibrate();
@@ -640,7 +640,7 @@ mod tests {
     /// The smallest slave that honours the contract: one sample per servo period of its clock.
     struct Toy {
         info: DeviceInfo,
-        status: DeviceStatus,
+        life: crate::lifecycle::Lifecycle,
         time: VirtualTime,
         force: Vec3,
         broken: bool,
@@ -652,54 +652,33 @@ mod tests {
             &self.info
         }
         fn status(&self) -> DeviceStatus {
-            self.status
+            self.life.status()
         }
         fn open(&mut self) -> Result<(), DeviceError> {
-            if self.status == DeviceStatus::Closed {
-                self.status = DeviceStatus::Opened;
-            }
-            Ok(())
+            self.life.open()
         }
         fn calibrate(&mut self) -> Result<(), DeviceError> {
-            match self.status {
-                DeviceStatus::Closed => Err(DeviceError::new(ErrorKind::InvalidState, "closed")),
-                DeviceStatus::Opened => {
-                    self.status = DeviceStatus::Calibrated;
-                    Ok(())
-                }
-                _ => Ok(()),
-            }
+            self.life.calibrate()
         }
         fn enable(&mut self) -> Result<(), DeviceError> {
-            match self.status {
-                DeviceStatus::Closed => Err(DeviceError::new(ErrorKind::InvalidState, "closed")),
-                DeviceStatus::Opened => {
-                    Err(DeviceError::new(ErrorKind::NotCalibrated, "not calibrated"))
-                }
-                _ => {
-                    self.status = DeviceStatus::Enabled;
-                    Ok(())
-                }
-            }
+            self.life.enable()
         }
         fn disable(&mut self) -> Result<(), DeviceError> {
             self.force = Vec3::zeros();
-            if self.status == DeviceStatus::Enabled {
-                self.status = DeviceStatus::Calibrated;
-            }
+            self.life.disable();
             Ok(())
         }
         fn close(&mut self) -> Result<(), DeviceError> {
             self.force = Vec3::zeros();
-            self.status = DeviceStatus::Closed;
+            self.life.close();
             Ok(())
         }
     }
 
     impl Slave for Toy {
         fn read(&mut self) -> Result<SlaveState, DeviceError> {
-            if self.status == DeviceStatus::Closed {
-                return Err(DeviceError::new(ErrorKind::InvalidState, "closed"));
+            if let Some(e) = self.life.read_refusal() {
+                return Err(e);
             }
             let t = self.time.now_ns();
             Ok(SlaveState {
@@ -712,8 +691,8 @@ mod tests {
             })
         }
         fn command(&mut self, cmd: &SlaveCommand) -> Result<(), DeviceError> {
-            if self.status != DeviceStatus::Enabled {
-                return Err(DeviceError::new(ErrorKind::NotEnabled, "not enabled"));
+            if let Some(e) = self.life.command_refusal() {
+                return Err(e);
             }
             if !self.broken {
                 cmd.validate(&self.info)?;
@@ -729,7 +708,7 @@ mod tests {
     fn toy(vt: &VirtualTime, broken: bool) -> Toy {
         Toy {
             info: DeviceInfo::phantom_premium_15a("toy", "test"),
-            status: DeviceStatus::Closed,
+            life: crate::lifecycle::Lifecycle::new(),
             time: vt.clone(),
             force: Vec3::zeros(),
             broken,

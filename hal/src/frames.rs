@@ -2,7 +2,7 @@
 //!
 //! Teleoperation maps the stylus tip `p_m` (master base frame) to a slave setpoint
 //! `p_s` (slave base frame, where the task lives) by a rotation `R`, a uniform scale `s` and an
-//! offset `o` (DESIGN.md, "Units and frames"):
+//! offset `o` (docs/architecture.md, "Units and frames"):
 //!
 //! ```text
 //! p_s = o + s · R · p_m          (position)

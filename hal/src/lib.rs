@@ -31,6 +31,8 @@
 //!   device is [`DeviceStatus::Enabled`].
 //! - The slave closes the impedance loop itself, at its servo rate, with its freshest measurement.
 //! - Lifecycle: `open → calibrate → enable ⇄ disable → close`; `status` is cheap and never fails.
+//!   The rules (what is refused, with which kind) are in [`lifecycle`]; keep a
+//!   [`lifecycle::Lifecycle`] rather than writing them again.
 //! - Steady-state `read`/`command` must not allocate: the 1 kHz loop calls them every tick.
 //! - Run the shared conformance suite in [`conformance`] against the backend.
 
@@ -38,6 +40,7 @@ pub mod conformance;
 mod device;
 mod error;
 pub mod frames;
+pub mod lifecycle;
 pub mod net;
 pub mod openhaptics;
 mod time;

@@ -6,31 +6,10 @@ mod net_support;
 
 use net_support::{track, Rig};
 use reprise_hal::{Master, MasterCommand, Slave, Vec3};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicU64, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: forwarded unchanged to the system allocator.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use reprise_test_support::{allocations, arm, disarm, CountingAlloc};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[test]
 fn steady_state_read_command_and_poll_do_not_allocate() {
@@ -42,7 +21,8 @@ fn steady_state_read_command_and_poll_do_not_allocate() {
     for _ in 0..50 {
         rig.tick(Some(track(Vec3::zeros()))).unwrap();
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    let before = allocations();
+    arm();
     for i in 0..2000 {
         let p = Vec3::new(0.01 * (i as f64 * 0.01).sin(), 0.0, 0.0);
         rig.tick(Some(track(p))).unwrap();
@@ -53,7 +33,8 @@ fn steady_state_read_command_and_poll_do_not_allocate() {
             })
             .unwrap();
     }
-    let after = ALLOCS.load(Ordering::Relaxed);
+    disarm();
+    let after = allocations();
     assert_eq!(after - before, 0, "allocations in 2000 steady-state ticks");
     let _ = rig.slave.read();
 }

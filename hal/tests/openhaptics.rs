@@ -561,9 +561,10 @@ fn calibration_asks_for_the_inkwell_or_the_reset_position_until_given() {
     let e = m.calibrate().unwrap_err();
     assert_eq!(e.kind(), ErrorKind::NotCalibrated);
     assert!(e.to_string().contains("inkwell"), "{e}");
+    // Enabling before a successful calibration is a step out of order (the HAL's lifecycle).
     assert_eq!(
         m.enable().map_err(|e| e.kind()),
-        Err(ErrorKind::NotCalibrated)
+        Err(ErrorKind::InvalidState)
     );
     fake.set_buttons(OMNI, 0, 1); // stylus in the inkwell
     m.calibrate().unwrap();

@@ -71,7 +71,6 @@ pub mod contact;
 pub mod cycle;
 pub mod encoder;
 pub mod kinematics;
-mod lifecycle;
 pub mod master;
 pub mod noise;
 pub mod operator;

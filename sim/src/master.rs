@@ -26,9 +26,9 @@
 //! `time.now_ns()`.
 
 use crate::encoder::{quantise_vec, VelocityFilter};
-use crate::lifecycle::Lifecycle;
 use crate::thermal::ThermalBudget;
 use crate::SimError;
+use reprise_hal::lifecycle::Lifecycle;
 use reprise_hal::{
     Buttons, Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand,
     MasterState, SharedTime, Stamp, Vec3,

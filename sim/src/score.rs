@@ -1,6 +1,6 @@
 //! Scoring a slave trajectory against the plate: which holes the peg entered, in what order, by
 //! what margin, and how many distinct holes each cycle reached (the measure of the paper's
-//! Table I; METHOD.md, "Evaluation").
+//! Table I; docs/method.md, "Evaluation").
 //!
 //! A sample `p` is **in** hole `k` when both
 //!

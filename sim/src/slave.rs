@@ -26,10 +26,10 @@ use crate::arm::{ArmConfig, ArmState};
 use crate::camera::SlaveView;
 use crate::contact::contact_force_n;
 use crate::encoder::{quantise, VelocityFilter};
-use crate::lifecycle::Lifecycle;
 use crate::thermal::ThermalBudget;
 use crate::world::WorldConfig;
 use crate::SimError;
+use reprise_hal::lifecycle::Lifecycle;
 use reprise_hal::{
     Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, SharedTime, Slave, SlaveCommand,
     SlaveState, Stamp, Vec3,

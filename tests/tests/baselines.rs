@@ -1,11 +1,11 @@
-//! Sanity of the baselines (issue 7): on takes with no temporal or spatial variation our method and
+//! Sanity of the baselines: on takes with no temporal or spatial variation our method and
 //! both DTW baselines must enter all four holes. A baseline that fails here is broken, not beaten.
 //!
 //! The paper's form as written (`em-dmp-paper`) is deliberately not in this test: with its 20
 //! components per DOF the averaged dips of this cycle stay too shallow or off the 1.5 mm hole
 //! tolerance even when learning from the reference alone (no alignment at all), and its per-sample
 //! phase update drifts on identical takes because one position axis cannot tell the holes apart
-//! (METHOD.md, "What we learned"); `docs/results.md` reports what it reaches.
+//! (`docs/results.md` reports what it reaches, and why).
 //!
 //! The takes are the simulator's nominal cycle itself (`reprise_sim::nominal_cycle`), four
 //! identical one-cycle takes at the nominal 8 s period; each skill is rolled out for one cycle

@@ -1,4 +1,4 @@
-//! `reprise demo` end to end with short settings (issue 8): the JSON summary says four takes
+//! `reprise demo` end to end with short settings: the JSON summary says four takes
 //! were recorded, every complete autonomous cycle entered all four holes, the operator took over
 //! and the hand-over jump stayed below 1 mm — directly and through the network backend on
 //! loopback (the demo's default), and the same seed gives the same summary.

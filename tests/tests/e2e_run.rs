@@ -1,4 +1,4 @@
-//! End to end on the simulator (issue 5): record takes by teleoperation, learn, run the skill
+//! End to end on the simulator: record takes by teleoperation, learn, run the skill
 //! for several cycles on the slave through the supervisor; every complete cycle enters all four
 //! holes; the operator takes over mid-cycle and the slave follows the operator without a jump.
 //!
@@ -159,11 +159,11 @@ fn a_learned_skill_enters_every_hole_each_cycle_and_the_operator_takes_over_with
     );
 
     // Every complete cycle of each hand-over enters all four holes.
-    let runs = demo::autonomous_runs(frames);
+    let runs = reprise_cell::analysis::autonomous_runs(frames);
     assert_eq!(runs.len(), 2, "two hand-overs");
-    assert_eq!(runs[0].1, "takeover");
-    assert_eq!(runs[1].1, "finished");
-    let (ref second, _) = runs[1];
+    assert_eq!(runs[0].ended_by, "takeover");
+    assert_eq!(runs[1].ended_by, "finished");
+    let second = &runs[1].frames;
     let t0 = second[0].time_ns;
     let t: Vec<f64> = second
         .iter()

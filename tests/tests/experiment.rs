@@ -1,10 +1,13 @@
-//! `reprise experiment` in small (issue 7): one seed, two short takes, experiments 1 and 3, two
+//! `reprise experiment` in small: one seed, two short takes, experiments 1 and 3, two
 //! methods — the whole path (recording by teleoperation through the runtime, learning, running
 //! through the supervisor, scoring, figures) in seconds, and deterministic for a seed.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+use reprise_cell::analysis::autonomous_runs;
 use reprise_cell::experiment::{self, ExperimentOptions};
 use reprise_learn::Method;
+use reprise_runtime::log::read_log;
+use reprise_sim::{score_trajectory, ScoreConfig, WorldConfig};
 
 fn small(out: &std::path::Path) -> ExperimentOptions {
     ExperimentOptions {
@@ -17,8 +20,27 @@ fn small(out: &std::path::Path) -> ExperimentOptions {
         run_cycles: 1,
         out_dir: out.to_path_buf(),
         figures: true,
-        keep_logs: false,
+        keep_logs: true,
     }
+}
+
+/// The holes the skill of `method` entered in experiment `e`, scored again from its run log
+/// (the frames in which the skill commanded the slave), independently of the experiment's own
+/// bookkeeping.
+fn holes_from_log(dir: &std::path::Path, e: u8, seed: u64, method: &str) -> usize {
+    let log = read_log(&dir.join(format!("logs/exp{e}-seed{seed}-{method}.rlog"))).unwrap();
+    let runs = autonomous_runs(&log.frames);
+    assert_eq!(runs.len(), 1, "one hand-over per method run");
+    let frames = &runs[0].frames;
+    let t0 = frames[0].time_ns;
+    let t: Vec<f64> = frames
+        .iter()
+        .map(|f| (f.time_ns - t0) as f64 * 1e-9)
+        .collect();
+    let p: Vec<_> = frames.iter().map(|f| f.slave.position_m).collect();
+    score_trajectory(&t, &p, &WorldConfig::default(), &ScoreConfig::default())
+        .unwrap()
+        .distinct_holes
 }
 
 #[test]
@@ -31,7 +53,18 @@ fn a_small_experiment_runs_end_to_end_and_is_deterministic_for_a_seed() {
         assert_eq!(t.methods.len(), 2);
         for m in &t.methods {
             assert!(m.error.is_none(), "{}: {:?}", m.method, m.error);
-            assert!(m.holes <= 4);
+            // The score reported is the one the run's log gives, and it agrees with the entry
+            // order and the per-hole margins it comes with.
+            let from_log = holes_from_log(&dir.path().join("a"), t.experiment, t.seed, &m.method);
+            assert_eq!(m.holes, from_log, "{}: reported vs log", m.method);
+            let mut distinct = m.order.clone();
+            distinct.sort_unstable();
+            distinct.dedup();
+            assert_eq!(m.holes, distinct.len(), "{m:?}");
+            assert_eq!(
+                m.holes,
+                m.hole_margin_m.iter().filter(|x| **x > 0.0).count()
+            );
             assert!(m.phase_rms_rad.is_some_and(|e| e.is_finite()), "{m:?}");
         }
     }

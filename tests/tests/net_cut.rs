@@ -52,7 +52,7 @@ fn a_network_cut_holds_the_slave_until_the_operator_engages_again() {
         ..
     } = devs;
     let server = lockstep.expect("a lockstep loopback server");
-    let supervisor = Supervisor::new(&cfg, master.info(), slave.info()).unwrap();
+    let supervisor = Supervisor::new(cfg.sections(), master.info(), slave.info()).unwrap();
     let sender = supervisor.command_sender();
     let hdr = LogHeader::new(
         master.info().clone(),

@@ -1,4 +1,4 @@
-//! The demo end to end over an impaired network (issue 6): the teleoperated takes are recorded
+//! The demo end to end over an impaired network: the teleoperated takes are recorded
 //! and the skill is run through the network backend on loopback (127.0.0.1) with 5 % loss and
 //! 2 ms ± 1 ms delay on both directions, and still every full take and every complete
 //! autonomous cycle enters all four holes, with no watchdog trip and no lost link; and a second

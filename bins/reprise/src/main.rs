@@ -6,7 +6,6 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod cmd;
-use reprise_cell::devices;
 
 /// Teach a robot a repetitive teleoperation task from a few sloppy demonstrations, then let it
 /// repeat the task alone, with the operator able to take over at any instant.

@@ -23,25 +23,22 @@
 //!
 //! Everything is seeded; on the virtual clock the same options give the same summary.
 
-use crate::devices::{self, Devices, NetMode};
+use crate::analysis::{self, autonomous_runs, switches, SwitchCounts, SwitchSummary};
+use crate::config::Config;
+use crate::devices::{self, NetMode};
+use crate::error::{bail, Context, Result};
 use crate::plot;
-use crate::session::{RecordedTake, AUX_NAMES};
-use anyhow::{bail, Context, Result};
+use crate::session::{Driver, HandOver, Idle, RecordedTake, Session, SessionOut};
 use reprise_hal::net::Impairment;
-use reprise_hal::{Device, SlaveCommand, Vec3};
+use reprise_hal::Vec3;
 use reprise_learn::{learn, Demonstration, Format, Learned, Method, RolloutLength, Skill};
 use reprise_runtime::clock::clock_for;
 use reprise_runtime::config::Pacing;
-use reprise_runtime::executor::LearnedSkill;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::export::mcap::write_mcap;
-use reprise_runtime::log::{read_log, Frame, LogHeader};
+use reprise_runtime::log::{read_log, Frame};
 use reprise_runtime::stats::StatsSummary;
-use reprise_runtime::supervisor::{Command, Supervisor};
-use reprise_runtime::{
-    Cause, Clock, Config, ControlLoop, Event, Mode, Recorder, RecorderConfig, RunLimit, TickInput,
-    TickOutput, VirtualClock,
-};
+use reprise_runtime::{Clock, RunLimit, VirtualClock};
 use reprise_sim::{
     score_trajectory, Action, CyclePath, OperatorConfig, ScoreConfig, TakeSpec, WorldConfig,
 };
@@ -194,28 +191,6 @@ pub struct SegmentSummary {
     pub skill_s: f64,
     /// Distinct holes entered in each complete cycle (one skill period each from the start).
     pub holes_per_cycle: Vec<usize>,
-}
-
-/// One supervisor switch.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SwitchSummary {
-    /// Time from the start of the run, s.
-    pub t_s: f64,
-    /// Mode before.
-    pub from: String,
-    /// Mode after.
-    pub to: String,
-    /// Why.
-    pub cause: String,
-    /// Jump of the commanded slave position across the switch (this tick against the
-    /// previous), m; `None` when either tick commanded no setpoint.
-    pub jump_m: Option<f64>,
-    /// Jump of the commanded slave velocity across the switch, m/s; `None` as for `jump_m`.
-    #[serde(default)]
-    pub velocity_jump_mps: Option<f64>,
-    /// Largest step of the commanded slave position over the blend that follows
-    /// (transfer blend + 50 ms), m.
-    pub blend_step_max_m: Option<f64>,
 }
 
 /// Counters of the network path.
@@ -420,28 +395,9 @@ fn net_mode(opts: &DemoOptions) -> NetMode {
     }
 }
 
-/// What a session of the loop produced (the rest is in its log).
-#[derive(Debug, Clone)]
-pub struct SessionOut {
-    /// Loop statistics.
-    pub stats: StatsSummary,
-    /// Frames the recorder dropped.
-    pub frames_dropped: u64,
-    /// The network path's counters (loopback).
-    pub link: Option<devices::NetStats>,
-}
-
-/// What the probe does besides recording the operator's truth.
-enum Driver {
-    /// Stop when the script is done.
-    Record,
-    /// Hand the slave to the skill for `first` cycles when the operator lets go, then (after the
-    /// takeover, when the operator lets go again) for `second` cycles; stop when that ends.
-    Handover { first: u32, second: u32 },
-}
-
 /// Runs one session of the loop on the simulated cell (`opts`' network mode and clock), the
-/// operator playing `script`, recording to `log`.
+/// operator playing `script`, `driver` handing over to `skill` (when given), recording to `log`
+/// (replaced).
 #[allow(clippy::too_many_arguments)]
 fn session(
     cfg: &Config,
@@ -451,7 +407,7 @@ fn session(
     opts: &DemoOptions,
     script: Vec<Action>,
     skill: Option<&Skill>,
-    driver: Driver,
+    driver: impl Driver,
     log: &Path,
     notes: &str,
     progress: &mut dyn FnMut(Progress),
@@ -459,7 +415,7 @@ fn session(
     let bound_s = crate::session::script_bound_s(&script, &operator);
     let actions = script.len() as u64;
     let clock = make_clock(cfg, opts.realtime);
-    let devs: Devices = devices::sim_cell(
+    let devs = devices::sim_cell(
         world,
         operator,
         script,
@@ -467,93 +423,16 @@ fn session(
         clock.time_source(),
         net_mode(opts),
     )?;
-    let Devices {
-        master,
-        slave,
-        truth,
-        links,
-        server,
-        lockstep,
-    } = devs;
-    let truth = truth.context("the simulated cell has no operator")?;
-    let mut supervisor = Supervisor::new(cfg, master.info(), slave.info())?;
-    if let Some(s) = skill {
-        supervisor.set_skill(Box::new(LearnedSkill::new(s)?))?;
-    }
-    let sender = supervisor.command_sender();
-    let mut hdr = LogHeader::new(
-        master.info().clone(),
-        slave.info().clone(),
-        cfg.control_loop.rate_hz,
-        clock.name(),
-    );
-    if !opts.realtime {
-        hdr.start_time_unix_ns = None; // virtual runs: same seed, same bytes
-    }
-    hdr.config = serde_json::to_value(cfg)?;
-    hdr.notes = notes.to_string();
-    hdr.aux_names = AUX_NAMES.map(String::from);
     let _ = std::fs::remove_file(log);
-    let (recorder, sink) = Recorder::create(log, &hdr, &RecorderConfig::from(&cfg.recording))
-        .with_context(|| format!("cannot create the log {}", log.display()))?;
-    let lp = ControlLoop::new(master, slave, supervisor, clock, cfg.control_loop.clone())
-        .with_recorder(sink);
-    let stop = lp.control();
-    let probe_truth = truth.clone();
-    let mut stage = 0u8;
-    let mut was_gripping = true;
-    let lp = lp.with_probe(move |_: &TickInput, out: &TickOutput| {
-        let t = &probe_truth;
-        let auto = matches!(
-            out.mode,
-            Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
-        );
-        match driver {
-            Driver::Record => {}
-            Driver::Handover { first, second } => {
-                let released = was_gripping && !t.gripping();
-                match stage {
-                    // 0/3: waiting for the operator to let go in teleoperation.
-                    0 | 3 if !t.gripping() && out.mode == Mode::TeleopEngaged => {
-                        let n = if stage == 0 { first } else { second };
-                        // A full inbox would be retried at the next tick.
-                        if sender.send(Command::Start { cycles: Some(n) }).is_ok() {
-                            stage += 1;
-                        }
-                    }
-                    1 | 4 if auto => stage += 1,
-                    2 if !auto => stage = 3,
-                    5 if !auto => stop.stop(),
-                    _ => {}
-                }
-                let _ = released;
-            }
-        }
-        was_gripping = t.gripping();
-        if t.finished() {
-            stop.stop();
-        }
-        crate::session::truth_aux(t)
-    });
-    let thread = lp.spawn(RunLimit::duration_s(bound_s))?;
-    while !thread.is_finished() {
-        std::thread::sleep(std::time::Duration::from_millis(40));
-        progress(Progress::Advance(truth.action_index().min(actions)));
+    let mut session = Session::new(cfg, devs, clock, log, notes)?;
+    if let Some(s) = skill {
+        session.set_skill(s)?;
     }
-    let (lp, stats) = thread.join().map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (mut master, mut slave, _, _) = lp.into_parts();
-    let link = devices::net_stats(&links, server.as_ref(), lockstep.as_ref());
-    let _ = slave.disable();
-    let _ = master.disable();
-    drop(server);
+    let out = session.run(driver, RunLimit::duration_s(bound_s), &mut |done| {
+        progress(Progress::Advance(done.min(actions)))
+    })?;
     progress(Progress::Advance(actions));
-    let summary = stats.summary();
-    let report = recorder.finish(Some(summary.clone()))?;
-    Ok(SessionOut {
-        stats: summary,
-        frames_dropped: report.frames_dropped,
-        link,
-    })
+    Ok(out)
 }
 
 /// A take's frames as the exported demonstration plus the ground truth of each row.
@@ -567,152 +446,6 @@ fn take_from_frames(frames: &[Frame], index: usize, csv_path: &Path) -> Result<R
         .and_then(|s| s.to_str())
         .unwrap_or("take.csv");
     crate::session::take_from_csv(frames, index, name, &csv)
-}
-
-fn setpoint(c: &SlaveCommand) -> Option<Vec3> {
-    match c {
-        SlaveCommand::Impedance(i) => Some(i.position_m),
-        SlaveCommand::Idle => None,
-    }
-}
-
-fn velocity_setpoint(c: &SlaveCommand) -> Option<Vec3> {
-    match c {
-        SlaveCommand::Impedance(i) => Some(i.velocity_mps),
-        SlaveCommand::Idle => None,
-    }
-}
-
-fn cause_str(c: Cause) -> String {
-    match c {
-        Cause::Startup => "startup".into(),
-        Cause::Button => "button".into(),
-        Cause::Command => "command".into(),
-        Cause::Takeover => "takeover".into(),
-        Cause::Aligned => "aligned".into(),
-        Cause::Finished => "finished".into(),
-        Cause::Trip(r) => format!("trip: {r:?}"),
-    }
-}
-
-/// Every supervisor switch of `frames`, with the commanded-position jump across it.
-pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
-    let t0 = frames.first().map(|f| f.time_ns).unwrap_or(0);
-    let mut out = Vec::new();
-    for (i, f) in frames.iter().enumerate() {
-        for e in f.events.iter() {
-            let Event::ModeChanged { from, to, cause } = *e else {
-                continue;
-            };
-            let prev = i.checked_sub(1).and_then(|j| frames.get(j));
-            let jump_m = match (
-                prev.and_then(|p| setpoint(&p.slave_cmd)),
-                setpoint(&f.slave_cmd),
-            ) {
-                (Some(a), Some(b)) => Some((b - a).norm()),
-                _ => None,
-            };
-            let velocity_jump_mps = match (
-                prev.and_then(|p| velocity_setpoint(&p.slave_cmd)),
-                velocity_setpoint(&f.slave_cmd),
-            ) {
-                (Some(a), Some(b)) => Some((b - a).norm()),
-                _ => None,
-            };
-            let end_ns = f.time_ns + ((blend_s + 0.05) * 1e9) as u64;
-            let mut step_max: Option<f64> = None;
-            let mut last = setpoint(&f.slave_cmd);
-            for g in frames
-                .iter()
-                .skip(i + 1)
-                .take_while(|g| g.time_ns <= end_ns)
-            {
-                let p = setpoint(&g.slave_cmd);
-                if let (Some(a), Some(b)) = (last, p) {
-                    let d = (b - a).norm();
-                    step_max = Some(step_max.map_or(d, |m| m.max(d)));
-                }
-                last = p;
-            }
-            out.push(SwitchSummary {
-                t_s: f.time_ns.saturating_sub(t0) as f64 * 1e-9,
-                from: from.as_str().into(),
-                to: to.as_str().into(),
-                cause: cause_str(cause),
-                jump_m,
-                velocity_jump_mps,
-                blend_step_max_m: step_max,
-            });
-        }
-    }
-    out
-}
-
-/// The autonomous runs of `frames`: for each, the frames of the skill's own part (starting,
-/// running) and how the run ended.
-pub fn autonomous_runs(frames: &[Frame]) -> Vec<(Vec<&Frame>, String)> {
-    let is_auto = |m: Mode| {
-        matches!(
-            m,
-            Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
-        )
-    };
-    let mut runs = Vec::new();
-    let mut cur: Option<Vec<&Frame>> = None;
-    for f in frames {
-        if is_auto(f.mode) {
-            let c = cur.get_or_insert_with(Vec::new);
-            if matches!(f.mode, Mode::AutoStarting | Mode::AutoRunning) {
-                c.push(f);
-            }
-        } else if let Some(c) = cur.take() {
-            let ended = f
-                .events
-                .iter()
-                .find_map(|e| match e {
-                    Event::ModeChanged { cause, .. } => Some(cause_str(*cause)),
-                    _ => None,
-                })
-                .unwrap_or_else(|| "unknown".into());
-            runs.push((c, ended));
-        }
-    }
-    if let Some(c) = cur {
-        runs.push((c, "time limit".into()));
-    }
-    runs
-}
-
-/// Distinct holes entered in each complete window of `period_s` of `frames` (times from the
-/// first frame). A window is complete when the frames reach at least 95 % of it.
-pub fn holes_per_window(
-    frames: &[&Frame],
-    period_s: f64,
-    world: &WorldConfig,
-) -> Result<Vec<usize>> {
-    let Some(first) = frames.first() else {
-        return Ok(Vec::new());
-    };
-    let t: Vec<f64> = frames
-        .iter()
-        .map(|f| f.time_ns.saturating_sub(first.time_ns) as f64 * 1e-9)
-        .collect();
-    let p: Vec<Vec3> = frames.iter().map(|f| f.slave.position_m).collect();
-    let span = t.last().copied().unwrap_or(0.0);
-    let n = ((span / period_s) + 0.05).floor().max(0.0) as usize;
-    let mut out = Vec::with_capacity(n);
-    for k in 0..n {
-        let (a, b) = (k as f64 * period_s, (k + 1) as f64 * period_s);
-        let lo = t.partition_point(|v| *v < a);
-        let hi = t.partition_point(|v| *v < b);
-        let (tw, pw) = match (t.get(lo..hi), p.get(lo..hi)) {
-            (Some(tw), Some(pw)) => (tw, pw),
-            _ => (&[][..], &[][..]),
-        };
-        let s = score_trajectory(tw, pw, world, &ScoreConfig::default())?;
-        out.push(s.distinct_holes);
-    }
-    Ok(out)
 }
 
 /// The operator's script of a run with a takeover (module docs): bring the slave above hole 0,
@@ -786,10 +519,7 @@ pub fn handover_session(
         opts,
         script,
         Some(skill),
-        Driver::Handover {
-            first: cycles,
-            second: cycles - k + 1,
-        },
+        HandOver::new(&[cycles, cycles - k + 1]),
         log,
         "reprise demo: skill run with a takeover",
         progress,
@@ -863,7 +593,7 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         opts,
         script,
         None,
-        Driver::Record,
+        Idle,
         &record_log,
         "reprise demo: recording session",
         progress,
@@ -954,51 +684,26 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
     let sim_time_s = log_frames_s + log.frames.last().map(|f| f.time_s()).unwrap_or(0.0);
     let runs = autonomous_runs(&log.frames);
     let asked = [opts.cycles, second];
-    let _ = k;
-    let mut segments = Vec::new();
-    for (i, (frames, ended_by)) in runs.iter().enumerate() {
-        let holes =
-            holes_per_window(frames, period_s, &world).context("stage `run` failed: scoring")?;
-        let start = frames
-            .first()
-            .map(|f| f.slave.position_m)
-            .unwrap_or_default();
-        let skill_s = match (frames.first(), frames.last()) {
-            (Some(a), Some(b)) => b.time_ns.saturating_sub(a.time_ns) as f64 * 1e-9,
-            _ => 0.0,
-        };
-        segments.push(SegmentSummary {
+    let segments = analysis::segments(&log.frames, period_s, Some(&world))
+        .context("stage `run` failed: scoring")?
+        .into_iter()
+        .enumerate()
+        .map(|(i, s)| SegmentSummary {
             cycles_asked: asked.get(i).copied().unwrap_or(0),
-            start_m: [start.x, start.y, start.z],
-            ended_by: ended_by.clone(),
-            skill_s,
-            holes_per_cycle: holes,
-        });
-    }
+            start_m: s.start_m,
+            ended_by: s.ended_by,
+            skill_s: s.skill_s,
+            holes_per_cycle: s.holes_per_cycle.unwrap_or_default(),
+        })
+        .collect::<Vec<_>>();
     let sw = switches(&log.frames, cfg.supervisor.transfer_blend_s);
-    let takeovers = sw.iter().filter(|s| s.cause == "takeover").count();
-    let trips = sw.iter().filter(|s| s.cause.starts_with("trip")).count();
-    let mut clamps = [0u64; 4];
-    for f in &log.frames {
-        for e in f.events.iter() {
-            if let Event::Clamped { limit } = e {
-                if let Some(c) = clamps.get_mut(usize::from(*limit)) {
-                    *c += 1;
-                }
-            }
-        }
-    }
-    // Switches between two commanding controllers (not the loop's start).
-    let worst_jump_m = sw
-        .iter()
-        .filter(|s| s.cause != "startup")
-        .filter_map(|s| s.jump_m)
-        .fold(0.0, f64::max);
-    let worst_velocity_jump_mps = sw
-        .iter()
-        .filter(|s| s.cause != "startup")
-        .filter_map(|s| s.velocity_jump_mps)
-        .fold(0.0, f64::max);
+    let SwitchCounts {
+        takeovers,
+        trips,
+        worst_jump_m,
+        worst_velocity_jump_mps,
+    } = analysis::switch_counts(&sw);
+    let clamps = analysis::clamps(&log.frames);
     progress(Progress::End {
         stage: Stage::Run,
         message: format!(
@@ -1042,7 +747,8 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         let rep: Vec<plot::Track> = runs
             .iter()
             .enumerate()
-            .map(|(i, (frames, _))| {
+            .map(|(i, run)| {
+                let frames = &run.frames;
                 let t0 = frames.first().map(|f| f.time_ns).unwrap_or(0);
                 plot::Track {
                     label: format!("hand-over {}", i + 1),

@@ -15,19 +15,24 @@
 //!   stepped in lockstep with the loop ([`LoopbackMaster`]: one `poll_once(now)` at the start of
 //!   every tick), so a loopback run stays deterministic; on wall-clock time the server runs on
 //!   its own 1 kHz thread.
-//! - `openhaptics`: not wired yet. To add one: a variant in both enums, a variant in
-//!   [`AnyDeviceError`] with its `kind()`, one arm in each `forward!` list and in [`build`].
+//! - `openhaptics`: reprise-hal's OpenHaptics backend in this process (the HD library loaded at
+//!   run time; a machine without it gives [`CellError::Unavailable`] naming what to set).
+//!
+//! To add a backend: a variant in both enums, a variant in [`AnyDeviceError`] with its `kind()`,
+//! one arm in `on_backend!` and in `forward_device!`'s `info`/`status`, a [`DeviceConfig`]
+//! variant with its settings, and one arm in [`build`].
 
-use anyhow::{bail, Context, Result};
+use crate::config::{Config, DeviceConfig, NetDeviceConfig, OpenHapticsDeviceConfig};
+use crate::error::{bail, CellError, Context, Result};
 use reprise_hal::net::{
     ClientConfig, ClientStats, DeviceServer, Impairment, Key, NetError, NetLink, NetMaster,
     NetSlave, Roles, ServerConfig, ServerHandle, ServerStats, Waiter,
 };
+use reprise_hal::openhaptics::{OhError, OpenHapticsMaster, OpenHapticsSlave};
 use reprise_hal::{
     Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
     SharedTime, Slave, SlaveCommand, SlaveState, TimeSource,
 };
-use reprise_runtime::config::{Backend, Config, DeviceConfig};
 use reprise_sim::{
     Action, OperatorConfig, OperatorTruth, SimMaster, SimMasterConfig, SimOperator, SimSlave,
     SimSlaveConfig, TakeSpec, WorldConfig,
@@ -37,30 +42,25 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 /// An error of any backend; callers match on [`reprise_hal::Error::kind`].
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum AnyDeviceError {
     /// From a simulated device.
+    #[error("sim: {0}")]
     Sim(DeviceError),
     /// From the network backend.
+    #[error("net: {0}")]
     Net(NetError),
+    /// From the OpenHaptics backend.
+    #[error("openhaptics: {0}")]
+    OpenHaptics(OhError),
 }
-
-impl std::fmt::Display for AnyDeviceError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            AnyDeviceError::Sim(e) => write!(f, "sim: {e}"),
-            AnyDeviceError::Net(e) => write!(f, "net: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for AnyDeviceError {}
 
 impl reprise_hal::Error for AnyDeviceError {
     fn kind(&self) -> ErrorKind {
         match self {
             AnyDeviceError::Sim(e) => e.kind,
             AnyDeviceError::Net(e) => reprise_hal::Error::kind(e),
+            AnyDeviceError::OpenHaptics(e) => reprise_hal::Error::kind(e),
         }
     }
 }
@@ -73,6 +73,8 @@ pub enum AnyMaster {
     Net(Box<NetMaster>),
     /// A master served by an in-process device server stepped in lockstep (loopback).
     Loopback(Box<LoopbackMaster>),
+    /// A PHANToM through the HD library in this process.
+    OpenHaptics(Box<OpenHapticsMaster>),
 }
 
 /// The slave, whatever its backend.
@@ -83,6 +85,21 @@ pub enum AnySlave {
     Net(Box<NetSlave>),
     /// A slave served by an in-process device server stepped in lockstep (loopback).
     Loopback(Box<LoopbackSlave>),
+    /// A PHANToM through the HD library in this process.
+    OpenHaptics(Box<OpenHapticsSlave>),
+}
+
+/// `$call` on the backend of `$self` (an [`AnyMaster`] or [`AnySlave`] named by `$t`), its
+/// error wrapped in the backend's [`AnyDeviceError`] variant.
+macro_rules! on_backend {
+    ($t:ident, $self:expr, $d:ident => $call:expr) => {
+        match $self {
+            $t::Sim($d) => $call.map_err(AnyDeviceError::Sim),
+            $t::Net($d) => $call.map_err(AnyDeviceError::Net),
+            $t::Loopback($d) => $call.map_err(AnyDeviceError::Net),
+            $t::OpenHaptics($d) => $call.map_err(AnyDeviceError::OpenHaptics),
+        }
+    };
 }
 
 macro_rules! forward_device {
@@ -94,6 +111,7 @@ macro_rules! forward_device {
                     $t::Sim(d) => d.info(),
                     $t::Net(d) => d.info(),
                     $t::Loopback(d) => d.info(),
+                    $t::OpenHaptics(d) => d.info(),
                 }
             }
             fn status(&self) -> DeviceStatus {
@@ -101,42 +119,23 @@ macro_rules! forward_device {
                     $t::Sim(d) => d.status(),
                     $t::Net(d) => d.status(),
                     $t::Loopback(d) => d.status(),
+                    $t::OpenHaptics(d) => d.status(),
                 }
             }
             fn open(&mut self) -> Result<(), AnyDeviceError> {
-                match self {
-                    $t::Sim(d) => d.open().map_err(AnyDeviceError::Sim),
-                    $t::Net(d) => d.open().map_err(AnyDeviceError::Net),
-                    $t::Loopback(d) => d.open().map_err(AnyDeviceError::Net),
-                }
+                on_backend!($t, self, d => d.open())
             }
             fn calibrate(&mut self) -> Result<(), AnyDeviceError> {
-                match self {
-                    $t::Sim(d) => d.calibrate().map_err(AnyDeviceError::Sim),
-                    $t::Net(d) => d.calibrate().map_err(AnyDeviceError::Net),
-                    $t::Loopback(d) => d.calibrate().map_err(AnyDeviceError::Net),
-                }
+                on_backend!($t, self, d => d.calibrate())
             }
             fn enable(&mut self) -> Result<(), AnyDeviceError> {
-                match self {
-                    $t::Sim(d) => d.enable().map_err(AnyDeviceError::Sim),
-                    $t::Net(d) => d.enable().map_err(AnyDeviceError::Net),
-                    $t::Loopback(d) => d.enable().map_err(AnyDeviceError::Net),
-                }
+                on_backend!($t, self, d => d.enable())
             }
             fn disable(&mut self) -> Result<(), AnyDeviceError> {
-                match self {
-                    $t::Sim(d) => d.disable().map_err(AnyDeviceError::Sim),
-                    $t::Net(d) => d.disable().map_err(AnyDeviceError::Net),
-                    $t::Loopback(d) => d.disable().map_err(AnyDeviceError::Net),
-                }
+                on_backend!($t, self, d => d.disable())
             }
             fn close(&mut self) -> Result<(), AnyDeviceError> {
-                match self {
-                    $t::Sim(d) => d.close().map_err(AnyDeviceError::Sim),
-                    $t::Net(d) => d.close().map_err(AnyDeviceError::Net),
-                    $t::Loopback(d) => d.close().map_err(AnyDeviceError::Net),
-                }
+                on_backend!($t, self, d => d.close())
             }
         }
     };
@@ -147,35 +146,19 @@ forward_device!(AnySlave);
 
 impl Master for AnyMaster {
     fn read(&mut self) -> Result<MasterState, AnyDeviceError> {
-        match self {
-            AnyMaster::Sim(d) => d.read().map_err(AnyDeviceError::Sim),
-            AnyMaster::Net(d) => d.read().map_err(AnyDeviceError::Net),
-            AnyMaster::Loopback(d) => d.read().map_err(AnyDeviceError::Net),
-        }
+        on_backend!(AnyMaster, self, d => d.read())
     }
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), AnyDeviceError> {
-        match self {
-            AnyMaster::Sim(d) => d.command(cmd).map_err(AnyDeviceError::Sim),
-            AnyMaster::Net(d) => d.command(cmd).map_err(AnyDeviceError::Net),
-            AnyMaster::Loopback(d) => d.command(cmd).map_err(AnyDeviceError::Net),
-        }
+        on_backend!(AnyMaster, self, d => d.command(cmd))
     }
 }
 
 impl Slave for AnySlave {
     fn read(&mut self) -> Result<SlaveState, AnyDeviceError> {
-        match self {
-            AnySlave::Sim(d) => d.read().map_err(AnyDeviceError::Sim),
-            AnySlave::Net(d) => d.read().map_err(AnyDeviceError::Net),
-            AnySlave::Loopback(d) => d.read().map_err(AnyDeviceError::Net),
-        }
+        on_backend!(AnySlave, self, d => d.read())
     }
     fn command(&mut self, cmd: &SlaveCommand) -> Result<(), AnyDeviceError> {
-        match self {
-            AnySlave::Sim(d) => d.command(cmd).map_err(AnyDeviceError::Sim),
-            AnySlave::Net(d) => d.command(cmd).map_err(AnyDeviceError::Net),
-            AnySlave::Loopback(d) => d.command(cmd).map_err(AnyDeviceError::Net),
-        }
+        on_backend!(AnySlave, self, d => d.command(cmd))
     }
 }
 
@@ -197,6 +180,13 @@ pub struct Devices {
 }
 
 impl Devices {
+    /// Open, calibrate and enable both devices (`Device::start`).
+    pub fn start(&mut self) -> Result<()> {
+        self.master.start().context("cannot start the master")?;
+        self.slave.start().context("cannot start the slave")?;
+        Ok(())
+    }
+
     /// The counters of the network path: every link's client counters and the in-process
     /// server's (loopback); `None` when no device is remote.
     pub fn net_stats(&self) -> Option<NetStats> {
@@ -261,92 +251,93 @@ pub fn default_script() -> Vec<Action> {
     ]
 }
 
-fn table_to<T: serde::de::DeserializeOwned>(t: &toml::Table, what: &str) -> Result<T> {
-    toml::Value::Table(t.clone())
-        .try_into()
-        .with_context(|| format!("invalid [{what}]"))
-}
-
-fn not_available(role: &str, d: &DeviceConfig) -> anyhow::Error {
-    anyhow::anyhow!(
-        "[{role}] backend = \"{}\" is not available in this build yet; use backend = \"sim\"",
-        d.backend.as_str()
-    )
+/// The OpenHaptics device `d` on `time`, not opened yet; a machine without the HD library
+/// gives a [`CellError::Unavailable`] that says so.
+fn openhaptics<D>(
+    role: &str,
+    d: &OpenHapticsDeviceConfig,
+    open: impl FnOnce(&str, &reprise_hal::openhaptics::OhConfig) -> Result<D, OhError>,
+) -> Result<D> {
+    open(&d.name, &d.hd).map_err(|e| {
+        if reprise_hal::Error::kind(&e) == ErrorKind::Unavailable {
+            CellError::Unavailable(format!(
+                "[{role}] backend = \"openhaptics\": {e} (set [{role}.hd] library_path or {}, or use backend = \"sim\" or \"net\")",
+                reprise_hal::openhaptics::LIBRARY_ENV
+            ))
+        } else {
+            CellError::Step {
+                what: format!("[{role}] backend = \"openhaptics\": cannot open {:?}", d.name),
+                source: Box::new(e),
+            }
+        }
+    })
 }
 
 /// Build the configured devices on `time` (the loop clock's time source), not yet started.
 /// `with_operator`: drive a `sim` master with the simulated operator (record) or leave the
 /// stylus alone (replay).
 pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devices> {
-    let world: WorldConfig = table_to(&cfg.simulation.world, "simulation.world")?;
+    let world = cfg.simulation.world()?;
     let mut links: Vec<NetLink> = Vec::new();
     // One session (both roles) when master and slave come from the same device server.
-    let same_server = cfg.slave.backend == Backend::Net
-        && cfg.master.backend == Backend::Net
-        && cfg.slave.address == cfg.master.address
-        && cfg.slave.key_file == cfg.master.key_file;
-    let slave = match cfg.slave.backend {
-        Backend::Sim => {
+    let same_server = match (&cfg.master, &cfg.slave) {
+        (DeviceConfig::Net(m), DeviceConfig::Net(s)) => {
+            m.address == s.address && m.key_file == s.key_file
+        }
+        _ => false,
+    };
+    let slave = match &cfg.slave {
+        DeviceConfig::Sim(_) => {
             let s = SimSlave::new(SimSlaveConfig::default(), world, time.clone())
                 .context("cannot build the simulated slave")?;
             AnySlave::Sim(Box::new(s))
         }
-        Backend::Net => {
+        DeviceConfig::Net(n) => {
             let roles = if same_server {
                 Roles::Both
             } else {
                 Roles::Slave
             };
-            let link = connect(&cfg.slave, "slave", roles, &time)?;
+            let link = connect(n, "slave", roles, &time)?;
             let s = link
                 .slave()
                 .context("the device server does not serve a slave")?;
             links.push(link);
             AnySlave::Net(Box::new(s))
         }
-        Backend::Openhaptics => return Err(not_available("slave", &cfg.slave)),
+        DeviceConfig::Openhaptics(o) => {
+            let t = time.clone();
+            let s = openhaptics("slave", o, |n, c| OpenHapticsSlave::with_time(n, c, t))?;
+            AnySlave::OpenHaptics(Box::new(s))
+        }
     };
-    let (master, truth) = match cfg.master.backend {
-        Backend::Sim => {
-            let mut m = SimMaster::new(SimMasterConfig::default(), time.clone())
-                .context("cannot build the simulated master")?;
+    let (master, truth) = match &cfg.master {
+        DeviceConfig::Sim(_) => {
             let mut truth = None;
-            if let (true, AnySlave::Sim(s)) = (with_operator, &slave) {
-                let mut table = cfg.simulation.operator.clone();
-                let script = match table.remove("script") {
-                    Some(v) => v
-                        .try_into::<Vec<Action>>()
-                        .context("invalid [simulation.operator] script")?,
-                    None => default_script(),
-                };
-                let ocfg: OperatorConfig = table_to(&table, "simulation.operator")?;
-                // The stylus starts where the operator's map puts the slave's start (see
-                // `sim_cell`), so the offset captured at the first engage is the one the
-                // operator believes in.
-                let master_cfg = SimMasterConfig {
-                    initial_position_m: Some(
-                        ocfg.map
-                            .inverse_position(&SimSlaveConfig::default().initial_position_m),
-                    ),
-                    ..SimMasterConfig::default()
-                };
-                m = SimMaster::new(master_cfg, time.clone())
-                    .context("cannot build the simulated master")?;
-                let op = SimOperator::new(ocfg, world, s.view(), script, cfg.simulation.seed);
-                truth = Some(op.truth());
-                m = m.with_driver(Box::new(op));
-            } else if with_operator {
-                bail!(
+            let m = match (with_operator, &slave) {
+                (true, AnySlave::Sim(s)) => {
+                    let script = cfg.simulation.script()?.unwrap_or_else(default_script);
+                    let ocfg = cfg.simulation.operator()?;
+                    let op = SimOperator::new(ocfg, world, s.view(), script, cfg.simulation.seed);
+                    truth = Some(op.truth());
+                    // The stylus starts where the operator's map puts the slave's start (see
+                    // `operator_master`), so the offset captured at the first engage is the one
+                    // the operator believes in.
+                    operator_master(&ocfg, op, time.clone())?
+                }
+                (true, _) => bail!(
                     "the simulated operator needs the simulated slave ([slave] backend = \"sim\")"
-                );
-            }
+                ),
+                (false, _) => SimMaster::new(SimMasterConfig::default(), time.clone())
+                    .context("cannot build the simulated master")?,
+            };
             (AnyMaster::Sim(Box::new(m)), truth)
         }
-        Backend::Net => {
+        DeviceConfig::Net(n) => {
             let link = match links.first() {
                 Some(l) if same_server => l.clone(),
                 _ => {
-                    let l = connect(&cfg.master, "master", Roles::Master, &time)?;
+                    let l = connect(n, "master", Roles::Master, &time)?;
                     links.push(l.clone());
                     l
                 }
@@ -356,7 +347,11 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
                 .context("the device server does not serve a master")?;
             (AnyMaster::Net(Box::new(m)), None)
         }
-        Backend::Openhaptics => return Err(not_available("master", &cfg.master)),
+        DeviceConfig::Openhaptics(o) => {
+            let t = time.clone();
+            let m = openhaptics("master", o, |n, c| OpenHapticsMaster::with_time(n, c, t))?;
+            (AnyMaster::OpenHaptics(Box::new(m)), None)
+        }
     };
     Ok(Devices {
         master,
@@ -368,23 +363,38 @@ pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devi
     })
 }
 
+/// The simulated Omni driven by `operator`, its stylus where the operator's map puts the
+/// simulated slave's start, not in the inkwell: the supervisor captures the master-to-slave
+/// offset when teleoperation engages, and from the inkwell that offset leaves two of the holes
+/// beyond the Omni's stops.
+fn operator_master(
+    habits: &OperatorConfig,
+    operator: SimOperator,
+    time: SharedTime,
+) -> Result<SimMaster> {
+    let master_cfg = SimMasterConfig {
+        initial_position_m: Some(
+            habits
+                .map
+                .inverse_position(&SimSlaveConfig::default().initial_position_m),
+        ),
+        ..SimMasterConfig::default()
+    };
+    Ok(SimMaster::new(master_cfg, time)
+        .context("cannot build the simulated master")?
+        .with_driver(Box::new(operator)))
+}
+
 /// The client of `[role]` (`address`, `key_file`, `bind`, `watchdog_ms`), connected.
-fn connect(d: &DeviceConfig, role: &str, roles: Roles, time: &SharedTime) -> Result<NetLink> {
-    let address = d.address.as_deref().with_context(|| {
-        format!("[{role}] backend = \"net\" needs `address` (the device server, e.g. \"192.168.1.20:7700\")")
-    })?;
+fn connect(d: &NetDeviceConfig, role: &str, roles: Roles, time: &SharedTime) -> Result<NetLink> {
+    let address = d.address.as_str();
     let server: SocketAddr = address
         .to_socket_addrs()
         .with_context(|| format!("[{role}] address {address:?} is not a socket address"))?
         .next()
         .with_context(|| format!("[{role}] address {address:?} resolves to nothing"))?;
-    let key_file = d.key_file.as_deref().with_context(|| {
-        format!(
-            "[{role}] backend = \"net\" needs `key_file` (the pre-shared key; `reprise keygen`)"
-        )
-    })?;
-    let key = Key::from_file(key_file)
-        .with_context(|| format!("[{role}] cannot read the key file {}", key_file.display()))?;
+    let key = Key::from_file(&d.key_file)
+        .with_context(|| format!("[{role}] cannot read the key file {}", d.key_file.display()))?;
     let mut cc = ClientConfig::new(server, key, roles);
     if let Some(b) = d.bind.as_deref() {
         cc.bind = Some(
@@ -535,21 +545,11 @@ pub fn sim_cell(
     time: SharedTime,
     mode: NetMode,
 ) -> Result<Devices> {
-    let slave_cfg = SimSlaveConfig::default();
-    // The stylus starts where the operator's map puts the slave's start, not in the inkwell: the
-    // supervisor captures the master-to-slave offset when teleoperation engages, and from the
-    // inkwell that offset leaves two of the holes beyond the Omni's stops.
-    let master_cfg = SimMasterConfig {
-        initial_position_m: Some(operator.map.inverse_position(&slave_cfg.initial_position_m)),
-        ..SimMasterConfig::default()
-    };
-    let mut slave = SimSlave::new(slave_cfg, world, time.clone())
+    let mut slave = SimSlave::new(SimSlaveConfig::default(), world, time.clone())
         .context("cannot build the simulated slave")?;
     let op = SimOperator::new(operator, world, slave.view(), script, seed);
     let truth = op.truth();
-    let mut master = SimMaster::new(master_cfg, time.clone())
-        .context("cannot build the simulated master")?
-        .with_driver(Box::new(op));
+    let mut master = operator_master(&operator, op, time.clone())?;
     let (lockstep, impairment) = match mode {
         NetMode::Direct => {
             master

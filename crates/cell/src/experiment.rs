@@ -37,12 +37,13 @@
 //!
 //! Everything is seeded: the same options give the same numbers.
 
+use crate::error::{bail, Context, Result};
 use crate::plot;
 use crate::session::{self, RecordedTake, SimCell, SkillRun};
-use anyhow::{bail, Context, Result};
 use reprise_hal::Vec3;
 use reprise_learn::circular::wrap_pi;
 use reprise_learn::dtw::{DtwOptions, DtwWorkspace, Series};
+use reprise_learn::preprocess::resample_linear;
 use reprise_learn::{
     learn, Demonstration, LearnOptions, LearnReport, Learned, Method, RolloutLength, SkillKind,
 };
@@ -309,22 +310,17 @@ pub fn learn_options(method: Method, reference: usize) -> LearnOptions {
     o
 }
 
-/// Linear interpolation of `(xs, ys)` at `x` (clamped; `xs` non-decreasing).
+/// `(xs, ys)` linearly interpolated at `x` (clamped at the ends; `xs` strictly increasing): the
+/// learner's resampler asked for the one point. NaN when the series are empty or of unequal
+/// lengths.
 fn interp(xs: &[f64], ys: &[f64], x: f64) -> f64 {
-    let n = xs.len().min(ys.len());
-    if n == 0 {
+    if xs.is_empty() || xs.len() != ys.len() {
         return f64::NAN;
     }
-    if x <= xs[0] {
-        return ys[0];
-    }
-    if x >= xs[n - 1] {
-        return ys[n - 1];
-    }
-    let i = xs[..n].partition_point(|v| *v <= x).clamp(1, n - 1);
-    let (x0, x1) = (xs[i - 1], xs[i]);
-    let w = if x1 > x0 { (x - x0) / (x1 - x0) } else { 0.0 };
-    ys[i - 1] + w * (ys[i] - ys[i - 1])
+    resample_linear(xs, ys, x, 0.0, 1)
+        .first()
+        .copied()
+        .unwrap_or(f64::NAN)
 }
 
 /// The time at which the non-decreasing `progress` (over `t`) reaches `v`: the middle of the

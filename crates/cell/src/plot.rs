@@ -9,7 +9,7 @@
 //! - [`reproductions_figure`]: reproductions in a top view with the holes drawn, and their height
 //!   against time with the plate top and the insertion threshold (Figs. 5b–d, 6b–d, 7b–d).
 
-use anyhow::{bail, Result};
+use crate::error::{bail, CellError, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use reprise_learn::{Demonstration, LearnReport, Trajectory};
@@ -129,12 +129,12 @@ where
     if let (Some(first), Some(last)) = (pts.first(), pts.last()) {
         chart
             .draw_series(std::iter::once(Circle::new(*first, 5, c.stroke_width(2))))
-            .map_err(|e| anyhow::anyhow!("drawing a marker: {e}"))?;
+            .map_err(|e| CellError::Invalid(format!("drawing a marker: {e}")))?;
         chart
             .draw_series(std::iter::once(
                 EmptyElement::at(*last) + Rectangle::new([(-5, -5), (5, 5)], c.stroke_width(2)),
             ))
-            .map_err(|e| anyhow::anyhow!("drawing a marker: {e}"))?;
+            .map_err(|e| CellError::Invalid(format!("drawing a marker: {e}")))?;
     }
     Ok(())
 }

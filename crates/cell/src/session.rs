@@ -1,21 +1,24 @@
-//! Simulated sessions through the real runtime: a recording session (the simulated operator
-//! teleoperates, the loop records, as `reprise record` does) and a skill run (the operator hands
-//! the slave to a learned skill through the supervisor's autonomous mode, the loop records).
+//! One session runner for every verb: [`Session`] runs the one [`ControlLoop`] on its own thread
+//! over the devices of a cell, with the [`Supervisor`] of the configuration and a [`Recorder`]
+//! writing the log, and hands every tick to a [`Driver`] — the part that differs between
+//! recording takes ([`Idle`]: the operator does everything), handing the slave over to a skill
+//! and taking it back ([`HandOver`]), or anything a lab writes itself. A simulated operator's
+//! script ends the session when it is done.
 //!
-//! Both build the simulated Omni and Premium 1.5A on a [`VirtualClock`], the [`Supervisor`] of the
-//! configuration, a [`Recorder`] writing a log file, and run the one [`ControlLoop`] on its own
-//! thread; what they return is read back from the log they wrote (takes exported as the
-//! demonstration CSV that `reprise export` writes), so the pipeline is exactly the one a user
+//! On top of it, the two simulated sessions the experiment and the tests use: a recording
+//! session ([`record_takes`], as `reprise record` does) and a skill run ([`run_skill`], as
+//! `reprise run` does). What they return is read back from the log they wrote (takes exported as
+//! the demonstration CSV that `reprise export` writes), so the pipeline is exactly the one a user
 //! drives by hand: `reprise record` → `reprise export` → `reprise learn` → `reprise run`.
 //!
-//! The probe records the operator's ground truth in the log's `aux` channel (as `reprise record`
-//! does): `[phase (rad), take in progress (0/1), phase travelled since the take started (rad),
-//! script action index]`.
+//! With a simulated operator the session records its ground truth in the log's `aux` channel:
+//! `[phase (rad), take in progress (0/1), phase travelled since the take started (rad), script
+//! action index]` ([`AUX_NAMES`]).
 //!
 //! ```no_run
 //! use reprise_cell::session::{SimCell, record_takes, run_skill};
 //! use reprise_sim::{Action, TakeSpec};
-//! # fn main() -> anyhow::Result<()> {
+//! # fn main() -> reprise_cell::Result<()> {
 //! let cell = SimCell::default();
 //! let script = vec![Action::Idle(1.0), Action::Take(TakeSpec::default()), Action::Idle(1.0)];
 //! let rec = record_takes(&cell, script, std::path::Path::new("rec.rlog"))?;
@@ -23,22 +26,25 @@
 //! # Ok(()) }
 //! ```
 
-use anyhow::{bail, Context, Result};
+use crate::config::Config;
+use crate::devices::{self, AnyMaster, AnySlave, Devices, NetMode, NetStats};
+use crate::error::{bail, CellError, Context, Result};
+use reprise_hal::net::{NetLink, ServerHandle};
 use reprise_hal::{Device, Vec3};
 use reprise_learn::{Demonstration, Skill};
+use reprise_runtime::config::LoopConfig;
 use reprise_runtime::executor::LearnedSkill;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
-use reprise_runtime::supervisor::{Command, Supervisor};
+use reprise_runtime::stats::StatsSummary;
+use reprise_runtime::supervisor::{Command, CommandSender, StatusBoard, Supervisor};
 use reprise_runtime::{
-    Clock, Config, ControlLoop, Mode, Recorder, RecorderConfig, RunLimit, TickInput, TickOutput,
-    VirtualClock,
+    Clock, ControlLoop, LoopControl, Mode, Recorder, RecorderConfig, RecorderSink, RunLimit,
+    TickInput, TickOutput, VirtualClock,
 };
-use reprise_sim::{
-    Action, OperatorConfig, OperatorTruth, SimMaster, SimMasterConfig, SimOperator, SimSlave,
-    SimSlaveConfig, WorldConfig,
-};
+use reprise_sim::{Action, OperatorConfig, OperatorTruth, SimMaster, SimSlave, WorldConfig};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// Names of the `aux` channel the session probes write.
 pub const AUX_NAMES: [&str; 4] = [
@@ -48,12 +54,13 @@ pub const AUX_NAMES: [&str; 4] = [
     "operator-action-index",
 ];
 
-/// A simulated cell: runtime configuration, world, operator habits and the seed of everything
-/// random in it.
+/// A simulated cell reached directly (no network): configuration, world, operator habits and
+/// the seed of everything random in it.
 #[derive(Debug, Clone, Default)]
 pub struct SimCell {
-    /// Runtime configuration (`[teleop]`, `[safety]`, `[supervisor]`, `[loop]`, `[recording]`);
-    /// the loop always runs on virtual time here.
+    /// The cell's configuration; its runtime sections (`[teleop]`, `[safety]`, `[supervisor]`,
+    /// `[loop]`, `[recording]`) are used, the loop always runs on virtual time here, and the
+    /// devices are the simulated ones of `world`, `operator` and `seed`.
     pub config: Config,
     /// The peg-in-hole world.
     pub world: WorldConfig,
@@ -123,80 +130,319 @@ impl SkillRun {
     }
 }
 
-/// The simulated devices of `cell` on `clock`'s time, started, the operator playing `script`.
-fn devices(
-    cell: &SimCell,
-    clock: &VirtualClock,
-    script: Vec<Action>,
-) -> Result<(SimMaster, SimSlave, OperatorTruth)> {
-    let slave_cfg = SimSlaveConfig::default();
-    // The stylus starts where the operator's map puts the slave's start, not in the inkwell: the
-    // supervisor captures the master-to-slave offset when teleoperation engages, and from the
-    // inkwell that offset leaves two of the holes beyond the Omni's stops.
-    let master_cfg = SimMasterConfig {
-        initial_position_m: Some(
-            cell.operator
-                .map
-                .inverse_position(&slave_cfg.initial_position_m),
-        ),
-        ..SimMasterConfig::default()
-    };
-    let mut slave = SimSlave::new(slave_cfg, cell.world, clock.time_source())
-        .context("cannot build the simulated slave")?;
-    let operator = SimOperator::new(cell.operator, cell.world, slave.view(), script, cell.seed);
-    let truth = operator.truth();
-    let mut master = SimMaster::new(master_cfg, clock.time_source())
-        .context("cannot build the simulated master")?
-        .with_driver(Box::new(operator));
-    master
-        .start()
-        .context("cannot start the simulated master")?;
-    slave.start().context("cannot start the simulated slave")?;
-    Ok((master, slave, truth))
+/// Is `mode` one of the supervisor's autonomous modes (starting, running, finishing)?
+pub fn is_autonomous(mode: Mode) -> bool {
+    matches!(
+        mode,
+        Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
+    )
 }
 
-/// The loop of a simulated session on `clock`, recording into `log_path` (which must not exist)
-/// under a header that names the cell and `notes`.
-fn recorded_loop(
+/// What a driver may do from inside the loop: command the supervisor, end the session.
+pub struct DriverControl {
+    sender: CommandSender,
+    control: Arc<LoopControl>,
+}
+
+impl DriverControl {
+    /// Send `cmd` to the supervisor; `false` when its inbox is full (retry at a later tick).
+    pub fn send(&self, cmd: Command) -> bool {
+        self.sender.send(cmd).is_ok()
+    }
+    /// End the session at the end of this tick.
+    pub fn stop(&self) {
+        self.control.stop();
+    }
+}
+
+/// The part of a session that differs between verbs: called at every tick, inside the loop,
+/// with what the supervisor did and the simulated operator's ground truth (when the operator is
+/// simulated). It must not allocate, lock or block.
+pub trait Driver: Send + 'static {
+    /// One tick.
+    fn tick(&mut self, out: &TickOutput, operator: Option<&OperatorTruth>, ctl: &DriverControl);
+}
+
+/// The driver of a session the operator runs alone (recording takes, teleoperation): it does
+/// nothing; the session ends when the simulated operator's script is done, at its time limit or
+/// when stopped.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Idle;
+
+impl Driver for Idle {
+    fn tick(&mut self, _: &TickOutput, _: Option<&OperatorTruth>, _: &DriverControl) {}
+}
+
+/// Hands the slave over to the loaded skill, once per entry of `cycles`: whenever the operator
+/// has let go of the stylus in engaged teleoperation, `Command::Start { cycles }` (as the command
+/// socket sends it); the operator takes the slave back by moving the stylus (a takeover, in the
+/// operator's script) or the skill finishes; the session ends when the last hand-over has ended.
+#[derive(Debug, Clone)]
+pub struct HandOver {
+    cycles: Vec<u32>,
+    next: usize,
+    stage: HandOverStage,
+    engage_when_disabled: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum HandOverStage {
+    /// Waiting for the operator to let go in teleoperation.
+    Waiting,
+    /// `start` sent; waiting for the autonomous modes.
+    Started,
+    /// The skill has the slave.
+    Autonomous,
+}
+
+impl HandOver {
+    /// Hand-overs of `cycles[i]` cycles each (at least one cycle each).
+    pub fn new(cycles: &[u32]) -> Self {
+        Self {
+            cycles: cycles.iter().map(|c| (*c).max(1)).collect(),
+            next: 0,
+            stage: HandOverStage::Waiting,
+            engage_when_disabled: false,
+        }
+    }
+
+    /// Also send `engage` whenever the supervisor waits in Disabled (a configuration whose
+    /// startup is not teleoperation).
+    pub fn engaging_when_disabled(mut self) -> Self {
+        self.engage_when_disabled = true;
+        self
+    }
+}
+
+impl Driver for HandOver {
+    fn tick(&mut self, out: &TickOutput, operator: Option<&OperatorTruth>, ctl: &DriverControl) {
+        let auto = is_autonomous(out.mode);
+        match self.stage {
+            HandOverStage::Waiting => {
+                let let_go = operator.is_some_and(|t| !t.gripping());
+                if let_go && out.mode == Mode::TeleopEngaged {
+                    let Some(&n) = self.cycles.get(self.next) else {
+                        return;
+                    };
+                    // A full inbox is retried at the next tick.
+                    if ctl.send(Command::Start { cycles: Some(n) }) {
+                        self.stage = HandOverStage::Started;
+                    }
+                } else if self.engage_when_disabled && out.mode == Mode::Disabled {
+                    let _ = ctl.send(Command::Engage);
+                }
+            }
+            HandOverStage::Started if auto => self.stage = HandOverStage::Autonomous,
+            HandOverStage::Autonomous if !auto => {
+                self.next += 1;
+                self.stage = HandOverStage::Waiting;
+                if self.next >= self.cycles.len() {
+                    ctl.stop();
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// What a session produced besides its log.
+#[derive(Debug, Clone)]
+pub struct SessionOut {
+    /// The log written.
+    pub log: PathBuf,
+    /// Loop statistics.
+    pub stats: StatsSummary,
+    /// Frames written to the log.
+    pub frames_written: u64,
+    /// Frames the recorder dropped (0 on virtual time).
+    pub frames_dropped: u64,
+    /// The network path's counters, when a device is remote.
+    pub link: Option<NetStats>,
+}
+
+/// A session of the loop over a cell's devices, built and ready to run ([`Session::run`]).
+pub struct Session {
+    master: AnyMaster,
+    slave: AnySlave,
+    supervisor: Supervisor,
+    truth: Option<OperatorTruth>,
+    links: Vec<NetLink>,
+    server: Option<ServerHandle<SimMaster, SimSlave>>,
+    lockstep: Option<devices::SharedServer>,
+    clock: Box<dyn Clock>,
+    loop_cfg: LoopConfig,
+    recorder: Recorder,
+    sink: RecorderSink,
+    control: Arc<LoopControl>,
+    log: PathBuf,
+}
+
+impl Session {
+    /// A session over `devices` (started) on `clock` (whose time source the devices use), with
+    /// the supervisor of `cfg`, recording into `log` (which must not exist) under a header that
+    /// records `cfg` and `notes`.
+    pub fn new(
+        cfg: &Config,
+        devices: Devices,
+        clock: Box<dyn Clock>,
+        log: &Path,
+        notes: &str,
+    ) -> Result<Self> {
+        let Devices {
+            master,
+            slave,
+            truth,
+            links,
+            server,
+            lockstep,
+        } = devices;
+        let supervisor = Supervisor::new(cfg.sections(), master.info(), slave.info())?;
+        let mut h = LogHeader::new(
+            master.info().clone(),
+            slave.info().clone(),
+            cfg.control_loop.rate_hz,
+            clock.name(),
+        );
+        // Virtual runs leave the wall-clock start out so that the same seed gives the same bytes.
+        h.start_time_unix_ns = if clock.is_virtual() {
+            None
+        } else {
+            LogHeader::now_unix_ns()
+        };
+        h.config = serde_json::to_value(cfg)?;
+        h.notes = notes.to_string();
+        if truth.is_some() {
+            h.aux_names = AUX_NAMES.map(String::from);
+        }
+        let (recorder, sink) = Recorder::create(log, &h, &RecorderConfig::from(&cfg.recording))
+            .with_context(|| format!("cannot create the log {}", log.display()))?;
+        Ok(Self {
+            master,
+            slave,
+            supervisor,
+            truth,
+            links,
+            server,
+            lockstep,
+            clock,
+            loop_cfg: cfg.control_loop.clone(),
+            recorder,
+            sink,
+            control: LoopControl::new(),
+            log: log.to_path_buf(),
+        })
+    }
+
+    /// Load `skill` for the supervisor to run on `start`.
+    pub fn set_skill(&mut self, skill: &Skill) -> Result<()> {
+        self.supervisor
+            .set_skill(Box::new(LearnedSkill::new(skill)?))?;
+        Ok(())
+    }
+
+    /// A sender of supervisor commands (for a command socket).
+    pub fn command_sender(&self) -> CommandSender {
+        self.supervisor.command_sender()
+    }
+
+    /// The supervisor's status board (for a command socket).
+    pub fn status_board(&self) -> Arc<StatusBoard> {
+        self.supervisor.status_board()
+    }
+
+    /// The loop's control block: stop it from another thread (Ctrl-C), read live statistics.
+    pub fn control(&self) -> Arc<LoopControl> {
+        self.control.clone()
+    }
+
+    /// The simulated operator's ground truth, when the operator is simulated.
+    pub fn operator(&self) -> Option<&OperatorTruth> {
+        self.truth.as_ref()
+    }
+
+    /// Runs the loop on its own thread until `driver` or the simulated operator's script ends
+    /// the session, `limit` is reached or the session is stopped; `progress` hears, every
+    /// 10 ms of wall time, how many actions of the simulated operator's script are done. Then disables
+    /// the devices and closes the log.
+    pub fn run(
+        self,
+        mut driver: impl Driver,
+        limit: RunLimit,
+        progress: &mut dyn FnMut(u64),
+    ) -> Result<SessionOut> {
+        let ctl = DriverControl {
+            sender: self.supervisor.command_sender(),
+            control: self.control.clone(),
+        };
+        let truth = self.truth.clone();
+        let lp = ControlLoop::new(
+            self.master,
+            self.slave,
+            self.supervisor,
+            self.clock,
+            self.loop_cfg,
+        )
+        .with_recorder(self.sink)
+        .with_control(self.control)
+        .with_probe(move |_: &TickInput, out: &TickOutput| {
+            driver.tick(out, truth.as_ref(), &ctl);
+            match &truth {
+                Some(t) => {
+                    if t.finished() {
+                        ctl.stop();
+                    }
+                    truth_aux(t)
+                }
+                None => [0.0; 4],
+            }
+        });
+        let thread = lp.spawn(limit)?;
+        while !thread.is_finished() {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+            if let Some(t) = &self.truth {
+                progress(t.action_index());
+            }
+        }
+        let (lp, stats) = thread.join().map_err(CellError::other)?;
+        let (mut master, mut slave, _, _) = lp.into_parts();
+        let link = devices::net_stats(&self.links, self.server.as_ref(), self.lockstep.as_ref());
+        let _ = slave.disable();
+        let _ = master.disable();
+        drop(self.server);
+        let summary = stats.summary();
+        let report = self.recorder.finish(Some(summary.clone()))?;
+        Ok(SessionOut {
+            log: self.log,
+            stats: summary,
+            frames_written: report.frames_written,
+            frames_dropped: report.frames_dropped,
+            link,
+        })
+    }
+}
+
+/// The simulated devices of `cell` on `clock`'s time, reached directly, started, the operator
+/// playing `script`: a session ready to run, recording into `log_path`.
+fn sim_session(
     cell: &SimCell,
-    (master, slave, supervisor, clock): (SimMaster, SimSlave, Supervisor, VirtualClock),
+    script: Vec<Action>,
     log_path: &Path,
     notes: &str,
-) -> Result<(ControlLoop<SimMaster, SimSlave, Supervisor>, Recorder)> {
-    let hdr = header(cell, &master, &slave, notes)?;
-    let (recorder, sink) = Recorder::create(
-        log_path,
-        &hdr,
-        &RecorderConfig::from(&cell.config.recording),
-    )
-    .with_context(|| format!("cannot create the log {}", log_path.display()))?;
-    let lp = ControlLoop::new(
-        master,
-        slave,
-        supervisor,
-        Box::new(clock),
-        cell.config.control_loop.clone(),
-    )
-    .with_recorder(sink);
-    Ok((lp, recorder))
-}
-
-fn header(cell: &SimCell, master: &SimMaster, slave: &SimSlave, notes: &str) -> Result<LogHeader> {
-    let mut h = LogHeader::new(
-        master.info().clone(),
-        slave.info().clone(),
-        cell.config.control_loop.rate_hz,
-        "virtual",
-    );
-    h.start_time_unix_ns = None; // virtual runs: same seed, same bytes
-    h.config = serde_json::to_value(&cell.config)?;
-    h.notes = notes.to_string();
-    h.aux_names = AUX_NAMES.map(String::from);
-    Ok(h)
+) -> Result<Session> {
+    let clock = VirtualClock::new();
+    let devices = devices::sim_cell(
+        cell.world,
+        cell.operator,
+        script,
+        cell.seed,
+        clock.time_source(),
+        NetMode::Direct,
+    )?;
+    Session::new(&cell.config, devices, Box::new(clock), log_path, notes)
 }
 
 /// The simulator's ground truth recorded in each frame's `aux` channel (see `AUX_NAMES`).
-pub(crate) fn truth_aux(t: &OperatorTruth) -> [f64; 4] {
+fn truth_aux(t: &OperatorTruth) -> [f64; 4] {
     [
         t.phase_rad(),
         f64::from(u8::from(t.take_in_progress())),
@@ -233,30 +479,13 @@ pub(crate) fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
 /// takes are read back from it. Ends when the script is done.
 pub fn record_takes(cell: &SimCell, script: Vec<Action>, log_path: &Path) -> Result<Recording> {
     let bound_s = script_bound_s(&script, &cell.operator);
-    let clock = VirtualClock::new();
-    let (master, slave, truth) = devices(cell, &clock, script)?;
-    let supervisor = Supervisor::new(&cell.config, master.info(), slave.info())?;
-    let (lp, recorder) = recorded_loop(
+    let session = sim_session(
         cell,
-        (master, slave, supervisor, clock),
+        script,
         log_path,
         "reprise experiment: recording session",
     )?;
-    let stop = lp.control();
-    let lp = lp.with_probe(move |_: &TickInput, _: &TickOutput| {
-        if truth.finished() {
-            stop.stop();
-        }
-        truth_aux(&truth)
-    });
-    let (lp, stats) = lp
-        .spawn(RunLimit::duration_s(bound_s))?
-        .join()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (mut master, mut slave, _, _) = lp.into_parts();
-    let _ = slave.disable();
-    let _ = master.disable();
-    let report = recorder.finish(Some(stats.summary()))?;
+    let out = session.run(Idle, RunLimit::duration_s(bound_s), &mut |_| {})?;
     let log = read_log(log_path)?;
     let mut takes = Vec::with_capacity(log.takes.len());
     for t in &log.takes {
@@ -265,8 +494,8 @@ pub fn record_takes(cell: &SimCell, script: Vec<Action>, log_path: &Path) -> Res
     }
     Ok(Recording {
         log: log_path.to_path_buf(),
-        ticks: stats.ticks,
-        frames_dropped: report.frames_dropped,
+        ticks: out.stats.ticks,
+        frames_dropped: out.frames_dropped,
         takes,
     })
 }
@@ -308,7 +537,7 @@ pub fn take_from_csv(
 
 /// Runs `skill` on the simulated slave through the supervisor: the operator moves the slave (by
 /// teleoperation) to `start_m`, lets go of the stylus, and the skill is started for `cycles`
-/// cycles (`Command::Start`, as `reprise run` would send it); the executor ([`LearnedSkill`])
+/// cycles (one [`HandOver`], as `reprise run` would start it); the executor ([`LearnedSkill`])
 /// infers its start phase from the measured state and runs. The run ends when the supervisor has
 /// left autonomous mode (or at a time bound). The log is written to `log_path`.
 pub fn run_skill(
@@ -318,7 +547,6 @@ pub fn run_skill(
     cycles: u32,
     log_path: &Path,
 ) -> Result<SkillRun> {
-    let primitive = LearnedSkill::new(skill)?;
     let run_s = skill.reference_period_s * f64::from(cycles.max(1));
     let script = vec![
         Action::Idle(3.0),
@@ -328,61 +556,18 @@ pub fn run_skill(
         Action::Idle(run_s * 3.0 + 20.0),
     ];
     let bound_s = script_bound_s(&script, &cell.operator);
-    let clock = VirtualClock::new();
-    let (master, slave, truth) = devices(cell, &clock, script)?;
-    let mut supervisor = Supervisor::new(&cell.config, master.info(), slave.info())?;
-    supervisor.set_skill(Box::new(primitive))?;
-    let sender = supervisor.command_sender();
-    let (lp, recorder) = recorded_loop(
-        cell,
-        (master, slave, supervisor, clock),
-        log_path,
-        "reprise experiment: skill run",
+    let mut session = sim_session(cell, script, log_path, "reprise experiment: skill run")?;
+    session.set_skill(skill)?;
+    session.run(
+        HandOver::new(&[cycles]),
+        RunLimit::duration_s(bound_s),
+        &mut |_| {},
     )?;
-    let stop = lp.control();
-    let mut started = false;
-    let mut seen_auto = false;
-    let lp = lp.with_probe(move |_: &TickInput, out: &TickOutput| {
-        let auto = matches!(
-            out.mode,
-            Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
-        );
-        if !started && !truth.gripping() && out.mode == Mode::TeleopEngaged {
-            // A full inbox would be retried at the next tick.
-            started = sender
-                .send(Command::Start {
-                    cycles: Some(cycles.max(1)),
-                })
-                .is_ok();
-        }
-        if auto {
-            seen_auto = true;
-        } else if seen_auto {
-            stop.stop();
-        }
-        if truth.finished() {
-            stop.stop();
-        }
-        truth_aux(&truth)
-    });
-    let (lp, stats) = lp
-        .spawn(RunLimit::duration_s(bound_s))?
-        .join()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (mut master, mut slave, _, _) = lp.into_parts();
-    let _ = slave.disable();
-    let _ = master.disable();
-    recorder.finish(Some(stats.summary()))?;
     let log = read_log(log_path)?;
     let auto: Vec<&Frame> = log
         .frames
         .iter()
-        .filter(|f| {
-            matches!(
-                f.mode,
-                Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
-            )
-        })
+        .filter(|f| is_autonomous(f.mode))
         .collect();
     let Some(first) = auto.first() else {
         bail!(

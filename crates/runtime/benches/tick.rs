@@ -45,7 +45,7 @@ fn bench(c: &mut Criterion) {
     master.start().unwrap();
     slave.start().unwrap();
     let cfg = Config::default();
-    let sup = Supervisor::new(&cfg, master.info(), slave.info()).unwrap();
+    let sup = Supervisor::new(cfg.sections(), master.info(), slave.info()).unwrap();
     let header = LogHeader::new(
         master.info().clone(),
         slave.info().clone(),

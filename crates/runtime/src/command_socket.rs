@@ -15,7 +15,8 @@
 //! A queued command is applied at the loop's next tick, if the supervisor's state allows it; the
 //! status (`mode`, `commands_accepted`, `commands_rejected`) tells what happened.
 
-use crate::supervisor::{Command, CommandSender, Status, StatusBoard};
+use crate::command::{Command, CommandSender};
+use crate::status::{Status, StatusBoard};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
 use std::sync::Arc;

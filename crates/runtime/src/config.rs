@@ -1,10 +1,12 @@
-//! The runtime configuration (TOML). Every section has documented defaults, so an empty file is a
-//! valid configuration that runs on the simulator. `reprise config --default` prints it
-//! ([`Config::default_toml`]), with comments.
+//! The runtime's configuration (TOML): the sections the loop, the recorder and the supervisor
+//! read. Every section has documented defaults, so an empty file is a valid configuration
+//! ([`Config::default_toml`] prints it with comments). Which devices the loop drives is not the
+//! runtime's business: the cell's configuration (`reprise-cell`) adds `[master]`, `[slave]` and
+//! `[simulation]` to these sections.
 //!
 //! Sections are owned by the module they configure: `[teleop]` by [`crate::teleop`], `[safety]` by
-//! [`crate::safety`], `[supervisor]` by [`crate::supervisor`]; `[loop]`, `[master]`, `[slave]`,
-//! `[simulation]` and `[recording]` are defined here.
+//! [`crate::safety`], `[supervisor]` by [`crate::supervisor`]; `[loop]` and `[recording]` are
+//! defined here.
 //!
 //! ```
 //! let cfg = reprise_runtime::Config::from_toml_str("[loop]\nrate_hz = 500.0\n").unwrap();
@@ -15,7 +17,7 @@
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// The whole configuration.
+/// The runtime's sections.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Config {
@@ -28,12 +30,6 @@ pub struct Config {
     /// The loop: rate, pacing, real-time settings (`[loop]`).
     #[serde(rename = "loop")]
     pub control_loop: LoopConfig,
-    /// The master device (`[master]`).
-    pub master: DeviceConfig,
-    /// The slave device (`[slave]`).
-    pub slave: DeviceConfig,
-    /// The simulator, when a device backend is `sim` (`[simulation]`).
-    pub simulation: SimulationConfig,
     /// The recorder (`[recording]`).
     pub recording: RecordingConfig,
 }
@@ -68,25 +64,37 @@ fn where_(p: &Option<PathBuf>) -> String {
         .unwrap_or_default()
 }
 
+/// `text` parsed as TOML into `T`; errors name `path` when the text came from a file.
+pub fn parse_toml<T: serde::de::DeserializeOwned>(
+    text: &str,
+    path: Option<&Path>,
+) -> Result<T, ConfigError> {
+    toml::from_str(text).map_err(|source| ConfigError::Parse {
+        path: path.map(Path::to_owned),
+        source,
+    })
+}
+
+/// The TOML file `path` parsed into `T`.
+pub fn read_toml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    parse_toml(&text, Some(path))
+}
+
 impl Config {
     /// Parse a configuration from TOML text and check its values.
     pub fn from_toml_str(text: &str) -> Result<Self, ConfigError> {
-        let cfg: Config =
-            toml::from_str(text).map_err(|source| ConfigError::Parse { path: None, source })?;
+        let cfg: Config = parse_toml(text, None)?;
         cfg.validate()?;
         Ok(cfg)
     }
 
     /// Read and parse a configuration file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
-        let cfg: Config = toml::from_str(&text).map_err(|source| ConfigError::Parse {
-            path: Some(path.to_owned()),
-            source,
-        })?;
+        let cfg: Config = read_toml(path)?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -130,6 +138,15 @@ impl Config {
         Ok(())
     }
 
+    /// The sections a [`crate::supervisor::Supervisor`] is built from.
+    pub fn sections(&self) -> crate::supervisor::Sections<'_> {
+        crate::supervisor::Sections {
+            supervisor: &self.supervisor,
+            teleop: &self.teleop,
+            safety: &self.safety,
+        }
+    }
+
     /// The default configuration as commented TOML (what `reprise config --default` prints).
     /// Parsing it gives [`Config::default`].
     pub fn default_toml() -> String {
@@ -153,7 +170,7 @@ impl Config {
 }
 
 /// The commented part of the default file this module owns.
-const DEFAULT_TOML_HEAD: &str = r#"# Reprise runtime configuration. Every key is optional: a missing key takes the value shown here.
+const DEFAULT_TOML_HEAD: &str = r#"# Reprise runtime sections. Every key is optional: a missing key takes the value shown here.
 
 [loop]
 # Loop rate, Hz.
@@ -178,32 +195,6 @@ live_every_ticks = 100
 mlockall = false
 # Pin the loop thread to this CPU; absent = no pinning.
 # cpu = 1
-
-[master]
-# Backend: "sim" (simulated PHANToM Omni), "net" (a device server), "openhaptics".
-backend = "sim"
-# Device name (OpenHaptics device name, or a label); empty = the backend's default.
-name = ""
-# net: the device server's address, e.g. "192.168.1.20:47000".
-# address = "..."
-# net: local address to bind, e.g. "0.0.0.0:0".
-# bind = "..."
-# net: the pre-shared key file (`reprise keygen`).
-# key_file = "..."
-# net: watchdog time, ms (default of the backend: 20).
-# watchdog_ms = 20.0
-
-[slave]
-# Same keys as [master]; "sim" is the simulated PHANToM Premium 1.5A.
-backend = "sim"
-name = ""
-
-[simulation]
-# Seed of every random draw of the simulator; the same seed gives the same run, byte for byte.
-seed = 1
-# Free-form tables read by the simulator (see reprise-sim): world and simulated operator.
-[simulation.world]
-[simulation.operator]
 
 [recording]
 # The writer thread hands buffered frames to the file at least this often, ms.
@@ -293,70 +284,6 @@ pub struct RealtimeConfig {
     pub cpu: Option<usize>,
 }
 
-/// Which backend serves a device.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Backend {
-    /// The simulator (reprise-sim).
-    #[default]
-    Sim,
-    /// A device server over UDP (reprise-hal net backend).
-    Net,
-    /// OpenHaptics on this machine.
-    Openhaptics,
-}
-
-impl Backend {
-    /// The name used in the file.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Backend::Sim => "sim",
-            Backend::Net => "net",
-            Backend::Openhaptics => "openhaptics",
-        }
-    }
-}
-
-/// `[master]` and `[slave]`.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DeviceConfig {
-    /// Backend (default sim).
-    pub backend: Backend,
-    /// Device name; empty = the backend's default.
-    pub name: String,
-    /// net: the device server's address.
-    pub address: Option<String>,
-    /// net: the local address to bind.
-    pub bind: Option<String>,
-    /// net: the pre-shared key file.
-    pub key_file: Option<PathBuf>,
-    /// net: the watchdog time, ms.
-    pub watchdog_ms: Option<f64>,
-}
-
-/// `[simulation]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SimulationConfig {
-    /// Seed of every random draw (default 1).
-    pub seed: u64,
-    /// The simulated world's parameters, read by reprise-sim (default empty: its defaults).
-    pub world: toml::Table,
-    /// The simulated operator's parameters, read by reprise-sim (default empty: its defaults).
-    pub operator: toml::Table,
-}
-
-impl Default for SimulationConfig {
-    fn default() -> Self {
-        Self {
-            seed: 1,
-            world: toml::Table::new(),
-            operator: toml::Table::new(),
-        }
-    }
-}
-
 /// `[recording]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -413,20 +340,5 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("fast"), "{e}");
-    }
-
-    #[test]
-    fn sim_tables_keep_free_form_values() {
-        let cfg =
-            Config::from_toml_str("[simulation]\nseed = 7\n[simulation.operator]\ntakes = 5\n")
-                .unwrap();
-        assert_eq!(cfg.simulation.seed, 7);
-        assert_eq!(
-            cfg.simulation
-                .operator
-                .get("takes")
-                .and_then(|v| v.as_integer()),
-            Some(5)
-        );
     }
 }

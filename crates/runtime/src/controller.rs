@@ -1,7 +1,7 @@
 //! The controller interface: what every controller that may command the slave implements.
 //!
 //! **One commander.** At any tick exactly one controller commands the slave — hold, teleop
-//! coupling, replay or the skill executor (DESIGN.md, "The runtime"). The supervisor owns them and
+//! coupling, replay or the skill executor (docs/architecture.md, "One commander"). The supervisor owns them and
 //! keeps a single *active* one; it switches only at a tick boundary, before the tick's command is
 //! computed.
 //!

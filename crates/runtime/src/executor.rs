@@ -1,7 +1,7 @@
 //! The skill executor: runs a learned skill on the slave from its measured state.
 //!
 //! On engage the primitive is seeded with the measured slave position and velocity and infers
-//! its start phase (METHOD.md, "Reproduction"). Every tick it steps the DMP once — canonical
+//! its start phase (docs/method.md, "Reproduction"). Every tick it steps the DMP once — canonical
 //! system, GMR of the forcing term at the current phase, transformation system — and commands
 //! the result as an impedance setpoint (slave base frame):
 //!

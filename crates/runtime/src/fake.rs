@@ -8,6 +8,7 @@
 //! - Both can fail every n-th read or command with a chosen [`ErrorKind`], to exercise the loop's
 //!   error accounting. Neither allocates after construction.
 
+use reprise_hal::lifecycle::Lifecycle;
 use reprise_hal::{
     Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand, MasterState,
     SharedTime, Slave, SlaveCommand, SlaveState, Stamp, Vec3, VirtualTime,
@@ -46,7 +47,7 @@ impl FailEvery {
 /// A master moving on a circle.
 pub struct FakeMaster {
     info: DeviceInfo,
-    status: DeviceStatus,
+    life: Lifecycle,
     time: SharedTime,
     seq: u64,
     /// Injected read failures.
@@ -61,7 +62,7 @@ impl FakeMaster {
     pub fn new(time: SharedTime) -> Self {
         Self {
             info: DeviceInfo::phantom_omni("fake-master", "fake"),
-            status: DeviceStatus::Closed,
+            life: Lifecycle::new(),
             time,
             seq: 0,
             fail_read: FailEvery::default(),
@@ -74,7 +75,7 @@ impl FakeMaster {
 /// A slave that creeps towards its setpoint.
 pub struct FakeSlave {
     info: DeviceInfo,
-    status: DeviceStatus,
+    life: Lifecycle,
     time: SharedTime,
     seq: u64,
     position_m: Vec3,
@@ -91,7 +92,7 @@ impl FakeSlave {
     pub fn new(time: SharedTime) -> Self {
         Self {
             info: DeviceInfo::phantom_premium_15a("fake-slave", "fake"),
-            status: DeviceStatus::Closed,
+            life: Lifecycle::new(),
             time,
             seq: 0,
             position_m: Vec3::zeros(),
@@ -107,7 +108,7 @@ impl FakeSlave {
     }
     /// Force the lifecycle status, e.g. a fault (test set-up).
     pub fn set_status(&mut self, status: DeviceStatus) {
-        self.status = status;
+        self.life.force(status);
     }
 }
 
@@ -121,8 +122,8 @@ pub fn fake_pair() -> (FakeMaster, FakeSlave) {
 pub fn fake_pair_on(time: &VirtualTime) -> (FakeMaster, FakeSlave) {
     let mut m = FakeMaster::new(time.shared());
     let mut s = FakeSlave::new(time.shared());
-    m.status = DeviceStatus::Enabled;
-    s.status = DeviceStatus::Enabled;
+    m.life.force(DeviceStatus::Enabled);
+    s.life.force(DeviceStatus::Enabled);
     (m, s)
 }
 
@@ -132,41 +133,23 @@ macro_rules! lifecycle {
             &self.info
         }
         fn status(&self) -> DeviceStatus {
-            self.status
+            self.life.status()
         }
         fn open(&mut self) -> Result<(), DeviceError> {
-            if self.status == DeviceStatus::Closed {
-                self.status = DeviceStatus::Opened;
-            }
-            Ok(())
+            self.life.open()
         }
         fn calibrate(&mut self) -> Result<(), DeviceError> {
-            match self.status {
-                DeviceStatus::Closed => Err(DeviceError::new(ErrorKind::InvalidState, "not open")),
-                DeviceStatus::Opened => {
-                    self.status = DeviceStatus::Calibrated;
-                    Ok(())
-                }
-                _ => Ok(()),
-            }
+            self.life.calibrate()
         }
         fn enable(&mut self) -> Result<(), DeviceError> {
-            match self.status {
-                DeviceStatus::Calibrated | DeviceStatus::Enabled => {
-                    self.status = DeviceStatus::Enabled;
-                    Ok(())
-                }
-                _ => Err(DeviceError::new(ErrorKind::NotCalibrated, "not calibrated")),
-            }
+            self.life.enable()
         }
         fn disable(&mut self) -> Result<(), DeviceError> {
-            if self.status == DeviceStatus::Enabled {
-                self.status = DeviceStatus::Calibrated;
-            }
+            self.life.disable();
             Ok(())
         }
         fn close(&mut self) -> Result<(), DeviceError> {
-            self.status = DeviceStatus::Closed;
+            self.life.close();
             Ok(())
         }
     };
@@ -185,6 +168,9 @@ impl Device for FakeSlave {
 impl Master for FakeMaster {
     fn read(&mut self) -> Result<MasterState, DeviceError> {
         self.fail_read.check()?;
+        if let Some(e) = self.life.read_refusal() {
+            return Err(e);
+        }
         self.seq += 1;
         let t_ns = self.time.now_ns();
         let w = std::f64::consts::PI; // 0.5 Hz
@@ -204,8 +190,8 @@ impl Master for FakeMaster {
 
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), DeviceError> {
         self.fail_command.check()?;
-        if self.status != DeviceStatus::Enabled {
-            return Err(DeviceError::new(ErrorKind::NotEnabled, "not enabled"));
+        if let Some(e) = self.life.command_refusal() {
+            return Err(e);
         }
         cmd.validate(&self.info)?;
         self.last_force_n = cmd.force_n;
@@ -216,6 +202,9 @@ impl Master for FakeMaster {
 impl Slave for FakeSlave {
     fn read(&mut self) -> Result<SlaveState, DeviceError> {
         self.fail_read.check()?;
+        if let Some(e) = self.life.read_refusal() {
+            return Err(e);
+        }
         self.seq += 1;
         if let Some(sp) = self.setpoint_m {
             let step = (sp - self.position_m) * 0.2;
@@ -237,8 +226,8 @@ impl Slave for FakeSlave {
 
     fn command(&mut self, cmd: &SlaveCommand) -> Result<(), DeviceError> {
         self.fail_command.check()?;
-        if self.status != DeviceStatus::Enabled {
-            return Err(DeviceError::new(ErrorKind::NotEnabled, "not enabled"));
+        if let Some(e) = self.life.command_refusal() {
+            return Err(e);
         }
         cmd.validate(&self.info)?;
         self.setpoint_m = match cmd {

@@ -11,15 +11,18 @@ pub mod config;
 pub mod safety;
 pub mod supervisor;
 pub mod teleop;
-// The controllers and the supervisor that chooses among them (issue 5).
+// The controllers, the supervisor that chooses among them, its commands and status, and the
+// command socket that carries them.
+pub mod command;
 pub mod command_socket;
 pub mod controller;
 pub mod executor;
 pub mod hold;
+pub mod status;
 
 pub use config::Config;
 
-// The loop, its clocks and statistics, the recorder and the log (issue 4).
+// The loop, its clocks and statistics, the recorder and the log.
 pub mod clock;
 pub mod control_loop;
 pub mod export;

@@ -92,14 +92,15 @@ pub struct Replay {
     cursor: usize,
 }
 
-/// Minimum-jerk shape `s(τ)` and its derivative `ds/dτ`, τ clamped to [0, 1].
+/// Minimum-jerk shape `s(τ) = 10τ³ − 15τ⁴ + 6τ⁵` and its derivative
+/// `ds/dτ = 30τ²(1 − τ)²`, τ clamped to [0, 1] (Flash & Hogan 1985). The one minimum-jerk
+/// profile of the runtime: the replay's approach and the supervisor's transfer blend
+/// ([`crate::supervisor::smoothstep_weight`]) both use it.
 pub fn minimum_jerk(tau: f64) -> (f64, f64) {
     let t = tau.clamp(0.0, 1.0);
-    let (t2, t3) = (t * t, t * t * t);
-    (
-        10.0 * t3 - 15.0 * t3 * t + 6.0 * t3 * t2,
-        30.0 * t2 - 60.0 * t3 + 30.0 * t2 * t2,
-    )
+    let s = t * t * t * (10.0 + t * (-15.0 + 6.0 * t));
+    let ds = 30.0 * t * t * (1.0 - t) * (1.0 - t);
+    (s, ds)
 }
 
 impl Replay {

@@ -40,21 +40,18 @@
 //! The tick neither allocates, nor blocks, nor locks anything it could wait for.
 
 mod blend;
-mod command;
-mod status;
 mod takeover;
 
+pub use crate::command::{Command, CommandError, CommandInbox, CommandSender};
+pub use crate::status::{Status, StatusBoard};
 pub use blend::{smoothstep_weight, TransferBlend};
-pub use command::{Command, CommandError, CommandInbox, CommandSender};
-pub use status::{Status, StatusBoard};
 pub use takeover::TakeoverDetector;
 
-use crate::config::Config;
 use crate::controller::{Controller, ControllerOutput};
 use crate::executor::{ExecutorConfig, ExecutorError, ExecutorPhase, Primitive, SkillExecutor};
 use crate::hold::{Hold, HoldConfig};
-use crate::safety::{Safety, SafetyError, SafetyStats};
-use crate::teleop::{TeleopCoupling, TeleopError, TeleopPhase};
+use crate::safety::{Safety, SafetyConfig, SafetyError, SafetyStats};
+use crate::teleop::{TeleopConfig, TeleopCoupling, TeleopError, TeleopPhase};
 use crate::tick::{Cause, Event, Events, Mode, TickHandler, TickInput, TickOutput};
 use reprise_hal::{Buttons, DeviceInfo, MasterCommand, SlaveCommand, Vec3};
 use serde::{Deserialize, Serialize};
@@ -90,6 +87,19 @@ pub enum OnFinish {
     Teleop,
     /// Hold at the rest point until an `engage`.
     Hold,
+}
+
+/// The sections a [`Supervisor`] is built from: its own (`[supervisor]`), the teleoperation
+/// coupling's (`[teleop]`) and the safety layer's (`[safety]`). `crate::Config::sections` gives
+/// them from a runtime configuration.
+#[derive(Debug, Clone, Copy)]
+pub struct Sections<'a> {
+    /// `[supervisor]`.
+    pub supervisor: &'a SupervisorConfig,
+    /// `[teleop]`.
+    pub teleop: &'a TeleopConfig,
+    /// `[safety]`.
+    pub safety: &'a SafetyConfig,
 }
 
 /// `[supervisor]`.
@@ -237,14 +247,15 @@ fn check_gains(field: &'static str, v: &[f64; 3], max: f64) -> Result<(), Superv
 }
 
 impl Supervisor {
-    /// A supervisor for the master `master` and slave `slave` with the `[teleop]`, `[safety]`
-    /// and `[supervisor]` sections of `cfg`. No skill is loaded ([`Supervisor::set_skill`]).
+    /// A supervisor for the master `master` and slave `slave`, configured by its own section and
+    /// those of the controllers and the safety layer it owns (`sections`). No skill is loaded
+    /// ([`Supervisor::set_skill`]).
     pub fn new(
-        cfg: &Config,
+        sections: Sections<'_>,
         master: &DeviceInfo,
         slave: &DeviceInfo,
     ) -> Result<Self, SupervisorError> {
-        let s = &cfg.supervisor;
+        let s = sections.supervisor;
         if !(s.transfer_blend_s.is_finite() && (0.0..=10.0).contains(&s.transfer_blend_s)) {
             return Err(SupervisorError::Value {
                 field: "transfer_blend_s",
@@ -276,11 +287,11 @@ impl Supervisor {
             slave_info: slave.clone(),
             master_info: master.clone(),
             hold: Hold::new(&s.hold),
-            teleop: TeleopCoupling::new(&cfg.teleop, slave, master)?,
+            teleop: TeleopCoupling::new(sections.teleop, slave, master)?,
             executor: None,
             replay: None,
             active: ActiveController::None,
-            safety: Safety::new(&cfg.safety, slave, master)?,
+            safety: Safety::new(sections.safety, slave, master)?,
             blend: TransferBlend::default(),
             takeover: TakeoverDetector::new(s.takeover_distance_m, s.takeover_ticks),
             takeover_reference_m: Vec3::zeros(),

@@ -1,7 +1,7 @@
 //! Teleoperation coupling: position–position master → slave map with force feedback.
 //!
 //! The slave setpoint follows the master through the map of [`MasterToSlave`] (rotation `R`,
-//! scale `s`, offset `o`; DESIGN.md, "Units and frames"):
+//! scale `s`, offset `o`; docs/architecture.md, "Units and frames"):
 //!
 //! ```text
 //! x_d = o + s R x_m,      v_d = s R v_m                           (slave, impedance K, D)

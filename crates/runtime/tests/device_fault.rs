@@ -16,7 +16,7 @@ fn a_faulted_slave_sends_the_cell_to_hold_and_an_engage_re_enables_it() {
     s.set_position(Vec3::new(0.0, -0.03, 0.0));
     let cfg = Config::default();
     let sup = Supervisor::new(
-        &cfg,
+        cfg.sections(),
         &DeviceInfo::phantom_omni("m", "fake"),
         &DeviceInfo::phantom_premium_15a("s", "fake"),
     )

@@ -38,7 +38,7 @@ fn record(path: &Path, seed: u64) {
     master.start().unwrap();
     slave.start().unwrap();
     let cfg = Config::default();
-    let sup = Supervisor::new(&cfg, master.info(), slave.info()).unwrap();
+    let sup = Supervisor::new(cfg.sections(), master.info(), slave.info()).unwrap();
     let header = LogHeader::new(
         master.info().clone(),
         slave.info().clone(),

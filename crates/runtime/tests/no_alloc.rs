@@ -12,50 +12,10 @@ use reprise_runtime::{
     ControlLoop, Events, Mode, Recorder, RecorderConfig, RunLimit, TickHandler, TickInput,
     TickOutput,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
-struct Counting;
-
-thread_local! {
-    /// Whether this thread's allocations are being counted.
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    /// Allocations, frees and reallocations counted on this thread.
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn count() {
-    if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
-        let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
-    }
-}
-
-fn allocs() -> u64 {
-    ALLOCS.with(|a| a.get())
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; counting only touches
-// const-initialised thread-locals without destructors, which never allocate.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        count();
-        // SAFETY: same contract as our caller's.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        count();
-        // SAFETY: same contract as our caller's.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        count();
-        // SAFETY: same contract as our caller's.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use reprise_test_support::{allocations as allocs, arm, disarm, CountingAlloc};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 /// Follows the master with an impedance setpoint; counts allocations from tick `from` on.
 struct Follow {
@@ -65,7 +25,7 @@ struct Follow {
 impl TickHandler for Follow {
     fn tick(&mut self, input: &TickInput, events: &mut Events) -> TickOutput {
         if input.tick == self.from {
-            COUNTING.with(|c| c.set(true));
+            arm();
         }
         if input.tick.is_multiple_of(500) {
             events.push(reprise_runtime::Event::Clamped { limit: 1 });
@@ -127,7 +87,7 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
     let stats = lp.run(RunLimit::ticks(ticks / 2));
     control.request_take_toggle();
     let stats2 = lp.run(RunLimit::ticks(ticks / 2));
-    COUNTING.with(|c| c.set(false));
+    disarm();
     let allocs = allocs();
     // The first `run`'s return (a clone of the statistics) and the second `run`'s start are
     // inside the window too: they must not allocate either.
@@ -149,10 +109,10 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
 
 #[test]
 fn the_counter_sees_an_allocation_when_there_is_one() {
-    COUNTING.with(|c| c.set(true));
+    arm();
     let before = allocs();
     let v = std::hint::black_box(vec![1u8; 64]);
     drop(v);
-    COUNTING.with(|c| c.set(false));
+    disarm();
     assert!(allocs() >= before + 2);
 }

@@ -8,34 +8,11 @@ mod supervisor_common;
 use reprise_hal::{Buttons, Vec3};
 use reprise_runtime::supervisor::Command;
 use reprise_runtime::{Config, Events, Mode, TickHandler};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU64, Ordering};
+use reprise_test_support::{allocations, arm, disarm, CountingAlloc};
 use supervisor_common::*;
 
-struct Counting;
-static ALLOCS: AtomicU64 = AtomicU64::new(0);
-thread_local! {
-    // Armed on the ticking thread only: the test harness's own threads may allocate meanwhile.
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if ARMED.try_with(Cell::get).unwrap_or(false) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        // SAFETY: forwarded to the system allocator with the caller's layout.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: `p` was allocated by `System` with layout `l`.
-        unsafe { System.dealloc(p, l) }
-    }
-}
-
 #[global_allocator]
-static A: Counting = Counting;
+static A: CountingAlloc = CountingAlloc;
 
 #[test]
 fn no_tick_allocates_through_a_whole_session() {
@@ -55,9 +32,9 @@ fn no_tick_allocates_through_a_whole_session() {
             }
             ev.clear();
             let input = plant.input();
-            ARMED.set(true);
+            arm();
             let out = sup.tick(&input, &mut ev);
-            ARMED.set(false);
+            disarm();
             plant.apply(&out);
             ticks += 1;
         }
@@ -82,9 +59,5 @@ fn no_tick_allocates_through_a_whole_session() {
     tx.send(Command::Disengage).unwrap();
     tick(&mut sup, &mut plant, 10, false);
     assert!(sup.status().takeovers >= 1 && sup.status().trips >= 1);
-    assert_eq!(
-        ALLOCS.load(Ordering::SeqCst),
-        0,
-        "allocations in {ticks} ticks"
-    );
+    assert_eq!(allocations(), 0, "allocations in {ticks} ticks");
 }

@@ -229,7 +229,7 @@ fn a_non_finite_master_trips_teleop_to_hold_in_the_same_tick() {
 #[test]
 fn start_needs_teleop_and_a_skill_and_the_skill_ends_back_in_teleop() {
     let (m, s) = infos();
-    let mut bare = Supervisor::new(&Config::default(), &m, &s).unwrap();
+    let mut bare = Supervisor::new(Config::default().sections(), &m, &s).unwrap();
     let mut plant = Plant::new(Vec3::new(0.0, -0.03, 0.0), Vec3::zeros());
     assert!(run_until(&mut bare, &mut plant, Mode::TeleopEngaged, 500));
     bare.submit(Command::Start { cycles: Some(1) }).unwrap();

@@ -23,7 +23,7 @@ use super::stats::{LinkStats, RejectReason};
 use super::transport::{bind_udp, Admission, Link, Recv, DEFAULT_SOCKET_BUFFER};
 use super::watchdog::{Watchdog, DEFAULT_WATCHDOG_NS};
 use crate::device::{Device, Master, Slave};
-use crate::error::{DeviceError, ErrorKind};
+use crate::error::ErrorKind;
 use crate::time::{MonotonicTime, SharedTime};
 use crate::types::{
     DeviceInfo, DeviceStatus, MasterCommand, MasterState, SlaveCommand, SlaveState,
@@ -732,13 +732,11 @@ fn ready_to_command(status: DeviceStatus, held: bool) -> Result<(), NetError> {
     if held {
         return Err(NetError::Held);
     }
-    if status != DeviceStatus::Enabled {
-        return Err(NetError::Device(DeviceError::new(
-            ErrorKind::NotEnabled,
-            "the remote device is not enabled",
-        )));
+    // The HAL's refusal rules, applied to the status the server last reported.
+    match crate::lifecycle::command_refusal(status) {
+        Some(e) => Err(NetError::Device(e)),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 impl Master for NetMaster {

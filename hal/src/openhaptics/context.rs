@@ -107,7 +107,7 @@ pub(crate) struct Opened<T> {
 
 impl HdContext {
     /// The library's functions.
-    pub(crate) fn api(&self) -> &HdApi {
+    pub(super) fn api(&self) -> &HdApi {
         &self.loaded.api
     }
 
@@ -118,7 +118,7 @@ impl HdContext {
 
     /// Initialise a device with the scheduler paused, build its servo, schedule its callback and
     /// (re)start the scheduler; waits up to `first_tick` for the callback's first run.
-    pub(crate) fn add_device<T>(
+    pub(super) fn add_device<T>(
         &self,
         device: &str,
         init: impl FnOnce(&HdApi) -> Result<(Hhd, T), OhError>,

@@ -11,6 +11,7 @@ use super::servo::{
 use super::thermal::ThermalBudget;
 use crate::device::{Device, Master, Slave};
 use crate::error::{DeviceError, ErrorKind};
+use crate::lifecycle::Lifecycle;
 use crate::time::{MonotonicTime, SharedTime};
 use crate::types::{
     Buttons, DeviceInfo, DeviceModel, DeviceStatus, MasterCommand, MasterState, SlaveCommand,
@@ -69,14 +70,6 @@ impl Default for OhConfig {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Life {
-    Closed,
-    Opened,
-    Calibrated,
-    Enabled,
-}
-
 #[derive(Debug)]
 struct Live {
     id: u64,
@@ -104,7 +97,9 @@ struct Core {
     time: SharedTime,
     ctx: Arc<HdContext>,
     info: DeviceInfo,
-    life: Life,
+    /// The lifecycle (the HAL's rules); a fault the callback latches lives in the servo and
+    /// overrides it in `status`.
+    life: Lifecycle,
     live: Option<Live>,
     last: [u64; STATE_WORDS],
 }
@@ -156,7 +151,7 @@ impl Core {
             time,
             ctx,
             info: template(role, name),
-            life: Life::Closed,
+            life: Lifecycle::new(),
             live: None,
             last: [0; STATE_WORDS],
         })
@@ -187,8 +182,8 @@ impl Core {
         let id = Identity {
             model: api.get_string(HD_DEVICE_MODEL_TYPE),
             serial: api.get_string(HD_DEVICE_SERIAL_NUMBER),
-            peak_n: api.get_doublev(HD_NOMINAL_MAX_FORCE)[0],
-            continuous_n: api.get_doublev(HD_NOMINAL_MAX_CONTINUOUS_FORCE)[0],
+            peak_n: api.get_doubles(NOMINAL_MAX_FORCE)[0],
+            continuous_n: api.get_doubles(NOMINAL_MAX_CONTINUOUS_FORCE)[0],
             rate_hz: f64::from(api.get_integer(HD_UPDATE_RATE)),
             calibration_styles: api.get_integer(HD_CALIBRATION_STYLE) as HdEnum,
         };
@@ -266,7 +261,7 @@ impl Core {
                     inkwell_inverted,
                 };
                 info = Some(i);
-                Servo::new(*ctx.api(), cfg, time)
+                Servo::new(ctx.api().clone(), cfg, time)
             },
             duration(self.config.handshake_timeout_s),
         )?;
@@ -279,7 +274,7 @@ impl Core {
             calibration_styles: opened.extra.calibration_styles,
             servo: opened.servo,
         });
-        self.life = Life::Opened;
+        self.life.open()?;
         Ok(())
     }
 
@@ -323,12 +318,7 @@ impl Core {
         if let Err(OhError::Fault { kind, .. }) = self.check_fault(live) {
             return DeviceStatus::Fault(kind);
         }
-        match self.life {
-            Life::Closed => DeviceStatus::Closed,
-            Life::Opened => DeviceStatus::Opened,
-            Life::Calibrated => DeviceStatus::Calibrated,
-            Life::Enabled => DeviceStatus::Enabled,
-        }
+        self.life.status()
     }
 
     /// Wait for `done` up to the handshake timeout.
@@ -347,7 +337,7 @@ impl Core {
 
     fn calibrate(&mut self) -> Result<(), OhError> {
         let live = self.live()?;
-        if self.life != Life::Opened {
+        if self.life.status() != DeviceStatus::Opened {
             return Ok(());
         }
         self.check_fault(live)?;
@@ -384,7 +374,7 @@ impl Core {
                 });
             }
             if answer == Some(HD_CALIBRATION_OK) {
-                self.life = Life::Calibrated;
+                self.life.calibrate()?;
                 return Ok(());
             }
             if Instant::now() >= deadline {
@@ -407,14 +397,14 @@ impl Core {
 
     fn enable(&mut self) -> Result<(), OhError> {
         let live = self.live()?;
-        match self.life {
-            Life::Opened => {
+        match self.life.status() {
+            DeviceStatus::Opened => {
                 return Err(OhError::Device(DeviceError::new(
-                    ErrorKind::NotCalibrated,
+                    ErrorKind::InvalidState,
                     "calibrate the device before enabling it",
                 )))
             }
-            Life::Enabled => return self.check_fault(live),
+            DeviceStatus::Enabled => return self.check_fault(live),
             _ => {}
         }
         self.check_fault(live)?;
@@ -429,7 +419,7 @@ impl Core {
                 code: HD_SUCCESS,
             });
         }
-        self.life = Life::Enabled;
+        self.life.enable()?;
         Ok(())
     }
 
@@ -457,9 +447,7 @@ impl Core {
             // first tick back sees `want_forces` off.
             let _ = self.wait(|| !servo.forces_on.load(Ordering::Acquire));
         }
-        if self.life == Life::Enabled {
-            self.life = Life::Calibrated;
-        }
+        self.life.disable();
         Ok(())
     }
 
@@ -472,7 +460,7 @@ impl Core {
                 duration(self.config.handshake_timeout_s),
             );
         }
-        self.life = Life::Closed;
+        self.life.close();
         Ok(())
     }
 
@@ -493,8 +481,8 @@ impl Core {
             return Err(OhError::Device(NOT_ENABLED));
         };
         self.check_fault(live)?;
-        if self.life != Life::Enabled {
-            return Err(OhError::Device(NOT_ENABLED));
+        if let Some(e) = self.life.command_refusal() {
+            return Err(OhError::Device(e));
         }
         live.servo.command.write(&cmd.encode());
         Ok(())
@@ -654,7 +642,7 @@ impl Master for OpenHapticsMaster {
     }
 
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), OhError> {
-        if self.core.life != Life::Enabled {
+        if !self.core.life.is_enabled() {
             return self.core.send(&Command::default());
         }
         cmd.validate(&self.core.info)?;
@@ -682,7 +670,7 @@ impl Slave for OpenHapticsSlave {
     }
 
     fn command(&mut self, cmd: &SlaveCommand) -> Result<(), OhError> {
-        if self.core.life != Life::Enabled {
+        if !self.core.life.is_enabled() {
             return self.core.send(&Command::default());
         }
         cmd.validate(&self.core.info)?;

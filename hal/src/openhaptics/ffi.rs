@@ -10,12 +10,16 @@
 //!
 //! `unsafe` in this backend lives here and in the scheduler callback's entry point only: each
 //! wrapper calls a function pointer resolved from the library with the prototype of the header,
-//! passes only pointers to live buffers at least as large as the HD API writes for that parameter,
-//! and keeps the library loaded (the [`HdApi`] lives inside [`Loaded`], next to the
-//! [`libloading::Library`] it came from).
+//! passes only pointers to live buffers exactly as large as the HD API writes for that parameter
+//! (`hdGetDoublev` is called only through a [`Doubles`] parameter that names its size), and can
+//! only be called while the library is loaded: the function table (`HdApi`, private to the
+//! OpenHaptics module) holds a reference count on the [`libloading::Library`] it was resolved
+//! from, so the library stays loaded as long as any copy of the table exists. The table is
+//! `Clone`, not `Copy`, and its function pointers never leave it.
 
 use std::ffi::{c_char, c_int, c_uint, c_ulong, c_void, CStr, CString};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 /// `HHD`: a device handle (`typedef unsigned int HHD`).
 pub type Hhd = c_uint;
@@ -177,9 +181,9 @@ type FnScheduleAsync =
     unsafe extern "C" fn(HdSchedulerCallback, *mut c_void, u16) -> HdSchedulerHandle;
 type FnUnschedule = unsafe extern "C" fn(HdSchedulerHandle);
 
-/// The HD functions Reprise uses, resolved from one loaded library.
+/// The function pointers, valid while the library they came from is loaded (see [`HdApi`]).
 #[derive(Debug, Clone, Copy)]
-pub struct HdApi {
+struct HdFns {
     init_device: FnInitDevice,
     make_current_device: FnHandle,
     disable_device: FnHandle,
@@ -200,9 +204,42 @@ pub struct HdApi {
     unschedule: FnUnschedule,
 }
 
+/// The HD functions Reprise uses, resolved from one loaded library, together with a reference
+/// count on that library: while any clone exists the library stays loaded, so a call through
+/// the table always reaches loaded code.
+#[derive(Debug, Clone)]
+pub(super) struct HdApi {
+    fns: HdFns,
+    _lib: Arc<libloading::Library>,
+}
+
+/// A `hdGetDoublev` parameter and the number of doubles the HD API writes for it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Doubles<const N: usize>(HdEnum);
+
+impl<const N: usize> Doubles<N> {
+    /// The parameter's `HD_` name.
+    pub fn name(self) -> HdEnum {
+        self.0
+    }
+}
+
+/// `HD_CURRENT_POSITION`: 3 doubles, mm.
+pub const CURRENT_POSITION: Doubles<3> = Doubles(HD_CURRENT_POSITION);
+/// `HD_CURRENT_VELOCITY`: 3 doubles, mm/s.
+pub const CURRENT_VELOCITY: Doubles<3> = Doubles(HD_CURRENT_VELOCITY);
+/// `HD_CURRENT_TRANSFORM`: 16 doubles, column-major 4 × 4.
+pub const CURRENT_TRANSFORM: Doubles<16> = Doubles(HD_CURRENT_TRANSFORM);
+/// `HD_CURRENT_JOINT_ANGLES`: 3 doubles, rad.
+pub const CURRENT_JOINT_ANGLES: Doubles<3> = Doubles(HD_CURRENT_JOINT_ANGLES);
+/// `HD_NOMINAL_MAX_FORCE`: 1 double, N.
+pub const NOMINAL_MAX_FORCE: Doubles<1> = Doubles(HD_NOMINAL_MAX_FORCE);
+/// `HD_NOMINAL_MAX_CONTINUOUS_FORCE`: 1 double, N.
+pub const NOMINAL_MAX_CONTINUOUS_FORCE: Doubles<1> = Doubles(HD_NOMINAL_MAX_CONTINUOUS_FORCE);
+
 /// Why the library could not be used.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum LoadFailure {
+pub(super) enum LoadFailure {
     /// No candidate could be loaded: each path tried with the loader's reason.
     NotFound(Vec<(String, String)>),
     /// The library loaded but lacks a function.
@@ -216,20 +253,19 @@ pub enum LoadFailure {
     },
 }
 
-/// A loaded HD library and its functions. Dropping it unloads the library: it must outlive every
-/// scheduler callback (the [`super::context`] module guarantees that).
+/// A loaded HD library and its functions. The library is unloaded when this and every clone
+/// of its function table are gone.
 #[derive(Debug)]
-pub struct Loaded {
-    /// The functions (valid while `_lib` is loaded).
-    pub api: HdApi,
+pub(super) struct Loaded {
+    /// The functions.
+    pub(super) api: HdApi,
     /// The file that was loaded.
-    pub path: PathBuf,
-    _lib: libloading::Library,
+    pub(super) path: PathBuf,
 }
 
 /// The paths to try, in order: the configured one, else the environment variable, else the
 /// defaults.
-pub fn candidates(configured: Option<&Path>, env: Option<&str>) -> Vec<PathBuf> {
+pub(super) fn candidates(configured: Option<&Path>, env: Option<&str>) -> Vec<PathBuf> {
     if let Some(p) = configured {
         return vec![p.to_path_buf()];
     }
@@ -244,7 +280,7 @@ pub fn candidates(configured: Option<&Path>, env: Option<&str>) -> Vec<PathBuf> 
 
 impl Loaded {
     /// Load the first candidate that loads and bind every function.
-    pub fn load(candidates: &[PathBuf]) -> Result<Self, LoadFailure> {
+    pub(super) fn load(candidates: &[PathBuf]) -> Result<Self, LoadFailure> {
         let mut tried = Vec::new();
         for path in candidates {
             // SAFETY: loading a shared library runs its initialisers. The candidates are the HD
@@ -252,7 +288,7 @@ impl Loaded {
             // the OpenHaptics SDK in the standard places; its initialisers are the SDK's.
             match unsafe { libloading::Library::new(path) } {
                 Ok(lib) => {
-                    let api = HdApi::bind(&lib).map_err(|(symbol, reason)| {
+                    let fns = HdFns::bind(&lib).map_err(|(symbol, reason)| {
                         LoadFailure::MissingSymbol {
                             library: path.display().to_string(),
                             symbol,
@@ -260,9 +296,11 @@ impl Loaded {
                         }
                     })?;
                     return Ok(Self {
-                        api,
+                        api: HdApi {
+                            fns,
+                            _lib: Arc::new(lib),
+                        },
                         path: path.clone(),
-                        _lib: lib,
                     });
                 }
                 Err(e) => tried.push((path.display().to_string(), e.to_string())),
@@ -276,7 +314,8 @@ macro_rules! bind {
     ($lib:expr, $name:literal) => {{
         // SAFETY: the symbol is declared in hdDevice.h / hdScheduler.h with exactly the C
         // prototype of the field's function-pointer type (see the `Fn*` aliases above); the
-        // pointer is copied out and used only while the library stays loaded (see `Loaded`).
+        // pointer is kept in an `HdFns` that only an `HdApi` holds, next to a reference count
+        // on the library, so it is called only while the library is loaded.
         match unsafe { $lib.get(concat!($name, "\0").as_bytes()) } {
             Ok(sym) => *sym,
             Err(e) => return Err(($name, e.to_string())),
@@ -284,7 +323,7 @@ macro_rules! bind {
     }};
 }
 
-impl HdApi {
+impl HdFns {
     fn bind(lib: &libloading::Library) -> Result<Self, (&'static str, String)> {
         Ok(Self {
             init_device: bind!(lib, "hdInitDevice"),
@@ -307,67 +346,68 @@ impl HdApi {
             unschedule: bind!(lib, "hdUnschedule"),
         })
     }
+}
 
+impl HdApi {
     /// `hdInitDevice(name)`; an empty name opens the default device (`HD_DEFAULT_DEVICE`). Returns
     /// `HD_INVALID_HANDLE` on failure (then see [`HdApi::get_error`]).
-    pub fn init_device(&self, name: &str) -> Hhd {
+    pub(super) fn init_device(&self, name: &str) -> Hhd {
         if name.is_empty() {
             // SAFETY: `HD_DEFAULT_DEVICE` is NULL and hdInitDevice accepts it (hdDefines.h).
-            return unsafe { (self.init_device)(std::ptr::null()) };
+            return unsafe { (self.fns.init_device)(std::ptr::null()) };
         }
         let Ok(c) = CString::new(name) else {
             return HD_INVALID_HANDLE;
         };
         // SAFETY: `c` is a NUL-terminated string alive for the call; HD copies what it keeps.
-        unsafe { (self.init_device)(c.as_ptr()) }
+        unsafe { (self.fns.init_device)(c.as_ptr()) }
     }
 
     /// `hdMakeCurrentDevice(h)`.
-    pub fn make_current_device(&self, h: Hhd) {
+    pub(super) fn make_current_device(&self, h: Hhd) {
         // SAFETY: plain value argument; an invalid handle is reported through hdGetError.
-        unsafe { (self.make_current_device)(h) }
+        unsafe { (self.fns.make_current_device)(h) }
     }
 
     /// `hdDisableDevice(h)`.
-    pub fn disable_device(&self, h: Hhd) {
+    pub(super) fn disable_device(&self, h: Hhd) {
         // SAFETY: plain value argument.
-        unsafe { (self.disable_device)(h) }
+        unsafe { (self.fns.disable_device)(h) }
     }
 
     /// `hdBeginFrame(h)`.
-    pub fn begin_frame(&self, h: Hhd) {
+    pub(super) fn begin_frame(&self, h: Hhd) {
         // SAFETY: plain value argument.
-        unsafe { (self.begin_frame)(h) }
+        unsafe { (self.fns.begin_frame)(h) }
     }
 
     /// `hdEndFrame(h)`.
-    pub fn end_frame(&self, h: Hhd) {
+    pub(super) fn end_frame(&self, h: Hhd) {
         // SAFETY: plain value argument.
-        unsafe { (self.end_frame)(h) }
+        unsafe { (self.fns.end_frame)(h) }
     }
 
-    /// `hdGetDoublev(pname, buf)` for a parameter of at most 16 values (the largest, the
-    /// transform, has 16); returns the whole buffer, zeros past what the parameter fills.
-    pub fn get_doublev(&self, pname: HdEnum) -> [f64; 16] {
-        let mut buf = [0.0f64; 16];
-        // SAFETY: `buf` holds 16 doubles, as many as the largest parameter this backend reads
-        // (HD_CURRENT_TRANSFORM); HD writes at most that many for the parameters used here.
-        unsafe { (self.get_doublev)(pname, buf.as_mut_ptr()) };
+    /// `hdGetDoublev(param, buf)`: the `N` doubles the HD API writes for `param`.
+    pub(super) fn get_doubles<const N: usize>(&self, param: Doubles<N>) -> [f64; N] {
+        let mut buf = [0.0f64; N];
+        // SAFETY: `Doubles<N>` exists only for parameters of which the HD API writes exactly `N`
+        // doubles (hdDefines.h; the constants above), and `buf` holds `N`, alive for the call.
+        unsafe { (self.fns.get_doublev)(param.0, buf.as_mut_ptr()) };
         buf
     }
 
     /// `hdGetIntegerv(pname, buf)` for a parameter of at most 16 values; returns the first.
-    pub fn get_integer(&self, pname: HdEnum) -> c_int {
+    pub(super) fn get_integer(&self, pname: HdEnum) -> c_int {
         let mut buf: [c_int; 16] = [0; 16];
         // SAFETY: `buf` holds 16 ints, more than any integer parameter read here (one each).
-        unsafe { (self.get_integerv)(pname, buf.as_mut_ptr()) };
+        unsafe { (self.fns.get_integerv)(pname, buf.as_mut_ptr()) };
         buf[0]
     }
 
     /// `hdGetString(pname)`, copied; empty when HD returns NULL.
-    pub fn get_string(&self, pname: HdEnum) -> String {
+    pub(super) fn get_string(&self, pname: HdEnum) -> String {
         // SAFETY: value argument; HD returns NULL or a NUL-terminated string it owns.
-        let p = unsafe { (self.get_string)(pname) };
+        let p = unsafe { (self.fns.get_string)(pname) };
         if p.is_null() {
             return String::new();
         }
@@ -377,31 +417,31 @@ impl HdApi {
     }
 
     /// `hdSetDoublev(HD_CURRENT_FORCE, f)`.
-    pub fn set_force(&self, f: &[f64; 3]) {
+    pub(super) fn set_force(&self, f: &[f64; 3]) {
         // SAFETY: HD_CURRENT_FORCE reads 3 doubles; `f` holds 3 and lives for the call.
-        unsafe { (self.set_doublev)(HD_CURRENT_FORCE, f.as_ptr()) }
+        unsafe { (self.fns.set_doublev)(HD_CURRENT_FORCE, f.as_ptr()) }
     }
 
     /// `hdEnable(cap)`.
-    pub fn enable(&self, cap: HdEnum) {
+    pub(super) fn enable(&self, cap: HdEnum) {
         // SAFETY: plain value argument.
-        unsafe { (self.enable)(cap) }
+        unsafe { (self.fns.enable)(cap) }
     }
 
     /// `hdDisable(cap)`.
-    pub fn disable(&self, cap: HdEnum) {
+    pub(super) fn disable(&self, cap: HdEnum) {
         // SAFETY: plain value argument.
-        unsafe { (self.disable)(cap) }
+        unsafe { (self.fns.disable)(cap) }
     }
 
     /// `hdGetError()`: the most recent error on the stack, or `HD_SUCCESS`.
-    pub fn get_error(&self) -> HdErrorInfo {
+    pub(super) fn get_error(&self) -> HdErrorInfo {
         // SAFETY: no arguments; the struct is returned by value with the C layout of HDErrorInfo.
-        unsafe { (self.get_error)() }
+        unsafe { (self.fns.get_error)() }
     }
 
     /// Pop every error on the stack (at most 16); the first one that is not `HD_SUCCESS`.
-    pub fn drain_errors(&self) -> Option<HdErrorInfo> {
+    pub(super) fn drain_errors(&self) -> Option<HdErrorInfo> {
         let mut first = None;
         for _ in 0..16 {
             let e = self.get_error();
@@ -414,27 +454,27 @@ impl HdApi {
     }
 
     /// `hdCheckCalibration()`.
-    pub fn check_calibration(&self) -> HdEnum {
+    pub(super) fn check_calibration(&self) -> HdEnum {
         // SAFETY: no arguments.
-        unsafe { (self.check_calibration)() }
+        unsafe { (self.fns.check_calibration)() }
     }
 
     /// `hdUpdateCalibration(style)`.
-    pub fn update_calibration(&self, style: HdEnum) {
+    pub(super) fn update_calibration(&self, style: HdEnum) {
         // SAFETY: plain value argument.
-        unsafe { (self.update_calibration)(style) }
+        unsafe { (self.fns.update_calibration)(style) }
     }
 
     /// `hdStartScheduler()`.
-    pub fn start_scheduler(&self) {
+    pub(super) fn start_scheduler(&self) {
         // SAFETY: no arguments.
-        unsafe { (self.start_scheduler)() }
+        unsafe { (self.fns.start_scheduler)() }
     }
 
     /// `hdStopScheduler()`: returns once the scheduler thread no longer runs callbacks.
-    pub fn stop_scheduler(&self) {
+    pub(super) fn stop_scheduler(&self) {
         // SAFETY: no arguments.
-        unsafe { (self.stop_scheduler)() }
+        unsafe { (self.fns.stop_scheduler)() }
     }
 
     /// `hdScheduleAsynchronous(cb, user, HD_MAX_SCHEDULER_PRIORITY)`.
@@ -443,18 +483,18 @@ impl HdApi {
     /// `user` must stay valid for `cb` until the callback is known not to run any more (it
     /// returned `HD_CALLBACK_DONE`, was unscheduled while the scheduler was stopped, or the
     /// scheduler was stopped).
-    pub unsafe fn schedule_asynchronous(
+    pub(super) unsafe fn schedule_asynchronous(
         &self,
         cb: HdSchedulerCallback,
         user: *mut c_void,
     ) -> HdSchedulerHandle {
         // SAFETY: the caller keeps `user` alive as required above; `cb` has the HD callback ABI.
-        unsafe { (self.schedule_asynchronous)(cb, user, HD_MAX_SCHEDULER_PRIORITY) }
+        unsafe { (self.fns.schedule_asynchronous)(cb, user, HD_MAX_SCHEDULER_PRIORITY) }
     }
 
     /// `hdUnschedule(handle)`.
-    pub fn unschedule(&self, handle: HdSchedulerHandle) {
+    pub(super) fn unschedule(&self, handle: HdSchedulerHandle) {
         // SAFETY: plain value argument; an unknown handle is reported through hdGetError.
-        unsafe { (self.unschedule)(handle) }
+        unsafe { (self.fns.unschedule)(handle) }
     }
 }

@@ -199,7 +199,7 @@ impl std::fmt::Debug for Servo {
 }
 
 impl Servo {
-    pub(crate) fn new(api: HdApi, cfg: ServoConfig, time: SharedTime) -> Self {
+    pub(super) fn new(api: HdApi, cfg: ServoConfig, time: SharedTime) -> Self {
         Self {
             api,
             cfg,
@@ -290,8 +290,8 @@ impl Servo {
             self.calib_done.store(req, Ordering::Release);
         }
 
-        let p_mm = first3(&api.get_doublev(HD_CURRENT_POSITION));
-        let v_mm_s = first3(&api.get_doublev(HD_CURRENT_VELOCITY));
+        let p_mm = api.get_doubles(CURRENT_POSITION);
+        let v_mm_s = api.get_doubles(CURRENT_VELOCITY);
         let frame = &self.cfg.frame;
         let x = frame.position_m(&p_mm);
         let v = frame.velocity_mps(&v_mm_s);
@@ -316,7 +316,7 @@ impl Servo {
 
         match self.cfg.role {
             Role::Master => {
-                let q = frame.orientation(&api.get_doublev(HD_CURRENT_TRANSFORM));
+                let q = frame.orientation(&api.get_doubles(CURRENT_TRANSFORM));
                 sample.quaternion = [q.i, q.j, q.k, q.w];
                 let b = api.get_integer(HD_CURRENT_BUTTONS);
                 let mut buttons = 0u8;
@@ -331,7 +331,7 @@ impl Servo {
                     (api.get_integer(HD_CURRENT_INKWELL_SWITCH) != 0) != self.cfg.inkwell_inverted;
             }
             Role::Slave => {
-                let j = first3(&api.get_doublev(HD_CURRENT_JOINT_ANGLES));
+                let j = api.get_doubles(CURRENT_JOINT_ANGLES);
                 for ((out_v, prev_j), now_j) in sample
                     .joint_velocity_radps
                     .iter_mut()
@@ -396,10 +396,6 @@ impl Servo {
         self.ticks.fetch_add(1, Ordering::Release);
         HD_CALLBACK_CONTINUE
     }
-}
-
-fn first3(v: &[f64; 16]) -> [f64; 3] {
-    [v[0], v[1], v[2]]
 }
 
 /// The entry point handed to `hdScheduleAsynchronous`.

@@ -2,32 +2,25 @@
 //! what they were told, and a rig that steps a server and a client on one virtual clock.
 #![allow(clippy::unwrap_used, clippy::expect_used, dead_code)]
 
+use reprise_hal::lifecycle::Lifecycle;
 use reprise_hal::net::{
     ClientConfig, DeviceServer, Key, NetLink, NetMaster, NetSlave, Roles, ServerConfig,
 };
 use reprise_hal::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Lifecycle shared by both fakes.
+/// Identity and lifecycle shared by both fakes (the HAL's [`Lifecycle`]).
 #[derive(Debug)]
 pub struct Life {
     pub info: DeviceInfo,
-    pub status: DeviceStatus,
+    pub state: Lifecycle,
 }
 
 impl Life {
-    fn step(&mut self, from: &[DeviceStatus], to: DeviceStatus) -> Result<(), DeviceError> {
-        if self.status == to {
-            return Ok(());
-        }
-        if from.contains(&self.status) {
-            self.status = to;
-            Ok(())
-        } else {
-            Err(DeviceError::new(
-                ErrorKind::InvalidState,
-                "lifecycle step out of order",
-            ))
+    fn new(info: DeviceInfo) -> Self {
+        Self {
+            info,
+            state: Lifecycle::new(),
         }
     }
 }
@@ -40,31 +33,23 @@ macro_rules! fake_device {
                 &self.life.info
             }
             fn status(&self) -> DeviceStatus {
-                self.life.status
+                self.life.state.status()
             }
             fn open(&mut self) -> Result<(), DeviceError> {
-                self.life
-                    .step(&[DeviceStatus::Closed], DeviceStatus::Opened)
+                self.life.state.open()
             }
             fn calibrate(&mut self) -> Result<(), DeviceError> {
-                self.life
-                    .step(&[DeviceStatus::Opened], DeviceStatus::Calibrated)
+                self.life.state.calibrate()
             }
             fn enable(&mut self) -> Result<(), DeviceError> {
-                self.life
-                    .step(&[DeviceStatus::Calibrated], DeviceStatus::Enabled)
+                self.life.state.enable()
             }
             fn disable(&mut self) -> Result<(), DeviceError> {
-                if matches!(
-                    self.life.status,
-                    DeviceStatus::Enabled | DeviceStatus::Fault(_)
-                ) {
-                    self.life.status = DeviceStatus::Calibrated;
-                }
+                self.life.state.disable();
                 Ok(())
             }
             fn close(&mut self) -> Result<(), DeviceError> {
-                self.life.status = DeviceStatus::Closed;
+                self.life.state.close();
                 Ok(())
             }
         }
@@ -96,10 +81,7 @@ pub struct FakeSlave {
 impl FakeMaster {
     pub fn new(time: SharedTime) -> Self {
         Self {
-            life: Life {
-                info: DeviceInfo::phantom_omni("fake-omni", "fake"),
-                status: DeviceStatus::Closed,
-            },
+            life: Life::new(DeviceInfo::phantom_omni("fake-omni", "fake")),
             time,
             seq: 0,
             position_m: Vec3::new(0.01, 0.02, 0.03),
@@ -112,10 +94,7 @@ impl FakeMaster {
 impl FakeSlave {
     pub fn new(time: SharedTime) -> Self {
         Self {
-            life: Life {
-                info: DeviceInfo::phantom_premium_15a("fake-premium", "fake"),
-                status: DeviceStatus::Closed,
-            },
+            life: Life::new(DeviceInfo::phantom_premium_15a("fake-premium", "fake")),
             time,
             seq: 0,
             position_m: Vec3::new(0.05, -0.02, 0.01),
@@ -131,8 +110,8 @@ fake_device!(FakeSlave);
 
 impl Master for FakeMaster {
     fn read(&mut self) -> Result<MasterState, DeviceError> {
-        if self.life.status == DeviceStatus::Closed {
-            return Err(DeviceError::new(ErrorKind::InvalidState, "closed"));
+        if let Some(e) = self.life.state.read_refusal() {
+            return Err(e);
         }
         self.seq += 1;
         Ok(MasterState {
@@ -147,8 +126,8 @@ impl Master for FakeMaster {
     }
     fn command(&mut self, cmd: &MasterCommand) -> Result<(), DeviceError> {
         cmd.validate(&self.life.info)?;
-        if self.life.status != DeviceStatus::Enabled {
-            return Err(DeviceError::new(ErrorKind::NotEnabled, "not enabled"));
+        if let Some(e) = self.life.state.command_refusal() {
+            return Err(e);
         }
         self.last_command = Some(*cmd);
         self.commands += 1;
@@ -158,8 +137,8 @@ impl Master for FakeMaster {
 
 impl Slave for FakeSlave {
     fn read(&mut self) -> Result<SlaveState, DeviceError> {
-        if self.life.status == DeviceStatus::Closed {
-            return Err(DeviceError::new(ErrorKind::InvalidState, "closed"));
+        if let Some(e) = self.life.state.read_refusal() {
+            return Err(e);
         }
         self.seq += 1;
         Ok(SlaveState {
@@ -173,8 +152,8 @@ impl Slave for FakeSlave {
     }
     fn command(&mut self, cmd: &SlaveCommand) -> Result<(), DeviceError> {
         cmd.validate(&self.life.info)?;
-        if self.life.status != DeviceStatus::Enabled {
-            return Err(DeviceError::new(ErrorKind::NotEnabled, "not enabled"));
+        if let Some(e) = self.life.state.command_refusal() {
+            return Err(e);
         }
         self.previous_command = self.last_command.replace(*cmd);
         self.commands += 1;

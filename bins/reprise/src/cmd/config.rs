@@ -1,7 +1,7 @@
 //! `reprise config`: the configuration file.
 
 use anyhow::{bail, Result};
-use reprise_runtime::Config;
+use reprise_cell::Config;
 use std::path::PathBuf;
 
 /// Print the default configuration with comments (`--default`), or check a configuration file

@@ -1,12 +1,12 @@
 //! `reprise replay`: play a recorded take back on the slave.
 
-use crate::devices;
 use anyhow::{Context, Result};
+use reprise_cell::devices;
 use reprise_hal::{Device, Slave};
 use reprise_runtime::log::{read_log, LogHeader};
 use reprise_runtime::replay::{Replay, ReplayConfig};
 use reprise_runtime::supervisor::{Command, Supervisor};
-use reprise_runtime::{clock_for, Config, ControlLoop, Recorder, RecorderConfig, RunLimit};
+use reprise_runtime::{clock_for, ControlLoop, Recorder, RecorderConfig, RunLimit};
 use std::path::PathBuf;
 
 /// Play a recorded take's slave trajectory back on the slave, through the supervisor and its
@@ -38,16 +38,12 @@ pub struct Args {
 
 /// Run `reprise replay`.
 pub fn run(args: Args) -> Result<()> {
-    let cfg = match &args.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
+    let cfg = super::load_config(args.config.as_deref())?;
     let log = read_log(&args.log)?;
     let frames = log.take_frames(args.take)?;
     let clock = clock_for(&cfg.control_loop);
     let mut devs = devices::build(&cfg, clock.time_source(), false)?;
-    devs.master.start().context("cannot start the master")?;
-    devs.slave.start().context("cannot start the slave")?;
+    devs.start()?;
     let rcfg = ReplayConfig {
         speed: args.speed,
         approach_speed_mps: args.approach_speed,
@@ -60,7 +56,7 @@ pub fn run(args: Args) -> Result<()> {
         .context("cannot read the slave")?
         .position_m;
     let total_s = replay.approach_duration_s(&here) + replay.play_duration_s() + 1.0;
-    let mut supervisor = Supervisor::new(&cfg, devs.master.info(), devs.slave.info())?;
+    let mut supervisor = Supervisor::new(cfg.sections(), devs.master.info(), devs.slave.info())?;
     supervisor.set_replay(Box::new(replay));
     supervisor
         .submit(Command::Replay)

@@ -1,20 +1,15 @@
 //! `reprise run`: the supervisor with the configured devices, the skill loaded, the command
 //! socket open.
 
-use crate::devices;
 use anyhow::{Context, Result};
-use reprise_cell::demo::{autonomous_runs, holes_per_window, switches};
-use reprise_hal::Device;
+use reprise_cell::analysis::{segments, switch_counts, switches};
+use reprise_cell::session::{HandOver, Idle, Session};
+use reprise_cell::{devices, DeviceConfig};
 use reprise_runtime::command_socket::CommandSocket;
-use reprise_runtime::executor::LearnedSkill;
-use reprise_runtime::log::{read_log, LogHeader};
-use reprise_runtime::supervisor::{Command, Supervisor};
-use reprise_runtime::{
-    clock_for, Config, ControlLoop, Mode, Recorder, RecorderConfig, RunLimit, TickInput, TickOutput,
-};
-use reprise_sim::{OperatorConfig, WorldConfig};
+use reprise_runtime::log::read_log;
+use reprise_runtime::{clock_for, RunLimit};
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Run a learned skill on the slave under the supervisor, with the operator able to take over.
 ///
@@ -67,7 +62,7 @@ struct RunSummary {
     socket: Option<String>,
     clock: String,
     loop_s: f64,
-    hand_overs: Vec<HandOver>,
+    hand_overs: Vec<HandOverSummary>,
     complete_cycles: usize,
     takeovers: usize,
     trips: usize,
@@ -76,72 +71,44 @@ struct RunSummary {
 }
 
 #[derive(Debug, Serialize)]
-struct HandOver {
+struct HandOverSummary {
     start_m: [f64; 3],
     ended_by: String,
     holes_per_cycle: Option<Vec<usize>>,
 }
 
-fn next_log_path(dir: &Path) -> PathBuf {
-    (1..)
-        .map(|n| dir.join(format!("run-{n:03}.rlog")))
-        .find(|p| !p.exists())
-        .unwrap_or_else(|| dir.join("run.rlog"))
-}
-
 /// Runs `reprise run`.
 pub fn run(args: Args) -> Result<()> {
-    let mut cfg = match &args.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default(),
-    };
+    let mut cfg = super::load_config(args.config.as_deref())?;
     let skill = reprise_learn::skill_file::load(&args.skill)
         .with_context(|| format!("cannot load the skill {}", args.skill.display()))?;
-    let primitive = LearnedSkill::new(&skill)?;
-    let simulated = cfg.master.backend == reprise_runtime::config::Backend::Sim;
-    if simulated && !cfg.simulation.operator.contains_key("script") {
-        let world: WorldConfig = toml::Value::Table(cfg.simulation.world.clone())
-            .try_into()
-            .context("invalid [simulation.world]")?;
-        let mut table = cfg.simulation.operator.clone();
-        table.remove("script");
-        let op: OperatorConfig = toml::Value::Table(table)
-            .try_into()
-            .context("invalid [simulation.operator]")?;
-        let script = reprise_cell::demo::takeover_script(
-            &cfg,
-            &world,
-            &op,
-            skill.reference_period_s,
-            args.cycles.max(1),
-        );
-        cfg.simulation.operator.insert(
-            "script".into(),
-            toml::Value::try_from(&script).context("cannot express the operator's script")?,
-        );
+    let simulated = matches!(cfg.master, DeviceConfig::Sim(_));
+    let world = if simulated {
+        Some(cfg.simulation.world()?)
+    } else {
+        None
+    };
+    let cycles = args.cycles.max(1);
+    if let (Some(world), None) = (&world, cfg.simulation.script()?) {
+        let op = cfg.simulation.operator()?;
+        let script =
+            reprise_cell::demo::takeover_script(&cfg, world, &op, skill.reference_period_s, cycles);
+        cfg.simulation.set_script(&script)?;
     }
-    let dir = args
-        .out
-        .clone()
-        .unwrap_or_else(|| cfg.recording.out_dir.clone());
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let path = next_log_path(&dir);
+    let path = super::new_log_path(args.out.as_deref(), &cfg, "run")?;
     let clock = clock_for(&cfg.control_loop);
     let is_virtual = clock.is_virtual();
-    let devs = devices::build(&cfg, clock.time_source(), true)?;
-    let (mut master, mut slave, truth) = (devs.master, devs.slave, devs.truth);
-    let links = devs.links;
-    master.start().context("cannot start the master")?;
-    slave.start().context("cannot start the slave")?;
-    let mut supervisor = Supervisor::new(&cfg, master.info(), slave.info())?;
-    supervisor.set_skill(Box::new(primitive))?;
-    let sender = supervisor.command_sender();
-    let board = supervisor.status_board();
+    let mut devs = devices::build(&cfg, clock.time_source(), true)?;
+    devs.start()?;
+    let scripted = devs.truth.is_some();
+    let notes = format!("reprise run: {}", args.skill.display());
+    let mut session = Session::new(&cfg, devs, clock, &path, &notes)?;
+    session.set_skill(&skill)?;
 
     // The command socket, on a tokio runtime of its own thread next to the loop.
     let socket = CommandSocket::new(
-        sender.clone(),
-        board,
+        session.command_sender(),
+        session.status_board(),
         cfg.supervisor.socket.status_interval_ms,
     );
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -157,57 +124,8 @@ pub fn run(args: Args) -> Result<()> {
         eprintln!("command socket on {a} (newline-delimited JSON, e.g. {{\"cmd\":\"status\"}})");
     }
     let socket_task = rt.spawn(socket.serve(listener));
-
-    let mut hdr = LogHeader::new(
-        master.info().clone(),
-        slave.info().clone(),
-        cfg.control_loop.rate_hz,
-        clock.name(),
-    );
-    if is_virtual {
-        hdr.start_time_unix_ns = None;
-    }
-    hdr.config = serde_json::to_value(&cfg)?;
-    hdr.notes = format!("reprise run: {}", args.skill.display());
-    let (recorder, sink) = Recorder::create(&path, &hdr, &RecorderConfig::from(&cfg.recording))
-        .with_context(|| format!("cannot create the log {}", path.display()))?;
-    let lp = ControlLoop::new(master, slave, supervisor, clock, cfg.control_loop.clone())
-        .with_recorder(sink);
-    let stop = lp.control();
-    // The scripted operator's session (simulation): start the skill whenever the operator has
-    // let go in teleoperation, twice; stop when the second hand-over has ended.
-    let cycles = args.cycles.max(1);
-    let second = cycles - cycles.div_ceil(2) + 1;
-    let mut stage = 0u8;
-    let scripted = truth.clone();
-    let lp = lp.with_probe(move |_: &TickInput, out: &TickOutput| {
-        if let Some(t) = &scripted {
-            let auto = matches!(
-                out.mode,
-                Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
-            );
-            match stage {
-                0 | 3 if !t.gripping() && out.mode == Mode::TeleopEngaged => {
-                    let n = if stage == 0 { cycles } else { second };
-                    // A full inbox would be retried at the next tick.
-                    stage += u8::from(sender.send(Command::Start { cycles: Some(n) }).is_ok());
-                }
-                0 | 3 if matches!(out.mode, Mode::Disabled) => {
-                    let _ = sender.send(Command::Engage);
-                }
-                1 | 4 if auto => stage += 1,
-                2 if !auto => stage = 3,
-                5 if !auto => stop.stop(),
-                _ => {}
-            }
-            if t.finished() {
-                stop.stop();
-            }
-        }
-        [0.0; 4]
-    });
     if !is_virtual {
-        let c = lp.control();
+        let c = session.control();
         // Detached: the task ends with the runtime.
         drop(rt.spawn(async move {
             if tokio::signal::ctrl_c().await.is_ok() {
@@ -215,53 +133,37 @@ pub fn run(args: Args) -> Result<()> {
             }
         }));
     }
-    let limit = match (args.duration, &truth) {
+    let limit = match (args.duration, scripted) {
         (Some(s), _) => RunLimit::duration_s(s),
         // A bound for the scripted session: two hand-overs of `cycles` cycles and the script.
-        (None, Some(_)) => {
+        (None, true) => {
             RunLimit::duration_s(skill.reference_period_s * f64::from(cycles) * 6.0 + 60.0)
         }
-        (None, None) => RunLimit::until_stopped(),
+        (None, false) => RunLimit::until_stopped(),
     };
-    let (lp, stats) = lp
-        .spawn(limit)?
-        .join()
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    // The scripted operator's session (simulation): start the skill whenever the operator has
+    // let go in teleoperation, twice (around the takeover of the script); a real operator
+    // drives the supervisor through the command socket.
+    let out = if scripted {
+        let second = cycles - cycles.div_ceil(2) + 1;
+        let driver = HandOver::new(&[cycles, second]).engaging_when_disabled();
+        session.run(driver, limit, &mut |_| {})?
+    } else {
+        session.run(Idle, limit, &mut |_| {})?
+    };
     socket_task.abort();
     drop(rt);
-    let (mut master, mut slave, _, _) = lp.into_parts();
-    let _ = slave.disable();
-    let _ = master.disable();
-    let summary_stats = stats.summary();
-    recorder.finish(Some(summary_stats.clone()))?;
-    drop(links);
 
     let log = read_log(&path)?;
-    let world: Option<WorldConfig> = if simulated {
-        toml::Value::Table(cfg.simulation.world.clone())
-            .try_into()
-            .ok()
-    } else {
-        None
-    };
-    let runs = autonomous_runs(&log.frames);
-    let mut hand_overs = Vec::new();
-    for (frames, ended_by) in &runs {
-        let start = frames
-            .first()
-            .map(|f| f.slave.position_m)
-            .unwrap_or_default();
-        let holes = match &world {
-            Some(w) => Some(holes_per_window(frames, skill.reference_period_s, w)?),
-            None => None,
-        };
-        hand_overs.push(HandOver {
-            start_m: [start.x, start.y, start.z],
-            ended_by: ended_by.clone(),
-            holes_per_cycle: holes,
-        });
-    }
-    let sw = switches(&log.frames, cfg.supervisor.transfer_blend_s);
+    let hand_overs = segments(&log.frames, skill.reference_period_s, world.as_ref())?
+        .into_iter()
+        .map(|s| HandOverSummary {
+            start_m: s.start_m,
+            ended_by: s.ended_by,
+            holes_per_cycle: s.holes_per_cycle,
+        })
+        .collect::<Vec<_>>();
+    let counts = switch_counts(&switches(&log.frames, cfg.supervisor.transfer_blend_s));
     let summary = RunSummary {
         log: path.clone(),
         socket: socket_addr,
@@ -272,14 +174,10 @@ pub fn run(args: Args) -> Result<()> {
             .filter_map(|h| h.holes_per_cycle.as_ref().map(Vec::len))
             .sum(),
         hand_overs,
-        takeovers: sw.iter().filter(|s| s.cause == "takeover").count(),
-        trips: sw.iter().filter(|s| s.cause.starts_with("trip")).count(),
-        worst_jump_m: sw
-            .iter()
-            .filter(|s| s.cause != "startup")
-            .filter_map(|s| s.jump_m)
-            .fold(0.0, f64::max),
-        loop_stats: summary_stats,
+        takeovers: counts.takeovers,
+        trips: counts.trips,
+        worst_jump_m: counts.worst_jump_m,
+        loop_stats: out.stats,
     };
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

@@ -8,14 +8,14 @@
 //! ```
 //!
 //! The state `(x, v)` follows it through a critically damped transformation system with the
-//! reference acceleration as forcing term (the DMP form of METHOD.md with `F = ÿ`):
+//! reference acceleration as forcing term (the DMP form of docs/method.md, "Reproduction", with `F = ÿ`):
 //!
 //! ```text
 //! a = ÿ(φ) + α (β (y(φ) − x) + (ẏ(φ) − v)),    β = α / 4,    φ̇ = ω
 //! ```
 //!
 //! so it converges to the cycle from any start without a jump. The start phase is the one of
-//! least `|a|` at the measured state with `v` the measured velocity (METHOD.md, "Reproduction"),
+//! least `|a|` at the measured state with `v` the measured velocity (docs/method.md, "Reproduction"),
 //! searched over a fixed grid. Used to test the executor and the supervisor without a learned
 //! skill.
 

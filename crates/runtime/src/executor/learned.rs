@@ -2,7 +2,7 @@
 //!
 //! - `reset`: the start phase for the measured `(x, ẋ)` by the skill's own start-phase method
 //!   ([`StartPhaseMethod`]: the paper's least summed |DMP acceleration|, or the highest posterior
-//!   `p(s | x)`; METHOD.md, "Reproduction"), then the stepper restarts there from that state.
+//!   `p(s | x)`; docs/method.md, "Reproduction"), then the stepper restarts there from that state.
 //! - `step`: one open-loop step of the DMP (canonical system, GMR of the forcing term at the
 //!   phase, transformation system): the setpoint integrates its own state, and the impedance
 //!   closes the loop on the slave.

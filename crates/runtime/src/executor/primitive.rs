@@ -6,7 +6,7 @@
 //!
 //! ## For implementers
 //! - [`Primitive::reset`] seeds the integrator with the measured state and infers the start
-//!   phase (METHOD.md, "Reproduction": the phase of least summed |DMP acceleration| at that state,
+//!   phase (docs/method.md, "Reproduction": the phase of least summed |DMP acceleration| at that state,
 //!   or of highest posterior `p(s | x)`); it returns that phase.
 //! - [`Primitive::step`] integrates one period (`dt`) — canonical system, GMR of the forcing term
 //!   at the phase, transformation system — and returns the new desired state.

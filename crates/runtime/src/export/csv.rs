@@ -1,4 +1,4 @@
-//! A take to the demonstration CSV (DESIGN.md, "Demonstration CSV"): a header row `t,x,y,z`
+//! A take to the demonstration CSV (docs/method.md, "Demonstration CSV"): a header row `t,x,y,z`
 //! (or the signal's own columns), `t` in seconds from the take's first frame, strictly
 //! increasing, then one column per degree of freedom in SI units. Floats are written in Rust's
 //! shortest round-trip form, so parsing them gives back the recorded bits.

@@ -15,6 +15,7 @@
 //! so the commanded position and velocity are continuous at the switch, the added velocity is at
 //! most `1.875 |δx| / T`, and after `T` the incoming controller commands alone.
 
+use crate::replay::minimum_jerk;
 use reprise_hal::{ImpedanceCommand, SlaveCommand, Vec3};
 
 /// The transfer in progress, if any.
@@ -26,11 +27,10 @@ pub struct TransferBlend {
     duration_s: f64,
 }
 
-/// `w(τ) = 1 − (10τ³ − 15τ⁴ + 6τ⁵)` and `dw/dτ`, for `τ` clamped to `[0, 1]`.
+/// `w(τ) = 1 − s(τ)` and `dw/dτ`, for `τ` clamped to `[0, 1]`, with `s` the minimum-jerk shape
+/// `10τ³ − 15τ⁴ + 6τ⁵` ([`minimum_jerk`]).
 pub fn smoothstep_weight(tau: f64) -> (f64, f64) {
-    let t = tau.clamp(0.0, 1.0);
-    let s = t * t * t * (10.0 + t * (-15.0 + 6.0 * t));
-    let ds = 30.0 * t * t * (1.0 - t) * (1.0 - t);
+    let (s, ds) = minimum_jerk(tau);
     (1.0 - s, -ds)
 }
 

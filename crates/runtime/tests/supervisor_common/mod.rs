@@ -130,7 +130,7 @@ pub fn supervisor_with_circle(
     period_s: f64,
 ) -> Supervisor {
     let (m, s) = infos();
-    Supervisor::new(cfg, &m, &s)
+    Supervisor::new(cfg.sections(), &m, &s)
         .unwrap()
         .with_skill(Box::new(Circle::horizontal(centre, radius_m, period_s)))
         .unwrap()
