@@ -31,11 +31,11 @@ pub mod frame_queue;
 pub mod histogram;
 pub mod log;
 pub mod probe;
+pub mod profile;
 pub mod realtime;
 pub mod recorder;
 pub mod replay;
 pub mod stats;
-pub mod takes;
 
 pub use clock::{clock_for, Clock, MonotonicClock, VirtualClock};
 pub use control_loop::{ControlLoop, LoopControl, LoopThread, RunLimit};

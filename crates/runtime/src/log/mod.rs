@@ -15,6 +15,7 @@ mod error;
 mod frame;
 mod header;
 mod reader;
+pub mod takes;
 mod trailer;
 
 pub use error::LogError;

@@ -9,8 +9,8 @@ use super::codec::{self, DecodeError, ENVELOPE_LEN, KIND_FRAME, KIND_TRAILER, MA
 use super::error::LogError;
 use super::frame::Frame;
 use super::header::LogHeader;
+use super::takes::{Take, TakeScanner};
 use super::trailer::Trailer;
-use crate::takes::{Take, TakeScanner};
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, Read};
 use std::path::Path;

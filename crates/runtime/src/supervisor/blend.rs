@@ -15,7 +15,7 @@
 //! so the commanded position and velocity are continuous at the switch, the added velocity is at
 //! most `1.875 |δx| / T`, and after `T` the incoming controller commands alone.
 
-use crate::replay::minimum_jerk;
+use crate::profile::minimum_jerk;
 use reprise_hal::{ImpedanceCommand, SlaveCommand, Vec3};
 
 /// The transfer in progress, if any.

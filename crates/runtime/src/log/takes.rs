@@ -6,7 +6,7 @@
 //! carrying `TakeStopped`. The loop marks every frame of a take with `in_take`, so a take is a
 //! maximal run of `in_take` frames; [`TakeScanner`] finds them in one pass.
 
-use crate::log::Frame;
+use super::Frame;
 use serde::{Deserialize, Serialize};
 
 /// One take.
