@@ -1,10 +1,13 @@
 //! Build a cell from a configuration file and run a session on it: teleoperation with recording,
 //! or, given a skill file, hand-overs to the skill (the operator takes back over at any time).
 //!
-//!     cargo run -p reprise-cell --example run_cell -- [CONFIG.toml] [SKILL.rskill] [OUT.rlog]
+//!     cargo run -p reprise-cell --example run_cell -- [CONFIG.toml [OUT.rlog [SKILL.rskill]]]
 //!
 //! Without arguments it runs `crates/cell/examples/cell.toml`: the simulated cell, whose
-//! simulated operator records three takes (seconds on any machine).
+//! simulated operator records three takes (seconds on any machine). With a skill, the hand-over
+//! driver starts it whenever the simulated operator lets go of the stylus (a `Release` in the
+//! operator's script; `reprise_cell::demo::takeover_script` writes one with a takeover); with a
+//! person at real devices, start and stop the skill through the command socket (`reprise run`).
 
 use reprise_cell::analysis::{segments, switch_counts, switches};
 use reprise_cell::session::{HandOver, Idle, Session};
@@ -13,17 +16,25 @@ use reprise_runtime::log::read_log;
 use reprise_runtime::{clock_for, RunLimit};
 use std::path::PathBuf;
 
-fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let mut args = std::env::args().skip(1);
-    let config = args
-        .next()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/cell.toml"));
-    let skill = args.next().map(PathBuf::from);
-    let log = args
-        .next()
-        .map(PathBuf::from)
-        .unwrap_or_else(|| "cell-session.rlog".into());
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args()
+        .skip(1)
+        .filter(|a| !a.is_empty())
+        .map(PathBuf::from);
+    let default = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("examples/cell.toml");
+    let config = args.next().unwrap_or(default);
+    let log = args.next().unwrap_or_else(|| "cell-session.rlog".into());
+    let skill = args.next();
     let _ = std::fs::remove_file(&log);
 
     // The cell: configuration, clock, devices.
