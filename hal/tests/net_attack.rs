@@ -5,7 +5,9 @@
 
 mod net_support;
 
-use net_support::{test_key, track, FakeMaster, FakeSlave, Server};
+use net_support::{
+    nonblocking_socket, relay, test_key, track, FakeMaster, FakeSlave, Server, StopOnDrop,
+};
 use rand::{Rng, SeedableRng};
 use reprise_hal::net::codec::{seal, MAX_DATAGRAM};
 use reprise_hal::net::header::Header;
@@ -14,46 +16,10 @@ use reprise_hal::net::{
     ClientConfig, Key, MessageKind, NetError, NetLink, RejectReason, Roles, ServerConfig,
 };
 use reprise_hal::{Device, Error, ErrorKind, MonotonicTime, Slave, Vec3};
-use std::net::{SocketAddr, UdpSocket};
-use std::sync::atomic::{AtomicBool, Ordering};
+
+use std::sync::atomic::AtomicBool;
 use std::sync::Mutex;
 use std::time::Duration;
-
-/// Forward client ⇄ server, keeping a copy of everything the client sent.
-fn relay(
-    client_side: &UdpSocket,
-    server_side: &UdpSocket,
-    server: SocketAddr,
-    capture: &Mutex<Vec<Vec<u8>>>,
-    stop: &AtomicBool,
-) {
-    let mut client = None;
-    let mut buf = [0u8; 2048];
-    while !stop.load(Ordering::Acquire) {
-        let mut idle = true;
-        while let Ok((n, from)) = client_side.recv_from(&mut buf) {
-            client = Some(from);
-            capture.lock().unwrap().push(buf[..n].to_vec());
-            let _ = server_side.send_to(&buf[..n], server);
-            idle = false;
-        }
-        while let Ok((n, _)) = server_side.recv_from(&mut buf) {
-            if let Some(c) = client {
-                let _ = client_side.send_to(&buf[..n], c);
-            }
-            idle = false;
-        }
-        if idle {
-            std::thread::sleep(Duration::from_micros(50));
-        }
-    }
-}
-
-fn nonblocking_socket() -> UdpSocket {
-    let s = UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.set_nonblocking(true).unwrap();
-    s
-}
 
 #[test]
 fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_peer_is_still_served()
@@ -166,7 +132,14 @@ fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_pe
     );
     let r = &st.link.rejected;
     assert_eq!(st.watchdog_trips, 0);
-    assert_eq!(r.get(RejectReason::ReplayedHello), injected.replayed_hello);
+    // A replayed Hello is answered with a Challenge (the first one, without a cookie, or one
+    // whose cookie expired) or dropped as a replay (its nonce was admitted): it opens nothing.
+    assert_eq!(st.sessions_opened, 1);
+    assert_eq!(
+        r.get(RejectReason::ReplayedHello) + st.challenges_sent - 1,
+        injected.replayed_hello,
+        "{st:?}"
+    );
     assert!(
         st.link.duplicate + st.link.late + r.get(RejectReason::Stale)
             >= injected.replayed - injected.replayed_hello,
@@ -200,14 +173,6 @@ fn replayed_truncated_random_forged_and_foreign_datagrams_are_dropped_and_the_pe
     assert!(
         matches!(fake.last_command, Some(reprise_hal::SlaveCommand::Impedance(c)) if c.stiffness_n_per_m.x == 500.0)
     );
-}
-
-/// Sets the flag when dropped (so a panicking test still stops the relay thread).
-struct StopOnDrop<'a>(&'a AtomicBool);
-impl Drop for StopOnDrop<'_> {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::Release);
-    }
 }
 
 #[derive(Debug, Default)]
@@ -271,10 +236,9 @@ fn asking_for_a_device_the_server_does_not_have_is_refused() {
     drop(server);
 }
 
-/// The nonce memory does not survive a restart: a Hello captured from an earlier run and replayed
-/// to a freshly started server opens a session, but only a pending one, which the real client's
-/// new Hello replaces at once (before the fix it locked the real client out for the 2 s session
-/// timeout: its Hello was dropped as `foreign-peer`).
+/// The nonce memory does not survive a restart, but the cookie secret does not either: a Hello
+/// captured from an earlier run and replayed to a freshly started server earns a Challenge and
+/// opens nothing, and the real client connects at once.
 #[test]
 fn a_hello_replayed_to_a_restarted_server_does_not_lock_out_the_real_client() {
     let time = MonotonicTime::new();
@@ -324,13 +288,14 @@ fn a_hello_replayed_to_a_restarted_server_does_not_lock_out_the_real_client() {
     let attacker = nonblocking_socket();
     attacker.send_to(&hello, second.local_addr()).unwrap();
     let t0 = std::time::Instant::now();
-    while second.stats().sessions_opened == 0 && t0.elapsed() < Duration::from_secs(2) {
+    while second.stats().challenges_sent == 0 && t0.elapsed() < Duration::from_secs(2) {
         std::thread::sleep(Duration::from_millis(1));
     }
+    assert_eq!(second.stats().challenges_sent, 1);
     assert_eq!(
         second.stats().sessions_opened,
-        1,
-        "the replayed Hello opened a pending session"
+        0,
+        "the replayed Hello opened a session"
     );
     let mut cfg = ClientConfig::new(second.local_addr(), test_key(), Roles::Slave);
     cfg.connect_timeout_ns = 1_000_000_000;
@@ -353,7 +318,7 @@ fn a_hello_replayed_to_a_restarted_server_does_not_lock_out_the_real_client() {
     assert!(!link.is_lost());
     let server = second.stop().unwrap();
     let st = server.stats();
-    assert_eq!(st.sessions_opened, 2, "{st:?}");
+    assert_eq!(st.sessions_opened, 1, "{st:?}");
     assert_eq!(
         st.link.rejected.get(RejectReason::ForeignPeer),
         1,

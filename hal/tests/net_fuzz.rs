@@ -28,6 +28,7 @@ fn decode_every_kind(p: &[u8]) {
     let _ = decode::<LifecycleReply>(p);
     let _ = decode::<Bye>(p);
     let _ = decode::<Heartbeat>(p);
+    let _ = decode::<Challenge>(p);
 }
 
 /// Arbitrary bytes through `open`, and through every decoder.
@@ -56,12 +57,83 @@ fn authenticated(kind: u8, payload: &[u8]) {
     decode_every_kind(p);
 }
 
-use reprise_hal::net::MessageKind;
+use reprise_hal::net::{MessageKind, Roles};
+use reprise_hal::TimeSource;
+
+mod net_support;
+
+/// An authenticated Hello with an arbitrary nonce, roles, name and cookie (what a key holder, or
+/// a replay, could send from another address) and arbitrary trailing bytes, to a server on
+/// loopback: it never opens a session, and nothing sent back is larger than what was received.
+fn hello_with_a_forged_cookie(nonce: u64, roles: u8, name: &str, cookie: [u8; 24], extra: &[u8]) {
+    use reprise_hal::net::codec::seal;
+    use reprise_hal::net::ServerConfig;
+    let vt = reprise_hal::VirtualTime::new();
+    vt.advance_to(5_000_000_000);
+    let mut server = net_support::Server::bind(
+        ServerConfig::new(net_support::test_key()),
+        None,
+        Some(net_support::FakeSlave::new(vt.shared())),
+    )
+    .unwrap();
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    sock.set_nonblocking(true).unwrap();
+    let roles = match roles % 3 {
+        0 => Roles::Master,
+        1 => Roles::Slave,
+        _ => Roles::Both,
+    };
+    let hello = Hello {
+        nonce,
+        roles,
+        watchdog_ns: 20_000_000,
+        client_name: name.to_string(),
+        cookie,
+    };
+    let mut buf = [0u8; MAX_DATAGRAM];
+    let mut h = Header::new(MessageKind::Hello, 0, 1, 1);
+    let n = seal(&net_support::test_key(), &mut h, &hello, &mut buf).unwrap();
+    let mut sent = Vec::new();
+    sent.push(buf[..n].to_vec());
+    // The same Hello with trailing bytes after the payload (malformed once re-sealed).
+    if !extra.is_empty() && n + extra.len() <= MAX_DATAGRAM {
+        let mut raw = buf[..n - TAG_LEN].to_vec();
+        raw.extend_from_slice(extra);
+        let len = (raw.len() - HEADER_LEN) as u16;
+        raw[6..8].copy_from_slice(&len.to_le_bytes());
+        let t = tag(&net_support::test_key(), &raw);
+        raw.extend_from_slice(&t);
+        sent.push(raw);
+    }
+    for d in &sent {
+        sock.send_to(d, server.local_addr()).unwrap();
+    }
+    let smallest = sent.iter().map(Vec::len).min().unwrap_or(0);
+    for _ in 0..5 {
+        std::thread::sleep(std::time::Duration::from_micros(200));
+        vt.advance_by(1_000_000);
+        server.poll_once(vt.now_ns());
+    }
+    assert_eq!(server.stats().sessions_opened, 0);
+    let mut rx = [0u8; 2048];
+    while let Ok((len, _)) = sock.recv_from(&mut rx) {
+        assert!(len <= smallest, "{len} B answered a {smallest} B Hello");
+        assert_eq!(rx[5], MessageKind::Challenge as u8);
+    }
+}
 
 proptest! {
     #[test]
     fn arbitrary_bytes_never_panic_the_decoder(bytes in proptest::collection::vec(any::<u8>(), 0..1300)) {
         raw(&bytes);
+    }
+
+    #[test]
+    fn an_authenticated_hello_with_a_cookie_the_server_did_not_issue_opens_nothing(
+        nonce in any::<u64>(), roles in any::<u8>(), name in "[ -~]{0,40}",
+        cookie in any::<[u8; 24]>(), extra in proptest::collection::vec(any::<u8>(), 0..8),
+    ) {
+        hello_with_a_forged_cookie(nonce, roles, &name, cookie, &extra);
     }
 
     #[test]

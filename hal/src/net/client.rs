@@ -16,8 +16,9 @@ use super::header::{Header, MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
 use super::key::{os_random, Key};
 use super::message::{
-    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply,
-    LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    Bye, ByeReason, Challenge, CommandMsg, Cookie, DeviceReport, Heartbeat, Hello, LifecycleOp,
+    LifecycleReply, LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    COOKIE_LEN,
 };
 use super::stats::{LinkStats, RejectReason};
 use super::transport::{bind_udp, Admission, Link, Recv, DEFAULT_SOCKET_BUFFER};
@@ -35,6 +36,12 @@ use std::time::{Duration, Instant};
 
 /// Most datagrams drained in one call.
 const MAX_DRAIN: usize = 1024;
+
+/// What the server answered a Hello with (a Reject is an error).
+enum Answer {
+    Welcome(Box<Welcome>),
+    Challenge(Cookie),
+}
 
 /// How the client is set up.
 #[derive(Debug, Clone)]
@@ -137,6 +144,8 @@ pub struct ClientStats {
     pub heartbeats: u64,
     /// Lifecycle requests retransmitted.
     pub retransmits: u64,
+    /// Handshake challenges received (one per handshake, more if a cookie expired).
+    pub challenges: u64,
 }
 
 struct Core {
@@ -187,11 +196,12 @@ impl Core {
             source,
         })?;
         let nonce = u64::from_le_bytes(nonce_bytes) | 1;
-        let hello = Hello {
+        let mut hello = Hello {
             nonce,
             roles: self.cfg.roles,
             watchdog_ns: self.cfg.watchdog_ns,
             client_name: self.cfg.name.clone(),
+            cookie: [0; COOKIE_LEN],
         };
         let start = (Instant::now(), self.now());
         let timeout = self.cfg.connect_timeout_ns;
@@ -201,8 +211,9 @@ impl Core {
         self.master = None;
         self.slave = None;
         self.reply = None;
-        // Phase 1: Hello until Welcome (or Reject).
-        let welcome = loop {
+        // Phase 1: Hello until Welcome (or Reject); a Challenge gives the cookie to send next,
+        // at once.
+        let welcome = *loop {
             let waited = self.waited_ns(start);
             if waited > timeout {
                 return Err(self.connect_timeout(waited));
@@ -213,8 +224,14 @@ impl Core {
                 next_send = waited.saturating_add(retransmit);
             }
             self.link.flush(now, server);
-            if let Some(w) = self.handshake_answer(now, nonce)? {
-                break w;
+            match self.handshake_answer(now, nonce)? {
+                Some(Answer::Welcome(w)) => break w,
+                Some(Answer::Challenge(c)) => {
+                    hello.cookie = c;
+                    next_send = 0;
+                    continue;
+                }
+                None => {}
             }
             self.wait_step(Duration::from_micros(100));
         };
@@ -253,8 +270,8 @@ impl Core {
             && (!self.cfg.roles.slave() || self.slave.is_some())
     }
 
-    /// Drain the socket during the handshake: a Welcome or Reject for `nonce`.
-    fn handshake_answer(&mut self, now: u64, nonce: u64) -> Result<Option<Welcome>, NetError> {
+    /// Drain the socket during the handshake: a Welcome, Challenge or Reject for `nonce`.
+    fn handshake_answer(&mut self, now: u64, nonce: u64) -> Result<Option<Answer>, NetError> {
         for _ in 0..MAX_DRAIN {
             let (header, kind) = match self.link.recv(Some(self.cfg.server)) {
                 Recv::Empty => return Ok(None),
@@ -297,8 +314,19 @@ impl Core {
                     }
                     self.link.reset_window();
                     if self.link.admit(now, &header, w.session) {
-                        return Ok(Some(w));
+                        return Ok(Some(Answer::Welcome(Box::new(w))));
                     }
+                }
+                MessageKind::Challenge => {
+                    let Some(c) = self.link.decode::<Challenge>() else {
+                        continue;
+                    };
+                    if c.nonce != nonce || header.session != 0 {
+                        self.link.stats.reject(RejectReason::Unexpected);
+                        continue;
+                    }
+                    self.stats.challenges += 1;
+                    return Ok(Some(Answer::Challenge(c.cookie)));
                 }
                 // States of an older session and the like.
                 _ => self.link.stats.reject(RejectReason::WrongSession),

@@ -17,7 +17,7 @@
 /// The four bytes every datagram starts with.
 pub const MAGIC: [u8; 4] = *b"RPRS";
 /// The protocol version this build speaks.
-pub const PROTOCOL_VERSION: u8 = 1;
+pub const PROTOCOL_VERSION: u8 = 2;
 /// Size of the fixed header, bytes.
 pub const HEADER_LEN: usize = 48;
 
@@ -43,11 +43,13 @@ pub enum MessageKind {
     Bye = 8,
     /// Client → server: keeps the session alive when no command is sent.
     Heartbeat = 9,
+    /// Server → client: a cookie to echo in the Hello (the stateless handshake round trip).
+    Challenge = 10,
 }
 
 impl MessageKind {
     /// Every kind, in wire order.
-    pub const ALL: [MessageKind; 9] = [
+    pub const ALL: [MessageKind; 10] = [
         MessageKind::Hello,
         MessageKind::Welcome,
         MessageKind::Reject,
@@ -57,6 +59,7 @@ impl MessageKind {
         MessageKind::LifecycleReply,
         MessageKind::Bye,
         MessageKind::Heartbeat,
+        MessageKind::Challenge,
     ];
 
     /// The kind with wire value `v`, if any.

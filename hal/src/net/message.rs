@@ -55,11 +55,20 @@ impl std::str::FromStr for Roles {
     }
 }
 
-/// Client → server, session 0: open a session.
+/// Length of a handshake cookie, bytes.
+pub const COOKIE_LEN: usize = 24;
+
+/// An opaque handshake cookie: what a [`Challenge`] carries and the next [`Hello`] echoes. All
+/// zero means "no cookie yet". The server alone interprets it (see `docs/protocol.md`).
+pub type Cookie = [u8; COOKIE_LEN];
+
+/// Client → server, session 0: open a session. Sent first without a cookie (all zero), answered
+/// by a [`Challenge`]; sent again with the challenge's cookie, answered by a [`Welcome`] or a
+/// [`Reject`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Hello {
-    /// Random per handshake attempt; echoed in the [`Welcome`]/[`Reject`]. A nonce the server has
-    /// already seen (other than the current session's) is a replay.
+    /// Random per handshake attempt; echoed in the [`Challenge`]/[`Welcome`]/[`Reject`]. A nonce
+    /// the server has already admitted (other than the current session's) is a replay.
     pub nonce: u64,
     /// The devices the client wants.
     pub roles: Roles,
@@ -67,6 +76,20 @@ pub struct Hello {
     pub watchdog_ns: u64,
     /// Free text naming the client (program and host), for logs.
     pub client_name: String,
+    /// The cookie of the server's [`Challenge`] for this nonce, or all zero on the first Hello.
+    /// Last, fixed size: a Hello is always longer than the Challenge that answers it.
+    pub cookie: Cookie,
+}
+
+/// Server → client, session 0: the answer to a Hello without a valid cookie. Stateless: the
+/// server keeps nothing; the cookie proves, when it comes back, that the client receives at its
+/// source address, recently. Never longer than the Hello it answers (same nonce, fewer fields).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Challenge {
+    /// The nonce of the Hello this answers.
+    pub nonce: u64,
+    /// To be echoed in the next Hello with this nonce.
+    pub cookie: Cookie,
 }
 
 /// Server → client: the session is open.

@@ -21,8 +21,9 @@ use super::header::{MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
 use super::key::{os_random, Key};
 use super::message::{
-    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply,
-    LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    Bye, ByeReason, Challenge, CommandMsg, Cookie, DeviceReport, Heartbeat, Hello, LifecycleOp,
+    LifecycleReply, LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    COOKIE_LEN,
 };
 use super::stats::{LinkStats, RejectReason};
 use super::transport::{bind_udp, Admission, Link, Recv, DEFAULT_SOCKET_BUFFER};
@@ -45,8 +46,13 @@ use std::time::{Duration, Instant};
 /// Most datagrams handled in one poll (the rest wait for the next tick), so a flood cannot
 /// starve the device loop.
 pub const MAX_DATAGRAMS_PER_POLL: usize = 256;
-/// Handshake nonces remembered to refuse replayed Hellos.
-pub const NONCE_MEMORY: usize = 64;
+/// Handshake nonces remembered to refuse replayed Hellos. A nonce is remembered for the cookie
+/// lifetime (a Hello older than that carries an expired cookie and is refused anyway); while all
+/// entries are that young, a new verified Hello is dropped (counted `hellos_busy`), never an
+/// entry evicted early.
+pub const NONCE_MEMORY: usize = 1024;
+/// Default lifetime of a handshake cookie, ns.
+pub const DEFAULT_COOKIE_LIFETIME_NS: u64 = 1_000_000_000;
 
 /// How the server is set up.
 #[derive(Debug, Clone)]
@@ -69,6 +75,8 @@ pub struct ServerConfig {
     pub impairment: Impairment,
     /// Socket buffer size, bytes.
     pub socket_buffer_bytes: usize,
+    /// How long a handshake cookie stays valid after its Challenge, ns (default 1 s).
+    pub cookie_lifetime_ns: u64,
 }
 
 impl ServerConfig {
@@ -84,6 +92,7 @@ impl ServerConfig {
             hold_damping_ns_per_m: 10.0,
             impairment: Impairment::none(),
             socket_buffer_bytes: DEFAULT_SOCKET_BUFFER,
+            cookie_lifetime_ns: DEFAULT_COOKIE_LIFETIME_NS,
         }
     }
 }
@@ -105,6 +114,16 @@ pub struct ServerStats {
     pub sessions_ended: u64,
     /// Handshakes refused (role unavailable, version mismatch).
     pub hellos_refused: u64,
+    /// Of those, refused because a role asked for is not served here.
+    pub hellos_refused_role: u64,
+    /// Challenges sent (answers to a Hello without a valid cookie).
+    pub challenges_sent: u64,
+    /// Hellos whose cookie was present but invalid (expired, another address or nonce, forged).
+    pub bad_cookies: u64,
+    /// Hellos not answered because the reply would have been larger than the Hello.
+    pub hellos_too_short: u64,
+    /// Verified Hellos dropped because the nonce memory was full of unexpired entries.
+    pub hellos_busy: u64,
     /// Commands applied to a device.
     pub commands_applied: u64,
     /// Commands a device refused.
@@ -385,8 +404,10 @@ pub struct DeviceServer<M: Master, S: Slave> {
     master: Option<Served<MasterSide<M>>>,
     slave: Option<Served<SlaveSide<S>>>,
     session: Option<Session>,
-    nonces: [u64; NONCE_MEMORY],
-    nonce_next: usize,
+    /// `(nonce, admitted at ns)` of verified Hellos; nonce 0 marks a free entry.
+    nonces: Box<[(u64, u64); NONCE_MEMORY]>,
+    /// Random per server run: keys the handshake cookies.
+    cookie_secret: Key,
     rng: ChaCha8Rng,
     stats: ServerStats,
 }
@@ -423,18 +444,21 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         let link = Link::new(socket, cfg.key.clone(), cfg.impairment);
         let addr = link.local_addr()?;
         let mut seed = [0u8; 32];
-        os_random(&mut seed).map_err(|source| NetError::Io {
-            op: "read /dev/urandom",
-            source,
-        })?;
+        let mut secret = [0u8; 32];
+        for b in [&mut seed, &mut secret] {
+            os_random(b).map_err(|source| NetError::Io {
+                op: "read /dev/urandom",
+                source,
+            })?;
+        }
         Ok(Self {
             master: master.map(|m| Served::new(m, cfg.watchdog_ns)),
             slave: slave.map(|s| Served::new(s, cfg.watchdog_ns)),
             link,
             addr,
             session: None,
-            nonces: [0; NONCE_MEMORY],
-            nonce_next: 0,
+            nonces: Box::new([(0, 0); NONCE_MEMORY]),
+            cookie_secret: Key::from_bytes(secret),
             rng: ChaCha8Rng::from_seed(seed),
             stats: ServerStats::default(),
             cfg,
@@ -638,6 +662,7 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             }
             MessageKind::Welcome
             | MessageKind::Reject
+            | MessageKind::Challenge
             | MessageKind::State
             | MessageKind::LifecycleReply => {
                 self.link.stats.reject(RejectReason::Unexpected);
@@ -647,14 +672,103 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
 
     fn refuse(&mut self, now_ns: u64, to: SocketAddr, nonce: u64, reason: RefuseReason) {
         self.stats.hellos_refused += 1;
-        let _ = self.link.send(
+        // A Reject may answer a Hello of another version, not verified: never larger than it.
+        let limit = self.link.last_datagram_len();
+        match self.link.send_at_most(
             now_ns,
             to,
             MessageKind::Reject,
             0,
             &Reject { nonce, reason },
-        );
+            limit,
+        ) {
+            Ok(true) => {}
+            Ok(false) => self.stats.hellos_too_short += 1,
+            Err(_) => self.link.stats.send_errors += 1,
+        }
         self.link.flush(u64::MAX, to);
+    }
+
+    /// The cookie for a Hello with `nonce` from `from` at `issued_ns`:
+    /// `issued_ns (u64 LE) ‖ BLAKE3_keyed(secret, issued_ns ‖ address ‖ port ‖ nonce)[0..16]`.
+    fn cookie(&self, issued_ns: u64, from: SocketAddr, nonce: u64) -> Cookie {
+        let mut input = [0u8; 8 + 16 + 2 + 8];
+        input[..8].copy_from_slice(&issued_ns.to_le_bytes());
+        let ip = match from.ip() {
+            std::net::IpAddr::V4(a) => a.to_ipv6_mapped().octets(),
+            std::net::IpAddr::V6(a) => a.octets(),
+        };
+        input[8..24].copy_from_slice(&ip);
+        input[24..26].copy_from_slice(&from.port().to_le_bytes());
+        input[26..].copy_from_slice(&nonce.to_le_bytes());
+        let mac = super::auth::tag(&self.cookie_secret, &input);
+        let mut c = [0u8; COOKIE_LEN];
+        c[..8].copy_from_slice(&issued_ns.to_le_bytes());
+        c[8..].copy_from_slice(&mac);
+        c
+    }
+
+    /// Whether `cookie` was issued by this server run to `from` for `nonce` within the cookie
+    /// lifetime (constant-time comparison of the MAC).
+    fn cookie_valid(&self, cookie: &Cookie, now_ns: u64, from: SocketAddr, nonce: u64) -> bool {
+        let mut issued = [0u8; 8];
+        issued.copy_from_slice(&cookie[..8]);
+        let issued_ns = u64::from_le_bytes(issued);
+        if issued_ns > now_ns || now_ns - issued_ns > self.cfg.cookie_lifetime_ns {
+            return false;
+        }
+        let want = self.cookie(issued_ns, from, nonce);
+        want.iter()
+            .zip(cookie.iter())
+            .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+            == 0
+    }
+
+    /// Answer a Hello without a valid cookie with a Challenge, never larger than the Hello.
+    fn challenge(&mut self, now_ns: u64, to: SocketAddr, nonce: u64) {
+        let c = Challenge {
+            nonce,
+            cookie: self.cookie(now_ns, to, nonce),
+        };
+        let limit = self.link.last_datagram_len();
+        match self
+            .link
+            .send_at_most(now_ns, to, MessageKind::Challenge, 0, &c, limit)
+        {
+            Ok(true) => self.stats.challenges_sent += 1,
+            Ok(false) => self.stats.hellos_too_short += 1,
+            Err(_) => self.link.stats.send_errors += 1,
+        }
+        self.link.flush(u64::MAX, to);
+    }
+
+    /// Remember a verified Hello's nonce: `false` if it was seen within the cookie lifetime (a
+    /// replay) or the memory is full of such nonces (counted busy).
+    fn remember_nonce(&mut self, now_ns: u64, nonce: u64) -> bool {
+        let lifetime = self.cfg.cookie_lifetime_ns;
+        let mut free = None;
+        for (i, (n, at)) in self.nonces.iter_mut().enumerate() {
+            if *n != 0 && now_ns.saturating_sub(*at) > lifetime {
+                *n = 0;
+            }
+            if *n == nonce && nonce != 0 {
+                self.link.stats.reject(RejectReason::ReplayedHello);
+                return false;
+            }
+            if *n == 0 && free.is_none() {
+                free = Some(i);
+            }
+        }
+        match free.and_then(|i| self.nonces.get_mut(i)) {
+            Some(slot) => {
+                *slot = (nonce, now_ns);
+                true
+            }
+            None => {
+                self.stats.hellos_busy += 1;
+                false
+            }
+        }
     }
 
     fn hello(&mut self, now_ns: u64, from: SocketAddr, header: &super::header::Header) {
@@ -665,6 +779,15 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         let Some(hello) = self.link.decode::<Hello>() else {
             return;
         };
+        // Nothing of a Hello is acted on before its cookie shows that the sender receives at
+        // its source address: a captured or spoofed Hello only earns a Challenge, no larger.
+        if !self.cookie_valid(&hello.cookie, now_ns, from, hello.nonce) {
+            if hello.cookie != [0; COOKIE_LEN] {
+                self.stats.bad_cookies += 1;
+            }
+            self.challenge(now_ns, from, hello.nonce);
+            return;
+        }
         if let Some(s) = self
             .session
             .filter(|s| s.nonce == hello.nonce && s.peer == from)
@@ -679,17 +802,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             }
             return;
         }
-        if self.nonces.contains(&hello.nonce) {
-            self.link.stats.reject(RejectReason::ReplayedHello);
+        if !self.remember_nonce(now_ns, hello.nonce) {
             return;
         }
-        if let Some(slot) = self.nonces.get_mut(self.nonce_next) {
-            *slot = hello.nonce;
-        }
-        self.nonce_next = (self.nonce_next + 1) % NONCE_MEMORY;
         if (hello.roles.master() && self.master.is_none())
             || (hello.roles.slave() && self.slave.is_none())
         {
+            self.stats.hellos_refused_role += 1;
             self.refuse(now_ns, from, hello.nonce, RefuseReason::RoleUnavailable);
             return;
         }

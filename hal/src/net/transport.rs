@@ -175,14 +175,33 @@ impl Link {
         session: u64,
         payload: &T,
     ) -> Result<(), NetError> {
+        self.send_at_most(now_ns, to, kind, session, payload, MAX_DATAGRAM)
+            .map(|_| ())
+    }
+
+    /// [`Self::send`] if the sealed datagram is at most `max_len` bytes; `Ok(false)` (nothing
+    /// sent, no sequence number used) otherwise. Replies to unverified peers use it so that no
+    /// reply is larger than what provoked it.
+    pub fn send_at_most<T: Serialize>(
+        &mut self,
+        now_ns: u64,
+        to: SocketAddr,
+        kind: MessageKind,
+        session: u64,
+        payload: &T,
+        max_len: usize,
+    ) -> Result<bool, NetError> {
         let mut h = Header::new(kind, session, self.next_seq, now_ns);
-        self.next_seq += 1;
         if self.echo_ns != 0 {
             h.echo_ns = self.echo_ns;
             h.echo_hold_ns =
                 u32::try_from(now_ns.saturating_sub(self.echo_received_at_ns)).unwrap_or(u32::MAX);
         }
         let n = codec::seal(&self.key, &mut h, payload, &mut self.tx)?;
+        if n > max_len {
+            return Ok(false);
+        }
+        self.next_seq += 1;
         self.last_send_ns = now_ns;
         let Self {
             socket,
@@ -200,7 +219,12 @@ impl Link {
             Some(imp) => imp.submit(now_ns, bytes, &mut out),
             None => out(bytes),
         }
-        Ok(())
+        Ok(true)
+    }
+
+    /// Length of the last datagram [`Link::recv`] handed out (header, payload and tag), bytes.
+    pub fn last_datagram_len(&self) -> usize {
+        self.rx_payload.1 + super::auth::TAG_LEN
     }
 
     /// Send whatever the impairer has due by `now_ns` to `to`.

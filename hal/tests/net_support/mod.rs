@@ -201,12 +201,6 @@ pub struct Rig {
 /// need the server to answer). Virtual time moves 100 µs per poll so delayed datagrams of an
 /// impaired link come out. The poller stops even if `f` panics.
 pub fn with_server_pumped<R>(server: &mut Server, vt: &VirtualTime, f: impl FnOnce() -> R) -> R {
-    struct StopOnDrop<'a>(&'a AtomicBool);
-    impl Drop for StopOnDrop<'_> {
-        fn drop(&mut self) {
-            self.0.store(true, Ordering::Release);
-        }
-    }
     let stop = AtomicBool::new(false);
     std::thread::scope(|s| {
         s.spawn(|| {
@@ -294,4 +288,49 @@ pub fn track(p: Vec3) -> SlaveCommand {
         Vec3::repeat(200.0),
         Vec3::repeat(2.0),
     ))
+}
+
+/// A non-blocking UDP socket on loopback, any free port.
+pub fn nonblocking_socket() -> std::net::UdpSocket {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.set_nonblocking(true).unwrap();
+    s
+}
+
+/// Forward client ⇄ server, keeping a copy of everything the client sent.
+pub fn relay(
+    client_side: &std::net::UdpSocket,
+    server_side: &std::net::UdpSocket,
+    server: std::net::SocketAddr,
+    capture: &std::sync::Mutex<Vec<Vec<u8>>>,
+    stop: &AtomicBool,
+) {
+    let mut client = None;
+    let mut buf = [0u8; 2048];
+    while !stop.load(Ordering::Acquire) {
+        let mut idle = true;
+        while let Ok((n, from)) = client_side.recv_from(&mut buf) {
+            client = Some(from);
+            capture.lock().unwrap().push(buf[..n].to_vec());
+            let _ = server_side.send_to(&buf[..n], server);
+            idle = false;
+        }
+        while let Ok((n, _)) = server_side.recv_from(&mut buf) {
+            if let Some(c) = client {
+                let _ = client_side.send_to(&buf[..n], c);
+            }
+            idle = false;
+        }
+        if idle {
+            std::thread::sleep(std::time::Duration::from_micros(50));
+        }
+    }
+}
+
+/// Sets the flag when dropped (so a panicking test still stops the relay thread).
+pub struct StopOnDrop<'a>(pub &'a AtomicBool);
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
 }
