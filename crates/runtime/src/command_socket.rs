@@ -1,4 +1,5 @@
-//! The supervisor's command socket: newline-delimited JSON over TCP, loopback by default.
+//! The supervisor's command socket: newline-delimited JSON over a Unix domain socket (mode 0600,
+//! only the operator's account can connect), or TCP with a token.
 //!
 //! Not real-time: it runs on tokio and talks to the loop only through the supervisor's
 //! [`CommandSender`] (commands are queued, never waited for) and its [`StatusBoard`] (the latest
@@ -9,8 +10,12 @@
 //! → {"cmd":"engage"}                 ← {"ok":true,"queued":"engage"}
 //! → {"cmd":"start","cycles":3}       ← {"ok":true,"queued":"start"}
 //! → {"cmd":"subscribe"}              ← {"ok":true,"subscribed":true}, then {"status":{...}} lines
-//! → anything else                    ← {"ok":false,"error":"..."}
+//! → a JSON object that is no request ← {"ok":false,"error":"..."}
+//! → anything that is not JSON        ← {"ok":false,"error":"..."}, and the connection is closed
 //! ```
+//!
+//! Over TCP the first line must be `{"cmd":"auth","token":"..."}` with the token of the
+//! configured token file; anything else closes the connection.
 //!
 //! A queued command is applied at the loop's next tick, if the supervisor's state allows it; the
 //! status (`mode`, `commands_accepted`, `commands_rejected`) tells what happened.
@@ -18,30 +23,98 @@
 use crate::supervisor::{Command, CommandSender, Status, StatusBoard};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
+use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
-use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
-use tokio::net::{TcpListener, TcpStream};
+use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncRead, AsyncWrite, AsyncWriteExt, BufReader};
+use tokio::net::{TcpListener, UnixListener};
 
 /// Longest request line accepted, bytes.
 pub const MAX_LINE_BYTES: usize = 4096;
+/// Shortest token accepted, bytes (128 bits as hex).
+pub const MIN_TOKEN_BYTES: usize = 32;
+/// File name of the default Unix socket.
+pub const DEFAULT_SOCKET_NAME: &str = "reprise-command.sock";
 
 /// `[supervisor.socket]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommandSocketConfig {
-    /// Address to listen on (default "127.0.0.1:47100": loopback only).
+    /// Where to listen: `""` (default) a Unix socket `reprise-command.sock` in
+    /// `$XDG_RUNTIME_DIR` when set, else in the run's directory; `unix:PATH` a Unix socket at
+    /// PATH; `tcp:ADDR` (or a bare `ADDR` such as `127.0.0.1:47100`) TCP, which needs
+    /// `token_file`.
     pub listen: String,
-    /// Interval of the status stream of `subscribe`, ms (default 100).
+    /// File holding the token a TCP client must send first (mode 0600, at least 32 characters).
+    pub token_file: Option<PathBuf>,
+    /// Interval of the status stream of `subscribe`, ms (default 100, range 1 to 60 000).
     pub status_interval_ms: u64,
 }
 
 impl Default for CommandSocketConfig {
     fn default() -> Self {
         Self {
-            listen: "127.0.0.1:47100".to_owned(),
+            listen: String::new(),
+            token_file: None,
             status_interval_ms: 100,
         }
+    }
+}
+
+/// Where the command socket listens, resolved from [`CommandSocketConfig::listen`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Endpoint {
+    /// A Unix domain socket at this path.
+    Unix(PathBuf),
+    /// TCP at this address.
+    Tcp(SocketAddr),
+}
+
+impl CommandSocketConfig {
+    /// Where to listen; `run_dir` is the default directory of the Unix socket when
+    /// `$XDG_RUNTIME_DIR` is not set.
+    pub fn endpoint(&self, run_dir: &Path) -> Result<Endpoint, CommandSocketError> {
+        let l = self.listen.trim();
+        if l.is_empty() {
+            let dir = std::env::var_os("XDG_RUNTIME_DIR")
+                .map(PathBuf::from)
+                .filter(|d| d.is_dir())
+                .unwrap_or_else(|| run_dir.to_path_buf());
+            return Ok(Endpoint::Unix(dir.join(DEFAULT_SOCKET_NAME)));
+        }
+        if let Some(p) = l.strip_prefix("unix:") {
+            return Ok(Endpoint::Unix(PathBuf::from(p)));
+        }
+        let a = l.strip_prefix("tcp:").unwrap_or(l);
+        a.parse()
+            .map(Endpoint::Tcp)
+            .map_err(|source| CommandSocketError::Address {
+                addr: self.listen.clone(),
+                source,
+            })
+    }
+
+    /// Check the ranges: `status_interval_ms` in 1..=60 000, `listen` well formed, a token file
+    /// for TCP.
+    pub fn validate(&self) -> Result<(), CommandSocketError> {
+        if !(1..=60_000).contains(&self.status_interval_ms) {
+            return Err(CommandSocketError::Config(format!(
+                "supervisor.socket.status_interval_ms = {} is outside 1 to 60000",
+                self.status_interval_ms
+            )));
+        }
+        if let Endpoint::Tcp(_) = self.endpoint(Path::new("."))? {
+            if self.token_file.is_none() {
+                return Err(CommandSocketError::Config(format!(
+                    "supervisor.socket.listen = {:?} is TCP, which needs supervisor.socket.token_file \
+                     (a file of mode 0600 holding at least {MIN_TOKEN_BYTES} characters); \
+                     or leave listen empty for a Unix socket only your account can use",
+                    self.listen
+                )));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -49,12 +122,23 @@ impl Default for CommandSocketConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum CommandSocketError {
     /// The listen address is not an address.
-    #[error("supervisor.socket.listen = {addr:?} is not a socket address (e.g. 127.0.0.1:47100): {source}")]
+    #[error("supervisor.socket.listen = {addr:?} is not a socket address (e.g. tcp:127.0.0.1:47100 or unix:/run/user/1000/reprise.sock): {source}")]
     Address {
         /// What was configured.
         addr: String,
         /// Why it does not parse.
         source: std::net::AddrParseError,
+    },
+    /// A setting is out of range or inconsistent.
+    #[error("{0}")]
+    Config(String),
+    /// The token file cannot be used.
+    #[error("supervisor.socket.token_file {path}: {reason}")]
+    Token {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
     },
     /// Binding or accepting failed.
     #[error("command socket on {addr}: {source}")]
@@ -64,6 +148,124 @@ pub enum CommandSocketError {
         /// What the OS said.
         source: std::io::Error,
     },
+}
+
+/// Read a token file: a regular file of mode 0600 (no permission for group or others), at most
+/// 4 KiB, whose trimmed content is at least [`MIN_TOKEN_BYTES`] printable characters.
+pub fn read_token_file(path: &Path) -> Result<String, CommandSocketError> {
+    let err = |reason: String| CommandSocketError::Token {
+        path: path.to_path_buf(),
+        reason,
+    };
+    let meta = std::fs::symlink_metadata(path).map_err(|e| err(e.to_string()))?;
+    if !meta.file_type().is_file() {
+        return Err(err("not a regular file".into()));
+    }
+    if meta.mode() & 0o077 != 0 {
+        return Err(err(format!(
+            "mode {:o} grants access to group or others; chmod 600 it",
+            meta.mode() & 0o777
+        )));
+    }
+    if meta.len() > 4096 {
+        return Err(err(format!("{} bytes, more than 4096", meta.len())));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| err(e.to_string()))?;
+    let token = text.trim();
+    if token.len() < MIN_TOKEN_BYTES || !token.bytes().all(|b| b.is_ascii_graphic()) {
+        return Err(err(format!(
+            "the token must be at least {MIN_TOKEN_BYTES} printable characters without spaces"
+        )));
+    }
+    Ok(token.to_owned())
+}
+
+/// A bound command socket. A Unix socket's file is removed when this is dropped.
+#[derive(Debug)]
+pub struct CommandListener {
+    kind: ListenerKind,
+    name: String,
+}
+
+#[derive(Debug)]
+enum ListenerKind {
+    Unix {
+        listener: UnixListener,
+        path: PathBuf,
+        uid: u32,
+    },
+    Tcp {
+        listener: TcpListener,
+        token: Arc<str>,
+    },
+}
+
+impl CommandListener {
+    /// Where it listens: the socket's path, or the TCP address.
+    pub fn describe(&self) -> &str {
+        &self.name
+    }
+
+    /// The TCP address, when listening on TCP.
+    pub fn tcp_addr(&self) -> Option<SocketAddr> {
+        match &self.kind {
+            ListenerKind::Tcp { listener, .. } => listener.local_addr().ok(),
+            ListenerKind::Unix { .. } => None,
+        }
+    }
+
+    /// The Unix socket's path, when listening on one.
+    pub fn unix_path(&self) -> Option<&Path> {
+        match &self.kind {
+            ListenerKind::Unix { path, .. } => Some(path),
+            ListenerKind::Tcp { .. } => None,
+        }
+    }
+}
+
+impl Drop for CommandListener {
+    fn drop(&mut self) {
+        if let ListenerKind::Unix { path, .. } = &self.kind {
+            let _ = std::fs::remove_file(path);
+        }
+    }
+}
+
+/// Bind a Unix socket at `path` with mode 0600. A socket file left by a run that is gone is
+/// replaced; a live one (something answers) or a file that is not a socket is an error.
+fn bind_unix(path: &Path) -> Result<CommandListener, CommandSocketError> {
+    let io = |source| CommandSocketError::Io {
+        addr: path.display().to_string(),
+        source,
+    };
+    if let Ok(meta) = std::fs::symlink_metadata(path) {
+        if !meta.file_type().is_socket() {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::AlreadyExists,
+                "a file that is not a socket is in the way",
+            )));
+        }
+        if std::os::unix::net::UnixStream::connect(path).is_ok() {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::AddrInUse,
+                "another process is listening there",
+            )));
+        }
+        std::fs::remove_file(path).map_err(io)?;
+    }
+    let listener = UnixListener::bind(path).map_err(io)?;
+    std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).map_err(io)?;
+    // Connections are also checked by the peer's uid (the socket file's owner is this process),
+    // which closes the moment between bind and chmod.
+    let uid = std::fs::symlink_metadata(path).map_err(io)?.uid();
+    Ok(CommandListener {
+        name: path.display().to_string(),
+        kind: ListenerKind::Unix {
+            listener,
+            path: path.to_path_buf(),
+            uid,
+        },
+    })
 }
 
 #[derive(Debug, Deserialize)]
@@ -93,7 +295,21 @@ struct Reply<'a> {
     error: Option<String>,
 }
 
+/// The error sent before closing a connection whose line is no request.
+const NOT_A_REQUEST: &str = "expected one JSON object per line with \"cmd\" one of status, \
+     subscribe, engage, disengage, start (with optional \"cycles\"), stop, hold, replay; closing";
+
 impl Reply<'_> {
+    fn authenticated() -> Self {
+        Reply {
+            ok: true,
+            status: None,
+            queued: None,
+            subscribed: None,
+            error: None,
+        }
+    }
+
     fn error(e: String) -> Self {
         Reply {
             ok: false,
@@ -129,50 +345,84 @@ impl CommandSocket {
         }
     }
 
-    /// Bind `cfg.listen`.
-    pub async fn bind(cfg: &CommandSocketConfig) -> Result<TcpListener, CommandSocketError> {
-        let addr: SocketAddr =
-            cfg.listen
-                .parse()
-                .map_err(|source| CommandSocketError::Address {
-                    addr: cfg.listen.clone(),
-                    source,
+    /// Bind what `cfg.listen` says (see [`CommandSocketConfig::endpoint`]); `run_dir` is the
+    /// default directory of the Unix socket.
+    pub async fn bind(
+        cfg: &CommandSocketConfig,
+        run_dir: &Path,
+    ) -> Result<CommandListener, CommandSocketError> {
+        cfg.validate()?;
+        match cfg.endpoint(run_dir)? {
+            Endpoint::Unix(path) => bind_unix(&path),
+            Endpoint::Tcp(addr) => {
+                let token_file = cfg.token_file.as_deref().ok_or_else(|| {
+                    CommandSocketError::Config("TCP needs supervisor.socket.token_file".into())
                 })?;
-        TcpListener::bind(addr)
-            .await
-            .map_err(|source| CommandSocketError::Io {
-                addr: cfg.listen.clone(),
-                source,
-            })
+                let token: Arc<str> = read_token_file(token_file)?.into();
+                let listener =
+                    TcpListener::bind(addr)
+                        .await
+                        .map_err(|source| CommandSocketError::Io {
+                            addr: addr.to_string(),
+                            source,
+                        })?;
+                let name = listener
+                    .local_addr()
+                    .map_or_else(|_| addr.to_string(), |a| a.to_string());
+                Ok(CommandListener {
+                    name,
+                    kind: ListenerKind::Tcp { listener, token },
+                })
+            }
+        }
     }
 
     /// Serve connections on `listener` until the task is dropped. Each connection is its own
     /// task; a failing connection never stops the server.
-    pub async fn serve(self, listener: TcpListener) -> Result<(), CommandSocketError> {
-        let addr = listener
-            .local_addr()
-            .map_or_else(|_| "?".to_owned(), |a| a.to_string());
+    pub async fn serve(self, listener: CommandListener) -> Result<(), CommandSocketError> {
+        let addr = listener.name.clone();
         tracing::info!(%addr, "command socket: listening");
+        let io = |source| CommandSocketError::Io {
+            addr: addr.clone(),
+            source,
+        };
         loop {
-            let (stream, peer) =
-                listener
-                    .accept()
-                    .await
-                    .map_err(|source| CommandSocketError::Io {
-                        addr: addr.clone(),
-                        source,
-                    })?;
             let me = self.clone();
-            tokio::spawn(async move {
-                if let Err(e) = me.connection(stream).await {
-                    tracing::debug!(%peer, error = %e, "command socket: connection ended");
+            match &listener.kind {
+                ListenerKind::Unix { listener, uid, .. } => {
+                    let (stream, _) = listener.accept().await.map_err(io)?;
+                    let peer_uid = stream.peer_cred().map(|c| c.uid()).ok();
+                    if peer_uid != Some(*uid) {
+                        tracing::warn!(
+                            ?peer_uid,
+                            "command socket: connection of another user refused"
+                        );
+                        continue;
+                    }
+                    tokio::spawn(async move {
+                        let (rd, wr) = stream.into_split();
+                        if let Err(e) = me.connection(rd, wr, None).await {
+                            tracing::debug!(error = %e, "command socket: connection ended");
+                        }
+                    });
                 }
-            });
+                ListenerKind::Tcp { listener, token } => {
+                    let (stream, peer) = listener.accept().await.map_err(io)?;
+                    let token = token.clone();
+                    tokio::spawn(async move {
+                        let (rd, wr) = stream.into_split();
+                        if let Err(e) = me.connection(rd, wr, Some(&token)).await {
+                            tracing::debug!(%peer, error = %e, "command socket: connection ended");
+                        }
+                    });
+                }
+            }
         }
     }
 
-    /// Answer one request line; `Some(true)` when it subscribes.
-    fn answer(&self, line: &str) -> (String, bool) {
+    /// Answer one request line: the reply and whether it subscribes; `None` when the line is
+    /// no request (the connection is then closed).
+    fn answer(&self, line: &str) -> Option<(String, bool)> {
         let reply = match serde_json::from_str::<Request>(line) {
             Ok(Request::Query(Query::Status)) => {
                 let (s, _) = self.board.latest();
@@ -185,7 +435,7 @@ impl CommandSocket {
                 })
             }
             Ok(Request::Query(Query::Subscribe)) => {
-                return (
+                return Some((
                     to_line(&Reply {
                         ok: true,
                         status: None,
@@ -194,7 +444,7 @@ impl CommandSocket {
                         error: None,
                     }),
                     true,
-                )
+                ))
             }
             Ok(Request::Command(cmd)) => match self.sender.send(cmd) {
                 Ok(()) => to_line(&Reply {
@@ -206,41 +456,72 @@ impl CommandSocket {
                 }),
                 Err(e) => to_line(&Reply::error(e.to_string())),
             },
-            Err(_) => to_line(&Reply::error(
-                "expected one JSON object per line with \"cmd\" one of status, subscribe, engage, \
-                 disengage, start (with optional \"cycles\"), stop, hold, replay"
-                    .to_owned(),
-            )),
+            Err(_) => return None,
         };
-        (reply, false)
+        Some((reply, false))
     }
 
-    async fn connection(self, stream: TcpStream) -> std::io::Result<()> {
-        let (rd, mut wr) = stream.into_split();
-        let mut rd = BufReader::new(rd);
-        let mut line = String::new();
+    /// One connection: over TCP (`token` given) the first line must authenticate; a line that is
+    /// not JSON (HTTP, garbage) ends the connection.
+    async fn connection<R, W>(self, rd: R, mut wr: W, token: Option<&str>) -> std::io::Result<()>
+    where
+        R: AsyncRead + Unpin,
+        W: AsyncWrite + Unpin,
+    {
+        let mut lines = LineReader::new(BufReader::new(rd));
+        if let Some(token) = token {
+            match lines.next_line().await? {
+                Some(Ok(l)) if authenticates(&l, token) => {
+                    wr.write_all(to_line(&Reply::authenticated()).as_bytes())
+                        .await?;
+                }
+                Some(_) => {
+                    wr.write_all(
+                        to_line(&Reply::error(
+                            "the first line must be {\"cmd\":\"auth\",\"token\":\"...\"} with the \
+                             token of supervisor.socket.token_file; closing"
+                                .to_owned(),
+                        ))
+                        .as_bytes(),
+                    )
+                    .await?;
+                    return Ok(());
+                }
+                None => return Ok(()),
+            }
+        }
         let mut subscribed = false;
         let mut last_version = u64::MAX;
         let mut interval = tokio::time::interval(self.status_interval);
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
             tokio::select! {
-                n = read_line_bounded(&mut rd, &mut line) => {
-                    match n? {
+                // `next_line` is cancel-safe: a line split over several reads survives the
+                // status tick winning the select.
+                l = lines.next_line() => {
+                    match l? {
                         None => return Ok(()),
-                        Some(false) => {
-                            wr.write_all(to_line(&Reply::error(format!("request longer than {MAX_LINE_BYTES} bytes or not UTF-8"))).as_bytes()).await?;
+                        Some(Err(LineError::TooLong)) => {
+                            wr.write_all(to_line(&Reply::error(format!("request longer than {MAX_LINE_BYTES} bytes; closing"))).as_bytes()).await?;
+                            return Ok(());
                         }
-                        Some(true) => {
+                        Some(Err(LineError::NotUtf8)) => {
+                            wr.write_all(to_line(&Reply::error("request not UTF-8; closing".to_owned())).as_bytes()).await?;
+                            return Ok(());
+                        }
+                        Some(Ok(line)) => {
                             let text = line.trim();
-                            if !text.is_empty() {
-                                let (reply, sub) = self.answer(text);
-                                subscribed |= sub;
-                                wr.write_all(reply.as_bytes()).await?;
+                            if text.is_empty() {
+                                continue;
                             }
+                            let Some((reply, sub)) = self.answer(text) else {
+                                wr.write_all(to_line(&Reply::error(NOT_A_REQUEST.to_owned())).as_bytes()).await?;
+                                return Ok(());
+                            };
+                            subscribed |= sub;
+                            wr.write_all(reply.as_bytes()).await?;
                         }
                     }
-                    line.clear();
                 }
                 _ = interval.tick(), if subscribed => {
                     let (s, v) = self.board.latest();
@@ -254,51 +535,101 @@ impl CommandSocket {
     }
 }
 
-/// Read one line of at most [`MAX_LINE_BYTES`]: `None` at end of stream, `Some(false)` when the
-/// line was too long (the rest of it is skipped), `Some(true)` for a line in `buf`.
-async fn read_line_bounded<R: tokio::io::AsyncBufRead + Unpin>(
-    rd: &mut R,
-    buf: &mut String,
-) -> std::io::Result<Option<bool>> {
-    let mut bytes = Vec::new();
-    let mut too_long = false;
-    loop {
-        let chunk = rd.fill_buf().await?;
-        if chunk.is_empty() {
-            return Ok(if bytes.is_empty() && !too_long {
-                None
-            } else {
-                Some(!too_long && finish(buf, &bytes))
-            });
-        }
-        let (take, done) = match chunk.iter().position(|&b| b == b'\n') {
-            Some(i) => (i + 1, true),
-            None => (chunk.len(), false),
-        };
-        if !too_long {
-            let room = MAX_LINE_BYTES.saturating_sub(bytes.len());
-            let slice = chunk.get(..take).unwrap_or(chunk);
-            if slice.len() > room {
-                too_long = true;
-                bytes.clear();
-            } else {
-                bytes.extend_from_slice(slice);
-            }
-        }
-        rd.consume(take);
-        if done {
-            return Ok(Some(!too_long && finish(buf, &bytes)));
-        }
+/// Whether `line` is `{"cmd":"auth","token":T}` with `T` equal to `token` (constant time in the
+/// token's content).
+fn authenticates(line: &str, token: &str) -> bool {
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Auth {
+        cmd: String,
+        token: String,
     }
+    let Ok(a) = serde_json::from_str::<Auth>(line.trim()) else {
+        return false;
+    };
+    a.cmd == "auth"
+        && a.token.len() == token.len()
+        && a.token
+            .bytes()
+            .zip(token.bytes())
+            .fold(0u8, |acc, (x, y)| acc | (x ^ y))
+            == 0
 }
 
-fn finish(buf: &mut String, bytes: &[u8]) -> bool {
-    match std::str::from_utf8(bytes) {
-        Ok(s) => {
-            buf.push_str(s);
-            true
+/// Why a line was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LineError {
+    /// Longer than [`MAX_LINE_BYTES`].
+    TooLong,
+    /// Not UTF-8.
+    NotUtf8,
+}
+
+/// A line reader whose partial line lives in the reader, not in the future: dropping a
+/// [`LineReader::next_line`] future (a `tokio::select!` branch that lost) loses nothing.
+#[derive(Debug)]
+pub struct LineReader<R> {
+    rd: R,
+    partial: Vec<u8>,
+    too_long: bool,
+}
+
+impl<R: AsyncBufRead + Unpin> LineReader<R> {
+    /// A reader of `rd`.
+    pub fn new(rd: R) -> Self {
+        Self {
+            rd,
+            partial: Vec::new(),
+            too_long: false,
         }
-        Err(_) => false,
+    }
+
+    /// The next line without its newline: `None` at the end of the stream (a last line without
+    /// newline is returned first), `Some(Err)` for a line too long or not UTF-8. Cancel-safe:
+    /// the only await is `fill_buf`, and bytes are taken from the buffer only once copied here.
+    pub async fn next_line(&mut self) -> std::io::Result<Option<Result<String, LineError>>> {
+        loop {
+            let chunk = self.rd.fill_buf().await?;
+            if chunk.is_empty() {
+                if self.partial.is_empty() && !self.too_long {
+                    return Ok(None);
+                }
+                return Ok(Some(self.finish()));
+            }
+            let (take, done) = match chunk.iter().position(|&b| b == b'\n') {
+                Some(i) => (i + 1, true),
+                None => (chunk.len(), false),
+            };
+            let slice = chunk.get(..take).unwrap_or(chunk);
+            let body = if done {
+                slice.get(..slice.len().saturating_sub(1)).unwrap_or(slice)
+            } else {
+                slice
+            };
+            if self.partial.len() + body.len() > MAX_LINE_BYTES {
+                self.too_long = true;
+                self.partial.clear();
+            } else if !self.too_long {
+                self.partial.extend_from_slice(body);
+            }
+            self.rd.consume(take);
+            if done {
+                return Ok(Some(self.finish()));
+            }
+            if self.too_long {
+                // Nothing more of this line is wanted: report it now.
+                return Ok(Some(self.finish()));
+            }
+        }
+    }
+
+    fn finish(&mut self) -> Result<String, LineError> {
+        let too_long = std::mem::take(&mut self.too_long);
+        let bytes = std::mem::take(&mut self.partial);
+        if too_long {
+            return Err(LineError::TooLong);
+        }
+        String::from_utf8(bytes).map_err(|_| LineError::NotUtf8)
     }
 }
 

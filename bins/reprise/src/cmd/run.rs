@@ -19,8 +19,9 @@ use std::path::{Path, PathBuf};
 /// Run a learned skill on the slave under the supervisor, with the operator able to take over.
 ///
 /// Builds the configured devices, loads the skill, and runs the 1 kHz loop on its own thread
-/// with the supervisor (teleoperation at startup), the command socket on loopback (port from
-/// `[supervisor.socket] listen`; printed) and a recorder writing DIR/run-NNN.rlog. Commands on
+/// with the supervisor (teleoperation at startup), the command socket (a Unix socket of mode
+/// 0600 in $XDG_RUNTIME_DIR or DIR, path printed; TCP only with a token file, see --socket) and
+/// a recorder writing DIR/run-NNN.rlog. Commands on
 /// the socket (newline-delimited JSON, docs/command-socket.md): status, engage, disengage,
 /// start {cycles}, stop, hold, subscribe.
 ///
@@ -59,6 +60,14 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// Where the command socket listens (overrides `[supervisor.socket] listen`): `unix:PATH`, or
+    /// `tcp:ADDR`, which needs --socket-token.
+    #[arg(long, value_name = "SPEC")]
+    pub socket: Option<String>,
+    /// File (mode 0600) of the token a TCP client must send first (overrides
+    /// `[supervisor.socket] token_file`).
+    #[arg(long, value_name = "FILE")]
+    pub socket_token: Option<PathBuf>,
 }
 
 #[derive(Debug, Serialize)]
@@ -149,10 +158,17 @@ pub fn run(args: Args) -> Result<()> {
         .enable_all()
         .build()
         .context("cannot start the async runtime of the command socket")?;
+    let mut socket_cfg = cfg.supervisor.socket.clone();
+    if let Some(s) = &args.socket {
+        socket_cfg.listen = s.clone();
+    }
+    if let Some(t) = &args.socket_token {
+        socket_cfg.token_file = Some(t.clone());
+    }
     let listener = rt
-        .block_on(CommandSocket::bind(&cfg.supervisor.socket))
-        .context("cannot open the command socket (is another `reprise run` using the port? set [supervisor.socket] listen)")?;
-    let socket_addr = listener.local_addr().ok().map(|a| a.to_string());
+        .block_on(CommandSocket::bind(&socket_cfg, &dir))
+        .context("cannot open the command socket (is another `reprise run` using it? set --socket or [supervisor.socket] listen)")?;
+    let socket_addr = Some(listener.describe().to_owned());
     if let Some(a) = &socket_addr {
         eprintln!("command socket on {a} (newline-delimited JSON, e.g. {{\"cmd\":\"status\"}})");
     }
