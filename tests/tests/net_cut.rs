@@ -117,7 +117,14 @@ fn a_network_cut_holds_the_slave_until_the_operator_engages_again() {
         .iter()
         .find(|c| c.2 == Mode::Hold)
         .expect("the cut put the supervisor in Hold");
-    assert_eq!(trip.3, Cause::Trip(TripReason::Watchdog), "{trip:?}");
+    // The client repeats the last State: stale after `safety.stale_ticks`, silent after the watchdog.
+    assert!(
+        matches!(
+            trip.3,
+            Cause::Trip(TripReason::Stale | TripReason::Watchdog)
+        ),
+        "{trip:?}"
+    );
     assert!(
         trip.0 > CUT_START_S && trip.0 < CUT_START_S + 0.1,
         "tripped at {} s",

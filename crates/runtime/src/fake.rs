@@ -80,6 +80,7 @@ pub struct FakeSlave {
     position_m: Vec3,
     velocity_mps: Vec3,
     setpoint_m: Option<Vec3>,
+    frozen: Option<SlaveState>,
     /// Injected read failures.
     pub fail_read: FailEvery,
     /// Injected command failures.
@@ -97,9 +98,24 @@ impl FakeSlave {
             position_m: Vec3::zeros(),
             velocity_mps: Vec3::zeros(),
             setpoint_m: None,
+            frozen: None,
             fail_read: FailEvery::default(),
             fail_command: FailEvery::default(),
         }
+    }
+    /// Freeze (`true`): every read succeeds with the same sample — stamp, position — as the
+    /// last one, as a hung device or server would; `false` thaws it.
+    pub fn set_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen.then(|| {
+            self.frozen.unwrap_or(SlaveState {
+                stamp: Stamp {
+                    device_time_ns: self.time.now_ns(),
+                    seq: self.seq,
+                },
+                position_m: self.position_m,
+                ..SlaveState::default()
+            })
+        });
     }
     /// Put the tip at `p` (test set-up).
     pub fn set_position(&mut self, p: Vec3) {
@@ -216,6 +232,9 @@ impl Master for FakeMaster {
 impl Slave for FakeSlave {
     fn read(&mut self) -> Result<SlaveState, DeviceError> {
         self.fail_read.check()?;
+        if let Some(f) = self.frozen {
+            return Ok(f);
+        }
         self.seq += 1;
         if let Some(sp) = self.setpoint_m {
             let step = (sp - self.position_m) * 0.2;

@@ -4,7 +4,8 @@
 //!
 //! 1. [`Safety::check_input`] — is the measured state sane? Non-finite values, the slave outside
 //!    the safety box by more than the trip margin, the slave faster than the trip speed, a contact
-//!    force above the trip force, or a device silent past the watchdog deadline **trip**: the
+//!    force above the trip force, a device silent past the watchdog deadline, or a device whose
+//!    samples stopped advancing ([`StaleDetector`]) **trip**: the
 //!    supervisor goes to Hold at once and refuses to leave Hold while the condition lasts.
 //! 2. [`Safety::filter`] — make the active controller's command safe. A **limit clamps**: the
 //!    command still goes out, limited, and the clamp is counted and reported as
@@ -22,6 +23,8 @@
 //!   `F = K (x_d − x) + D (v_d − v) + F_ff`, is limited to `F_max` (the slave's peak force unless a
 //!   lower `max_force_n` is set) by scaling `K`, `D` and `F_ff` by `α = F_max / |F|`, which leaves the
 //!   setpoint (inside the box) unchanged and gives `|F| = F_max` exactly;
+//!   `F_max` is derated by the slave's own thermal budget ([`ThermalBudget`], I²t between its peak
+//!   and continuous forces from `DeviceInfo`), so a sustained push settles at the continuous force;
 //! - **master force** (limit 3): the master's force limited by a thermal budget between its peak
 //!   and continuous forces ([`ThermalBudget`]).
 //!
@@ -35,9 +38,11 @@
 //! Nothing here allocates. Clamps are logged (tracing, `debug`) when a limit starts clamping,
 //! trips (`warn`) when they happen; the counts are in [`SafetyStats`].
 
+mod stale;
 mod thermal;
 mod watchdog;
 
+pub use stale::StaleDetector;
 pub use thermal::ThermalBudget;
 pub use watchdog::Watchdog;
 
@@ -73,16 +78,24 @@ pub struct SafetyConfig {
     pub trip_speed_mps: f64,
     /// Slave force limit (clamp), N; default none = the slave's peak force. Never above the peak.
     pub max_force_n: Option<f64>,
-    /// Trip when the measured contact force exceeds this, N (default 15).
-    pub trip_contact_force_n: f64,
+    /// Trip when the measured contact force exceeds this, N; default none = the slave's peak
+    /// force (a contact harder than the slave can push back).
+    pub trip_contact_force_n: Option<f64>,
     /// Trip when a controller's setpoint is further than this from the measured slave, m
     /// (default 0.05).
     pub trip_tracking_error_m: f64,
     /// Watchdog deadline: a device silent longer than this trips, ms (default 20).
     pub watchdog_ms: f64,
+    /// A device whose reads succeed but whose sample's stamp (device time or sequence number)
+    /// has not advanced for this many consecutive ticks trips (`Stale`), ticks (default 5: 5 ms
+    /// at 1 kHz; range 1 to 1000).
+    pub stale_ticks: u32,
     /// How long the master may render its peak force from cold before it derates to its
     /// continuous force (thermal budget), s (default 2).
     pub master_peak_time_s: f64,
+    /// The same for the slave: its force limit derates from its peak to its continuous force
+    /// (I²t, `DeviceInfo::continuous_force_n`), s (default 2).
+    pub slave_peak_time_s: f64,
 }
 
 impl Default for SafetyConfig {
@@ -95,10 +108,12 @@ impl Default for SafetyConfig {
             max_speed_mps: 0.6,
             trip_speed_mps: 1.5,
             max_force_n: None,
-            trip_contact_force_n: 15.0,
+            trip_contact_force_n: None,
             trip_tracking_error_m: 0.05,
             watchdog_ms: 20.0,
+            stale_ticks: 5,
             master_peak_time_s: 2.0,
+            slave_peak_time_s: 2.0,
         }
     }
 }
@@ -141,8 +156,9 @@ pub struct SafetyStats {
     pub trips: u64,
     /// Commands that failed the device's own validation after the clamps (must stay 0).
     pub validation_failures: u64,
-    /// Trips by reason: non-finite, workspace, speed, force, watchdog, device fault, tracking error.
-    pub trips_by_reason: [u64; 7],
+    /// Trips by reason, indexed by [`TripReason::code`]: non-finite, workspace, speed, force,
+    /// watchdog, device fault, tracking error, stale.
+    pub trips_by_reason: [u64; TripReason::ALL.len()],
 }
 
 impl SafetyStats {
@@ -164,15 +180,7 @@ pub struct Filtered {
 }
 
 fn reason_index(r: TripReason) -> usize {
-    match r {
-        TripReason::NonFinite => 0,
-        TripReason::Workspace => 1,
-        TripReason::Speed => 2,
-        TripReason::Force => 3,
-        TripReason::Watchdog => 4,
-        TripReason::DeviceFault => 5,
-        TripReason::TrackingError => 6,
-    }
+    usize::from(r.code())
 }
 
 fn finite(v: &Vec3) -> bool {
@@ -197,8 +205,12 @@ pub struct Safety {
     box_max_m: Vec3,
     max_force_n: f64,
     thermal: ThermalBudget,
+    slave_thermal: ThermalBudget,
+    trip_contact_force_n: f64,
     slave_watchdog: Watchdog,
     master_watchdog: Watchdog,
+    slave_stale: StaleDetector,
+    master_stale: StaleDetector,
     last_setpoint_m: Option<Vec3>,
     input_trip: Option<TripReason>,
     command_trip: Option<TripReason>,
@@ -215,7 +227,10 @@ impl Safety {
     ) -> Result<Self, SafetyError> {
         check_positive("max_speed_mps", cfg.max_speed_mps)?;
         check_positive("trip_speed_mps", cfg.trip_speed_mps)?;
-        check_positive("trip_contact_force_n", cfg.trip_contact_force_n)?;
+        if let Some(f) = cfg.trip_contact_force_n {
+            check_positive("trip_contact_force_n", f)?;
+        }
+        check_positive("slave_peak_time_s", cfg.slave_peak_time_s)?;
         check_positive("trip_tracking_error_m", cfg.trip_tracking_error_m)?;
         check_positive("watchdog_ms", cfg.watchdog_ms)?;
         check_positive("workspace_trip_m", cfg.workspace_trip_m)?;
@@ -261,8 +276,16 @@ impl Safety {
                 master_info.continuous_force_n,
                 cfg.master_peak_time_s,
             ),
+            slave_thermal: ThermalBudget::new(
+                slave_info.peak_force_n,
+                slave_info.continuous_force_n,
+                cfg.slave_peak_time_s,
+            ),
+            trip_contact_force_n: cfg.trip_contact_force_n.unwrap_or(peak),
             slave_watchdog: Watchdog::default(),
             master_watchdog: Watchdog::default(),
+            slave_stale: StaleDetector::default(),
+            master_stale: StaleDetector::default(),
             last_setpoint_m: None,
             input_trip: None,
             command_trip: None,
@@ -291,6 +314,16 @@ impl Safety {
         &self.thermal
     }
 
+    /// The slave's thermal budget.
+    pub fn slave_thermal(&self) -> &ThermalBudget {
+        &self.slave_thermal
+    }
+
+    /// The contact force above which the input check trips, N.
+    pub fn trip_contact_force_n(&self) -> f64 {
+        self.trip_contact_force_n
+    }
+
     /// Forget the last setpoint: the next command is not rate-limited against it. Called when the
     /// supervisor goes to Hold after a trip, so the hold setpoint lands on the measured slave at
     /// once instead of walking there from a setpoint that may have caused the trip.
@@ -317,8 +350,15 @@ impl Safety {
             .observe(input.master_fresh, input.t_s, deadline_s);
         let s = &input.slave;
         let m = &input.master;
+        let limit = self.cfg.stale_ticks;
+        let slave_stale = self.slave_stale.observe(input.slave_fresh, &s.stamp, limit);
+        let master_stale = self
+            .master_stale
+            .observe(input.master_fresh, &m.stamp, limit);
         let reason = if slave_silent || (watch_master && master_silent) {
             Some(TripReason::Watchdog)
+        } else if slave_stale || (watch_master && master_stale) {
+            Some(TripReason::Stale)
         } else if !(finite(&s.position_m) && finite(&s.velocity_mps) && finite(&s.contact_force_n))
             || (watch_master && !(finite(&m.position_m) && finite(&m.velocity_mps)))
         {
@@ -327,7 +367,7 @@ impl Safety {
             Some(TripReason::Workspace)
         } else if s.velocity_mps.norm() > self.cfg.trip_speed_mps {
             Some(TripReason::Speed)
-        } else if s.contact_force_n.norm() > self.cfg.trip_contact_force_n {
+        } else if s.contact_force_n.norm() > self.trip_contact_force_n {
             Some(TripReason::Force)
         } else {
             None
@@ -393,6 +433,21 @@ impl Safety {
         if let SlaveCommand::Impedance(c) = &slave {
             self.last_setpoint_m = Some(c.position_m);
         }
+        // The slave's windings heat with the force this command asks for at the measured state.
+        let rendered_n = match &slave {
+            SlaveCommand::Impedance(c) => {
+                let f = c
+                    .force_at(&input.slave.position_m, &input.slave.velocity_mps)
+                    .norm();
+                if f.is_finite() {
+                    f.min(self.slave_info.peak_force_n)
+                } else {
+                    c.feedforward_n.norm()
+                }
+            }
+            SlaveCommand::Idle => 0.0,
+        };
+        self.slave_thermal.heat(rendered_n, input.dt_s);
 
         for (i, &c) in clamped.iter().enumerate() {
             if c {
@@ -529,16 +584,18 @@ impl Safety {
         let x = input.slave.position_m;
         let v = input.slave.velocity_mps;
         let measured_ok = finite(&x) && finite(&v);
+        // The configured limit, derated by the slave's thermal budget (peak → continuous).
+        let f_max = self.max_force_n.min(self.slave_thermal.limit_n());
         let ff = c.feedforward_n.norm();
-        if ff > self.max_force_n {
+        if ff > f_max {
             clamped[LIMIT_FORCE as usize] = true;
-            c.feedforward_n *= self.max_force_n / ff;
+            c.feedforward_n *= f_max / ff;
         }
         if measured_ok {
             let f = c.force_at(&x, &v).norm();
-            if f > self.max_force_n {
+            if f > f_max {
                 clamped[LIMIT_FORCE as usize] = true;
-                let alpha = self.max_force_n / f;
+                let alpha = f_max / f;
                 c.stiffness_n_per_m *= alpha;
                 c.damping_ns_per_m *= alpha;
                 c.feedforward_n *= alpha;
@@ -561,12 +618,21 @@ mod tests {
     }
 
     fn input(t_s: f64, slave_p: Vec3) -> TickInput {
+        let tick = (t_s * 1e3).round() as u64;
+        let stamp = reprise_hal::Stamp {
+            device_time_ns: tick * 1_000_000 + 1,
+            seq: tick + 1,
+        };
         TickInput {
-            tick: (t_s * 1e3) as u64,
+            tick,
             t_s,
             dt_s: 1e-3,
-            master: MasterState::default(),
+            master: MasterState {
+                stamp,
+                ..MasterState::default()
+            },
             slave: SlaveState {
+                stamp,
                 position_m: slave_p,
                 ..SlaveState::default()
             },
@@ -717,6 +783,56 @@ mod tests {
         );
         assert_eq!(out.trip, Some(TripReason::TrackingError));
         assert!(out.slave.validate(&s).is_ok());
+    }
+
+    #[test]
+    fn a_sustained_slave_push_derates_from_the_peak_to_the_continuous_force() {
+        let (si, mi) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &si, &mi).unwrap();
+        let p = Vec3::new(0.0, -0.03, 0.0);
+        let mut ev = Events::default();
+        // A setpoint 3 cm away with K = 1000 N/m asks for 30 N, every tick, for 20 s.
+        let mut first = None;
+        let mut last = 0.0;
+        for k in 0..20_000 {
+            let inp = input(k as f64 * 1e-3, p);
+            let out = safety.filter(
+                imp(p + Vec3::new(0.03, 0.0, 0.0), 1000.0),
+                MasterCommand::zero(),
+                &inp,
+                &mut ev,
+            );
+            ev.clear();
+            let SlaveCommand::Impedance(c) = out.slave else {
+                panic!("{out:?}")
+            };
+            let f = c
+                .force_at(&inp.slave.position_m, &inp.slave.velocity_mps)
+                .norm();
+            first.get_or_insert(f);
+            last = f;
+        }
+        // Cold: the peak (8.5 N); hot: the continuous rating (1.4 N), from the DeviceInfo.
+        assert!((first.unwrap() - si.peak_force_n).abs() < 1e-9, "{first:?}");
+        // (the I²t limit approaches it asymptotically: within 0.15 N after 20 s).
+        assert!(
+            last >= si.continuous_force_n - 1e-9 && last < si.continuous_force_n + 0.15,
+            "{last}"
+        );
+    }
+
+    #[test]
+    fn the_default_contact_trip_is_the_slave_peak_and_can_trip() {
+        let (si, mi) = infos();
+        let mut safety = Safety::new(&SafetyConfig::default(), &si, &mi).unwrap();
+        assert_eq!(safety.trip_contact_force_n(), si.peak_force_n);
+        let mut inp = input(0.0, Vec3::new(0.0, -0.03, 0.0));
+        inp.slave.contact_force_n = Vec3::new(0.0, si.peak_force_n + 0.5, 0.0);
+        let mut ev = Events::default();
+        assert_eq!(
+            safety.check_input(&inp, false, &mut ev),
+            Some(TripReason::Force)
+        );
     }
 
     #[test]

@@ -128,6 +128,42 @@ pub enum TripReason {
     DeviceFault,
     /// Tracking error between setpoint and measured slave position too large.
     TrackingError,
+    /// A device kept answering with a sample whose stamp (device time or sequence number) did not
+    /// advance for `safety.stale_ticks` ticks: a frozen device or server.
+    Stale,
+}
+
+impl TripReason {
+    /// Every reason, in code order.
+    pub const ALL: [TripReason; 8] = [
+        TripReason::NonFinite,
+        TripReason::Workspace,
+        TripReason::Speed,
+        TripReason::Force,
+        TripReason::Watchdog,
+        TripReason::DeviceFault,
+        TripReason::TrackingError,
+        TripReason::Stale,
+    ];
+
+    /// The stable code of the reason (log files, counters): its index in [`TripReason::ALL`].
+    pub fn code(self) -> u8 {
+        match self {
+            TripReason::NonFinite => 0,
+            TripReason::Workspace => 1,
+            TripReason::Speed => 2,
+            TripReason::Force => 3,
+            TripReason::Watchdog => 4,
+            TripReason::DeviceFault => 5,
+            TripReason::TrackingError => 6,
+            TripReason::Stale => 7,
+        }
+    }
+
+    /// The reason of code `c`, if any.
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.get(usize::from(c)).copied()
+    }
 }
 
 /// Something that happened at a tick and must be logged. `Copy` and allocation-free.

@@ -157,32 +157,13 @@ fn mode_of(c: u8) -> Result<Mode, DecodeError> {
 }
 
 fn trip_code(r: TripReason) -> u8 {
-    match r {
-        TripReason::NonFinite => 0,
-        TripReason::Workspace => 1,
-        TripReason::Speed => 2,
-        TripReason::Force => 3,
-        TripReason::Watchdog => 4,
-        TripReason::DeviceFault => 5,
-        TripReason::TrackingError => 6,
-    }
+    r.code()
 }
 
 fn trip_of(c: u8) -> Result<TripReason, DecodeError> {
-    Ok(match c {
-        0 => TripReason::NonFinite,
-        1 => TripReason::Workspace,
-        2 => TripReason::Speed,
-        3 => TripReason::Force,
-        4 => TripReason::Watchdog,
-        5 => TripReason::DeviceFault,
-        6 => TripReason::TrackingError,
-        code => {
-            return Err(DecodeError::UnknownCode {
-                what: "trip reason",
-                code,
-            })
-        }
+    TripReason::from_code(c).ok_or(DecodeError::UnknownCode {
+        what: "trip reason",
+        code: c,
     })
 }
 

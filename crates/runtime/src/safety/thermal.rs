@@ -57,6 +57,13 @@ impl ThermalBudget {
         }
     }
 
+    /// Account for rendering a force of magnitude `force_n` for `dt_s` (the slave's force is
+    /// limited elsewhere, through its gains, against [`Self::limit_n`]).
+    pub fn heat(&mut self, force_n: f64, dt_s: f64) {
+        let dh = (force_n * force_n - self.continuous_n * self.continuous_n) * dt_s.max(0.0);
+        self.heat_n2s = (self.heat_n2s + dh).clamp(0.0, self.capacity_n2s.max(0.0));
+    }
+
     /// Limit `force_n` to the current limit (direction kept), account for rendering it for
     /// `dt_s`, and return it with whether it was clamped.
     pub fn apply(&mut self, force_n: Vec3, dt_s: f64) -> (Vec3, bool) {
@@ -67,9 +74,7 @@ impl ThermalBudget {
         } else {
             (force_n, false)
         };
-        let f2 = out.norm_squared();
-        let dh = (f2 - self.continuous_n * self.continuous_n) * dt_s.max(0.0);
-        self.heat_n2s = (self.heat_n2s + dh).clamp(0.0, self.capacity_n2s.max(0.0));
+        self.heat(out.norm(), dt_s);
         (out, clamped)
     }
 }

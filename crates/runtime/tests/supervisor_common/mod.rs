@@ -60,13 +60,21 @@ impl Plant {
         }
     }
 
+    /// The input of this tick; both devices' samples are stamped with the tick (they advance).
     pub fn input(&self) -> TickInput {
+        let stamp = reprise_hal::Stamp {
+            device_time_ns: (self.tick as f64 * self.dt_s * 1e9) as u64 + 1,
+            seq: self.tick + 1,
+        };
+        let (mut master, mut slave) = (self.master, self.slave);
+        master.stamp = stamp;
+        slave.stamp = stamp;
         TickInput {
             tick: self.tick,
             t_s: self.tick as f64 * self.dt_s,
             dt_s: self.dt_s,
-            master: self.master,
-            slave: self.slave,
+            master,
+            slave,
             master_fresh: self.master_fresh,
             slave_fresh: self.slave_fresh,
         }
