@@ -40,11 +40,13 @@ mod error;
 pub mod frames;
 pub mod net;
 pub mod openhaptics;
+pub mod thermal;
 mod time;
 mod types;
 
 pub use device::{Device, Master, Slave};
 pub use error::{DeviceError, Error, ErrorKind};
 pub use frames::MasterToSlave;
+pub use thermal::ThermalBudget;
 pub use time::{MonotonicTime, SharedTime, TimeSource, VirtualTime};
 pub use types::*;

@@ -309,8 +309,9 @@ fn a_hello_replayed_to_a_restarted_server_does_not_lock_out_the_real_client() {
     }
     assert!(!link.is_lost());
     // Once established, the session is locked to the real client: the same replay is dropped.
+    // (80 more ticks: the server's envelope ramps the setpoint at 1 m/s, 6 cm takes 60 ms.)
     attacker.send_to(&hello, second.local_addr()).unwrap();
-    for _ in 0..20 {
+    for _ in 0..80 {
         let _ = slave.read();
         slave.command(&track(Vec3::new(0.0, 0.01, 0.0))).unwrap();
         std::thread::sleep(Duration::from_millis(1));
@@ -329,4 +330,44 @@ fn a_hello_replayed_to_a_restarted_server_does_not_lock_out_the_real_client() {
         server.slave().unwrap().previous_command,
         Some(track(Vec3::new(0.0, 0.01, 0.0)))
     );
+}
+
+/// An authenticated but buggy client commands a 112 mm jump with K = 3 500 N/m and D = 0 (before:
+/// applied as sent; on the simulated Premium the slave reached 4.6 m/s at its 8.5 N peak). The
+/// server's envelope turns it into a ramp at its speed limit with damping, within the force
+/// rating, whatever the client sends.
+#[test]
+fn an_authenticated_client_cannot_command_past_the_server_envelope() {
+    use net_support::Rig;
+    use reprise_hal::{ImpedanceCommand, SlaveCommand};
+    let mut rig = Rig::new(|_| {}, |_| {});
+    let info = rig.server.slave().unwrap().life.info.clone();
+    let start = rig.server.slave().unwrap().position_m;
+    let target = start + Vec3::new(0.112, 0.0, 0.0);
+    let jump = SlaveCommand::Impedance(ImpedanceCommand::hold(
+        target,
+        Vec3::repeat(3500.0),
+        Vec3::zeros(),
+    ));
+    let v_max = ServerConfig::new(test_key()).envelope.max_speed_mps;
+    let mut prev = start;
+    let mut applied = 0;
+    for _ in 0..300 {
+        rig.tick(Some(jump)).unwrap();
+        let fake = rig.server.slave().unwrap();
+        if let Some(SlaveCommand::Impedance(c)) = fake.last_command {
+            let step = (c.position_m - prev).norm();
+            assert!(step <= v_max * 1e-3 + 1e-9, "a step of {step} m in 1 ms");
+            assert!(c.damping_ns_per_m.min() > 0.0, "undamped: {c:?}");
+            assert!(c.force_at(&prev, &Vec3::zeros()).norm() <= info.peak_force_n + 1e-9);
+            prev = c.position_m;
+            applied += 1;
+        }
+    }
+    assert!(applied > 100);
+    assert!(
+        (prev - target).norm() < 1e-9,
+        "the ramp reaches the target: {prev:?}"
+    );
+    assert!(rig.server.stats().commands_limited > 100);
 }

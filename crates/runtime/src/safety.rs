@@ -39,11 +39,10 @@
 //! trips (`warn`) when they happen; the counts are in [`SafetyStats`].
 
 mod stale;
-mod thermal;
 mod watchdog;
 
+pub use reprise_hal::ThermalBudget;
 pub use stale::StaleDetector;
-pub use thermal::ThermalBudget;
 pub use watchdog::Watchdog;
 
 use crate::tick::{Event, Events, TickInput, TripReason};
@@ -78,9 +77,13 @@ pub struct SafetyConfig {
     pub trip_speed_mps: f64,
     /// Slave force limit (clamp), N; default none = the slave's peak force. Never above the peak.
     pub max_force_n: Option<f64>,
-    /// Trip when the measured contact force exceeds this, N; default none = the slave's peak
-    /// force (a contact harder than the slave can push back).
+    /// Trip when the measured contact force exceeds this for longer than
+    /// `trip_contact_time_ms`, N; default none = the slave's peak force (a contact harder than the
+    /// slave can push back).
     pub trip_contact_force_n: Option<f64>,
+    /// How long the contact force must stay above `trip_contact_force_n` to trip, ms (default
+    /// 20: an impact's transient, shorter, does not trip; a push the slave cannot resist does).
+    pub trip_contact_time_ms: f64,
     /// Trip when a controller's setpoint is further than this from the measured slave, m
     /// (default 0.05).
     pub trip_tracking_error_m: f64,
@@ -109,6 +112,7 @@ impl Default for SafetyConfig {
             trip_speed_mps: 1.5,
             max_force_n: None,
             trip_contact_force_n: None,
+            trip_contact_time_ms: 20.0,
             trip_tracking_error_m: 0.05,
             watchdog_ms: 20.0,
             stale_ticks: 5,
@@ -207,6 +211,7 @@ pub struct Safety {
     thermal: ThermalBudget,
     slave_thermal: ThermalBudget,
     trip_contact_force_n: f64,
+    contact_since_s: Option<f64>,
     slave_watchdog: Watchdog,
     master_watchdog: Watchdog,
     slave_stale: StaleDetector,
@@ -231,6 +236,12 @@ impl Safety {
             check_positive("trip_contact_force_n", f)?;
         }
         check_positive("slave_peak_time_s", cfg.slave_peak_time_s)?;
+        if !(cfg.trip_contact_time_ms.is_finite() && cfg.trip_contact_time_ms >= 0.0) {
+            return Err(SafetyError::NotPositive {
+                field: "trip_contact_time_ms",
+                value: cfg.trip_contact_time_ms,
+            });
+        }
         check_positive("trip_tracking_error_m", cfg.trip_tracking_error_m)?;
         check_positive("watchdog_ms", cfg.watchdog_ms)?;
         check_positive("workspace_trip_m", cfg.workspace_trip_m)?;
@@ -282,6 +293,7 @@ impl Safety {
                 cfg.slave_peak_time_s,
             ),
             trip_contact_force_n: cfg.trip_contact_force_n.unwrap_or(peak),
+            contact_since_s: None,
             slave_watchdog: Watchdog::default(),
             master_watchdog: Watchdog::default(),
             slave_stale: StaleDetector::default(),
@@ -351,6 +363,13 @@ impl Safety {
         let s = &input.slave;
         let m = &input.master;
         let limit = self.cfg.stale_ticks;
+        let pushed = if s.contact_force_n.norm() > self.trip_contact_force_n {
+            let since = *self.contact_since_s.get_or_insert(input.t_s);
+            input.t_s - since >= self.cfg.trip_contact_time_ms * 1e-3
+        } else {
+            self.contact_since_s = None;
+            false
+        };
         let slave_stale = self.slave_stale.observe(input.slave_fresh, &s.stamp, limit);
         let master_stale = self
             .master_stale
@@ -367,7 +386,7 @@ impl Safety {
             Some(TripReason::Workspace)
         } else if s.velocity_mps.norm() > self.cfg.trip_speed_mps {
             Some(TripReason::Speed)
-        } else if s.contact_force_n.norm() > self.trip_contact_force_n {
+        } else if pushed {
             Some(TripReason::Force)
         } else {
             None
@@ -826,13 +845,20 @@ mod tests {
         let (si, mi) = infos();
         let mut safety = Safety::new(&SafetyConfig::default(), &si, &mi).unwrap();
         assert_eq!(safety.trip_contact_force_n(), si.peak_force_n);
-        let mut inp = input(0.0, Vec3::new(0.0, -0.03, 0.0));
-        inp.slave.contact_force_n = Vec3::new(0.0, si.peak_force_n + 0.5, 0.0);
         let mut ev = Events::default();
-        assert_eq!(
-            safety.check_input(&inp, false, &mut ev),
-            Some(TripReason::Force)
-        );
+        let mut at = |k: u32, f: f64, safety: &mut Safety| {
+            let mut inp = input(f64::from(k) * 1e-3, Vec3::new(0.0, -0.03, 0.0));
+            inp.slave.contact_force_n = Vec3::new(0.0, f, 0.0);
+            safety.check_input(&inp, false, &mut ev)
+        };
+        // An impact above the peak for 10 ms does not trip; a push for 20 ms does.
+        for k in 0..10 {
+            assert_eq!(at(k, si.peak_force_n + 3.0, &mut safety), None);
+        }
+        assert_eq!(at(10, 1.0, &mut safety), None);
+        let first = (100..200)
+            .find(|&k| at(k, si.peak_force_n + 0.5, &mut safety) == Some(TripReason::Force));
+        assert!(matches!(first, Some(120..=121)), "{first:?}");
     }
 
     #[test]
@@ -882,7 +908,13 @@ mod tests {
     #[test]
     fn measured_limit_violations_trip_with_their_reason() {
         let (s, m) = infos();
-        let mut safety = Safety::new(&SafetyConfig::default(), &s, &m).unwrap();
+        // One input checked again and again: its stamp does not advance, which is not the
+        // point here.
+        let cfg = SafetyConfig {
+            stale_ticks: 1000,
+            ..SafetyConfig::default()
+        };
+        let mut safety = Safety::new(&cfg, &s, &m).unwrap();
         let mut ev = Events::default();
         let mut inp = input(0.0, Vec3::new(0.0, 1.0, 0.0));
         assert_eq!(
@@ -897,10 +929,15 @@ mod tests {
         );
         inp.slave.velocity_mps = Vec3::zeros();
         inp.slave.contact_force_n = Vec3::new(0.0, 20.0, 0.0);
+        // Above the trip force for `trip_contact_time_ms` (20 ms).
+        let t0 = inp.t_s;
+        assert_eq!(safety.check_input(&inp, false, &mut ev), None);
+        inp.t_s = t0 + 0.021;
         assert_eq!(
             safety.check_input(&inp, false, &mut ev),
             Some(TripReason::Force)
         );
+        inp.t_s = t0;
         inp.slave.contact_force_n = Vec3::new(0.0, f64::NAN, 0.0);
         assert_eq!(
             safety.check_input(&inp, false, &mut ev),

@@ -50,6 +50,7 @@
 pub mod auth;
 pub mod client;
 pub mod codec;
+pub mod envelope;
 mod error;
 pub mod header;
 pub mod impair;
@@ -62,6 +63,7 @@ mod transport;
 pub mod watchdog;
 
 pub use client::{ClientConfig, ClientStats, NetLink, NetMaster, NetSlave, Waiter};
+pub use envelope::EnvelopeConfig;
 pub use error::NetError;
 pub use header::{MessageKind, PROTOCOL_VERSION};
 pub use impair::{Impairment, JitterDist};

@@ -16,6 +16,7 @@
 //! virtual clock. [`DeviceServer::spawn`] runs `poll_once` at the tick rate on its own thread.
 
 use super::codec::MAX_PAYLOAD;
+use super::envelope::{EnvelopeConfig, MasterEnvelope, SlaveEnvelope};
 use super::error::NetError;
 use super::header::{MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
@@ -77,6 +78,8 @@ pub struct ServerConfig {
     pub socket_buffer_bytes: usize,
     /// How long a handshake cookie stays valid after its Challenge, ns (default 1 s).
     pub cookie_lifetime_ns: u64,
+    /// The server's own limits on what reaches the devices ([`super::envelope`]).
+    pub envelope: EnvelopeConfig,
 }
 
 impl ServerConfig {
@@ -93,6 +96,7 @@ impl ServerConfig {
             impairment: Impairment::none(),
             socket_buffer_bytes: DEFAULT_SOCKET_BUFFER,
             cookie_lifetime_ns: DEFAULT_COOKIE_LIFETIME_NS,
+            envelope: EnvelopeConfig::default(),
         }
     }
 }
@@ -128,6 +132,8 @@ pub struct ServerStats {
     pub commands_applied: u64,
     /// Commands a device refused.
     pub commands_refused: u64,
+    /// Commands the server's envelope changed before applying them (speed, force, damping).
+    pub commands_limited: u64,
     /// Commands dropped because the device is held.
     pub commands_ignored_held: u64,
     /// Late Commands dropped because their device had already received a newer Command (or a
@@ -194,6 +200,17 @@ trait Side {
     type Dev: Device;
     type State: Copy;
     type Command: Copy;
+    type Envelope;
+    fn envelope(info: &DeviceInfo, cfg: &ServerConfig) -> Self::Envelope;
+    /// The command within the envelope at `now_ns`, and whether it changed.
+    fn limit(
+        env: &mut Self::Envelope,
+        c: &Self::Command,
+        measured: Option<&Self::State>,
+        now_ns: u64,
+    ) -> (Self::Command, bool);
+    /// The server's own hold `c` went out at `now_ns`.
+    fn note_hold(env: &mut Self::Envelope, c: &Self::Command, now_ns: u64);
     fn read(dev: &mut Self::Dev) -> Result<Self::State, ErrorKind>;
     fn apply(dev: &mut Self::Dev, c: &Self::Command) -> Result<(), ErrorKind>;
     /// The safe command: master force zero, slave impedance hold at `measured`.
@@ -208,6 +225,19 @@ impl<M: Master> Side for MasterSide<M> {
     type Dev = M;
     type State = MasterState;
     type Command = MasterCommand;
+    type Envelope = MasterEnvelope;
+    fn envelope(info: &DeviceInfo, cfg: &ServerConfig) -> MasterEnvelope {
+        MasterEnvelope::new(info, cfg.envelope)
+    }
+    fn limit(
+        env: &mut MasterEnvelope,
+        c: &MasterCommand,
+        _: Option<&MasterState>,
+        now_ns: u64,
+    ) -> (MasterCommand, bool) {
+        env.limit(*c, now_ns)
+    }
+    fn note_hold(_: &mut MasterEnvelope, _: &MasterCommand, _: u64) {}
     fn read(dev: &mut M) -> Result<MasterState, ErrorKind> {
         dev.read().map_err(|e| e.kind())
     }
@@ -223,6 +253,34 @@ impl<S: Slave> Side for SlaveSide<S> {
     type Dev = S;
     type State = SlaveState;
     type Command = SlaveCommand;
+    type Envelope = SlaveEnvelope;
+    fn envelope(info: &DeviceInfo, cfg: &ServerConfig) -> SlaveEnvelope {
+        SlaveEnvelope::new(info, cfg.envelope)
+    }
+    fn limit(
+        env: &mut SlaveEnvelope,
+        c: &SlaveCommand,
+        measured: Option<&SlaveState>,
+        now_ns: u64,
+    ) -> (SlaveCommand, bool) {
+        match c {
+            SlaveCommand::Idle => {
+                env.note(None, now_ns);
+                (SlaveCommand::Idle, false)
+            }
+            SlaveCommand::Impedance(i) => {
+                let (l, changed) = env.limit(*i, measured, now_ns);
+                (SlaveCommand::Impedance(l), changed)
+            }
+        }
+    }
+    fn note_hold(env: &mut SlaveEnvelope, c: &SlaveCommand, now_ns: u64) {
+        let p = match c {
+            SlaveCommand::Impedance(i) => Some(i.position_m),
+            SlaveCommand::Idle => None,
+        };
+        env.note(p, now_ns);
+    }
     fn read(dev: &mut S) -> Result<SlaveState, ErrorKind> {
         dev.read().map_err(|e| e.kind())
     }
@@ -251,6 +309,7 @@ impl<S: Slave> Side for SlaveSide<S> {
 struct Served<X: Side> {
     dev: X::Dev,
     info: DeviceInfo,
+    envelope: X::Envelope,
     watchdog: Watchdog,
     pending: Option<X::Command>,
     state: Result<X::State, ErrorKind>,
@@ -263,9 +322,11 @@ struct Served<X: Side> {
 }
 
 impl<X: Side> Served<X> {
-    fn new(dev: X::Dev, watchdog_ns: u64) -> Self {
+    fn new(dev: X::Dev, cfg: &ServerConfig) -> Self {
         let info = dev.info().clone();
+        let watchdog_ns = cfg.watchdog_ns;
         Self {
+            envelope: X::envelope(&info, cfg),
             dev,
             info,
             watchdog: Watchdog::new(watchdog_ns),
@@ -303,12 +364,13 @@ impl<X: Side> Served<X> {
     }
 
     /// Put the device in its safe command, measured now.
-    fn engage_hold(&mut self, cfg: &ServerConfig, stats: &mut ServerStats) {
+    fn engage_hold(&mut self, now_ns: u64, cfg: &ServerConfig, stats: &mut ServerStats) {
         let measured = X::read(&mut self.dev).ok().or(self.last_good);
         let c = X::hold(&self.info, measured.as_ref(), cfg);
         if X::apply(&mut self.dev, &c).is_err() {
             stats.hold_errors += 1;
         }
+        X::note_hold(&mut self.envelope, &c, now_ns);
         self.pending = None;
     }
 
@@ -321,9 +383,11 @@ impl<X: Side> Served<X> {
                 .watchdog
                 .last_fed_ns()
                 .map(|l| now_ns.saturating_sub(l));
-            self.engage_hold(cfg, stats);
+            self.engage_hold(now_ns, cfg, stats);
         }
         if let Some(c) = self.pending.take() {
+            let (c, changed) = X::limit(&mut self.envelope, &c, self.last_good.as_ref(), now_ns);
+            stats.commands_limited += u64::from(changed);
             match X::apply(&mut self.dev, &c) {
                 Ok(()) => {
                     stats.commands_applied += 1;
@@ -342,10 +406,10 @@ impl<X: Side> Served<X> {
     }
 
     /// The session ended while the device was being commanded: hold it.
-    fn session_over(&mut self, cfg: &ServerConfig, stats: &mut ServerStats) {
+    fn session_over(&mut self, now_ns: u64, cfg: &ServerConfig, stats: &mut ServerStats) {
         if self.watchdog.is_armed() && !self.held {
             self.held = true;
-            self.engage_hold(cfg, stats);
+            self.engage_hold(now_ns, cfg, stats);
         }
         self.watchdog.disarm();
         self.pending = None;
@@ -354,6 +418,7 @@ impl<X: Side> Served<X> {
 
     fn lifecycle(
         &mut self,
+        now_ns: u64,
         op: LifecycleOp,
         cfg: &ServerConfig,
         stats: &mut ServerStats,
@@ -372,7 +437,7 @@ impl<X: Side> Served<X> {
                 // hold at the measured position (bumpless).
                 self.held = false;
                 self.watchdog.rearm();
-                self.engage_hold(cfg, stats);
+                self.engage_hold(now_ns, cfg, stats);
             }
             LifecycleOp::Disable | LifecycleOp::Close => {
                 self.held = false;
@@ -452,8 +517,8 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             })?;
         }
         Ok(Self {
-            master: master.map(|m| Served::new(m, cfg.watchdog_ns)),
-            slave: slave.map(|s| Served::new(s, cfg.watchdog_ns)),
+            master: master.map(|m| Served::new(m, &cfg)),
+            slave: slave.map(|s| Served::new(s, &cfg)),
             link,
             addr,
             session: None,
@@ -602,10 +667,10 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         }
         let (cfg, stats) = (&self.cfg, &mut self.stats);
         if let Some(m) = self.master.as_mut() {
-            m.session_over(cfg, stats);
+            m.session_over(now_ns, cfg, stats);
         }
         if let Some(sl) = self.slave.as_mut() {
-            sl.session_over(cfg, stats);
+            sl.session_over(now_ns, cfg, stats);
         }
         self.stats.sessions_ended += 1;
     }
@@ -916,11 +981,11 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
                 let (cfg, stats) = (&self.cfg, &mut self.stats);
                 let (result, status) = match req.target {
                     Target::Master => match self.master.as_mut().filter(|_| s.roles.master()) {
-                        Some(m) => (m.lifecycle(req.op, cfg, stats), m.dev.status()),
+                        Some(m) => (m.lifecycle(now_ns, req.op, cfg, stats), m.dev.status()),
                         None => (Err(ErrorKind::Unavailable), DeviceStatus::Closed),
                     },
                     Target::Slave => match self.slave.as_mut().filter(|_| s.roles.slave()) {
-                        Some(sl) => (sl.lifecycle(req.op, cfg, stats), sl.dev.status()),
+                        Some(sl) => (sl.lifecycle(now_ns, req.op, cfg, stats), sl.dev.status()),
                         None => (Err(ErrorKind::Unavailable), DeviceStatus::Closed),
                     },
                 };

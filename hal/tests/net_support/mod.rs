@@ -178,6 +178,10 @@ impl Slave for FakeSlave {
         }
         self.previous_command = self.last_command.replace(*cmd);
         self.commands += 1;
+        // The arm reaches the setpoint by the next read.
+        if let SlaveCommand::Impedance(c) = cmd {
+            self.position_m = c.position_m;
+        }
         Ok(())
     }
 }

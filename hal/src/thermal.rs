@@ -14,7 +14,7 @@
 //! limit derates smoothly to `F_c`, where heating and cooling balance (`dH/dt = 0`), and it
 //! recovers at the rate `F_c² − |F|²` when the demand drops.
 
-use reprise_hal::Vec3;
+use crate::types::Vec3;
 
 /// The thermal state and the force limit it allows.
 #[derive(Debug, Clone, Copy, PartialEq)]
