@@ -3,7 +3,12 @@
 //! File format: 64 hexadecimal digits (the 32 key bytes), optionally followed by whitespace
 //! (`reprise keygen` writes them and a newline), or exactly 32 raw bytes. The file must be
 //! readable by its owner only: on Unix a key file whose mode grants any right to group or others
-//! is **refused** (like ssh private keys), with a message that says to `chmod 600` it.
+//! is **refused** (like ssh private keys), with a message that says to `chmod 600` it. A path that
+//! is not a regular file (a FIFO, which would block the reader forever, a device, a directory)
+//! is refused before it is opened, and so is a file larger than [`MAX_KEY_FILE_BYTES`] or a
+//! degenerate key: fewer than [`MIN_DISTINCT_BYTES`] distinct byte values among the 32 (all
+//! zero, a repeated pattern, a typed phrase), which 32 random bytes miss with a probability
+//! below 10⁻¹⁹. Hex digits are `0-9a-fA-F` only (no signs).
 
 use std::fmt;
 use std::io::{Read, Write};
@@ -11,6 +16,10 @@ use std::path::{Path, PathBuf};
 
 /// Key length, bytes.
 pub const KEY_LEN: usize = 32;
+/// Largest key file read, bytes (64 hex digits and generous whitespace).
+pub const MAX_KEY_FILE_BYTES: u64 = 1024;
+/// Fewest distinct byte values a key loaded from a file must have.
+pub const MIN_DISTINCT_BYTES: usize = 12;
 
 /// A pre-shared key. `Debug` never shows the bytes.
 #[derive(Clone, PartialEq, Eq)]
@@ -49,6 +58,14 @@ pub enum KeyError {
         /// Its permission bits.
         mode: u32,
     },
+    /// The path is not a regular file, is too large, or holds a degenerate key.
+    #[error("key file {path}: {reason}")]
+    Refused {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// The OS random source failed.
     #[error("reading the OS random source /dev/urandom")]
     Random(#[source] std::io::Error),
@@ -63,6 +80,15 @@ impl Key {
     /// The key bytes.
     pub fn as_bytes(&self) -> &[u8; KEY_LEN] {
         &self.0
+    }
+
+    /// How many distinct byte values the key has (1 for all-zero; about 30 for random bytes).
+    pub fn distinct_bytes(&self) -> usize {
+        let mut seen = [false; 256];
+        for b in self.0 {
+            seen[usize::from(b)] = true;
+        }
+        seen.iter().filter(|s| **s).count()
     }
 
     /// A fresh random key from the OS (`/dev/urandom`).
@@ -89,7 +115,7 @@ impl Key {
     /// Parse 64 hex digits (surrounding whitespace ignored).
     pub fn from_hex(s: &str) -> Option<Self> {
         let s = s.trim();
-        if s.len() != 2 * KEY_LEN || !s.is_ascii() {
+        if s.len() != 2 * KEY_LEN || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
             return None;
         }
         let mut b = [0u8; KEY_LEN];
@@ -106,7 +132,27 @@ impl Key {
             path: path.to_owned(),
             source,
         };
+        let refused = |reason: String| KeyError::Refused {
+            path: path.to_owned(),
+            reason,
+        };
+        // Before opening: opening a FIFO blocks until someone writes to it.
+        let meta = std::fs::metadata(path).map_err(io)?;
+        if !meta.is_file() {
+            return Err(refused(
+                "not a regular file (a FIFO, device or directory)".into(),
+            ));
+        }
+        if meta.len() > MAX_KEY_FILE_BYTES {
+            return Err(refused(format!(
+                "{} bytes, more than the {MAX_KEY_FILE_BYTES} a key file may have",
+                meta.len()
+            )));
+        }
         let mut f = std::fs::File::open(path).map_err(io)?;
+        if !f.metadata().map_err(io)?.is_file() {
+            return Err(refused("not a regular file".into()));
+        }
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;
@@ -121,16 +167,26 @@ impl Key {
         let mut bytes = Vec::with_capacity(80);
         // Read at most a little more than the longest valid file, so a huge file is no problem.
         (&mut f).take(1024).read_to_end(&mut bytes).map_err(io)?;
-        if let Some(k) = std::str::from_utf8(&bytes).ok().and_then(Self::from_hex) {
-            return Ok(k);
+        let key = match std::str::from_utf8(&bytes).ok().and_then(Self::from_hex) {
+            Some(k) => k,
+            None => match <[u8; KEY_LEN]>::try_from(bytes.as_slice()) {
+                Ok(b) => Self(b),
+                Err(_) => {
+                    return Err(KeyError::Format {
+                        path: path.to_owned(),
+                        len: bytes.len(),
+                    })
+                }
+            },
+        };
+        let distinct = key.distinct_bytes();
+        if distinct < MIN_DISTINCT_BYTES {
+            return Err(refused(format!(
+                "a degenerate key: {distinct} distinct byte values of 32 (at least \
+                 {MIN_DISTINCT_BYTES} expected from random bytes); make one with `reprise keygen`"
+            )));
         }
-        match <[u8; KEY_LEN]>::try_from(bytes.as_slice()) {
-            Ok(b) => Ok(Self(b)),
-            Err(_) => Err(KeyError::Format {
-                path: path.to_owned(),
-                len: bytes.len(),
-            }),
-        }
+        Ok(key)
     }
 
     /// Write this key as hex to a **new** file created with mode 0600 (an existing file is an
@@ -210,6 +266,64 @@ mod tests {
             Key::from_file(&p),
             Err(KeyError::Format { len: 4, .. })
         ));
+    }
+
+    fn write_0600(path: &Path, bytes: &[u8]) {
+        use std::os::unix::fs::OpenOptionsExt;
+        let mut f = std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(path)
+            .unwrap();
+        f.write_all(bytes).unwrap();
+    }
+
+    /// Before: `open` on a FIFO blocked until a writer came (forever).
+    #[test]
+    fn a_fifo_as_key_file_is_refused_without_blocking() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("fifo");
+        let status = std::process::Command::new("mkfifo")
+            .arg("-m")
+            .arg("600")
+            .arg(&p)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let e = Key::from_file(&p).unwrap_err();
+        assert!(e.to_string().contains("not a regular file"), "{e}");
+        assert!(Key::from_file(dir.path()).is_err());
+    }
+
+    #[test]
+    fn degenerate_keys_and_signed_hex_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let zero = dir.path().join("zero");
+        write_0600(&zero, format!("{}\n", "0".repeat(64)).as_bytes());
+        let e = Key::from_file(&zero).unwrap_err();
+        assert!(e.to_string().contains("degenerate"), "{e}");
+        let pattern = dir.path().join("pattern");
+        write_0600(&pattern, "0123456789abcdef".repeat(4).as_bytes());
+        assert!(Key::from_file(&pattern).is_err(), "8 distinct bytes");
+        // `+a` is a valid u8 for `from_str_radix`: a key "written with + signs" was accepted.
+        let signed = dir.path().join("signed");
+        write_0600(
+            &signed,
+            "+a+b+c+d+e+f+1+2+3+4+5+6+7+8+9+0".repeat(2).as_bytes(),
+        );
+        assert!(Key::from_file(&signed).is_err());
+        assert!(Key::from_hex(&"+a".repeat(32)).is_none());
+        let big = dir.path().join("big");
+        write_0600(&big, &vec![b' '; 4096]);
+        assert!(Key::from_file(&big)
+            .unwrap_err()
+            .to_string()
+            .contains("more than"));
+        // A random key passes.
+        let good = dir.path().join("good");
+        Key::generate().unwrap().write_new_file(&good).unwrap();
+        assert!(Key::from_file(&good).is_ok());
     }
 
     #[test]
