@@ -59,7 +59,7 @@ pub struct Args {
     pub json: bool,
 }
 
-/// Build the devices and serve them until Ctrl-C or `--duration-s`.
+/// Build the devices and serve them until SIGINT (Ctrl-C), SIGTERM or `--duration-s`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let key = Key::from_file(&args.key_file).context("loading the key file")?;
     if !(args.watchdog_ms.is_finite() && args.watchdog_ms > 0.0) {
@@ -156,29 +156,40 @@ where
         .enable_all()
         .build()
         .context("starting the tokio runtime")?;
-    rt.block_on(async {
-        let stop = async {
+    let why = rt.block_on(async {
+        // SIGINT and SIGTERM stop the server the same way as the end of `--duration-s`, in
+        // every mode: Bye to the client, commanded devices held, final statistics printed.
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+            .context("installing the SIGTERM handler")?;
+        let duration = async {
             match args.duration_s {
                 Some(s) => tokio::time::sleep(Duration::from_secs_f64(s.max(0.0))).await,
-                None => {
-                    let _ = tokio::signal::ctrl_c().await;
-                }
+                None => std::future::pending::<()>().await,
             }
         };
-        tokio::pin!(stop);
+        tokio::pin!(duration);
         let every = Duration::from_secs_f64(if args.status_every_s > 0.0 { args.status_every_s } else { 3600.0 });
         let mut ticker = tokio::time::interval(every);
         ticker.tick().await;
-        loop {
+        let why = loop {
             tokio::select! {
-                _ = &mut stop => break,
+                _ = &mut duration => break "duration",
+                r = tokio::signal::ctrl_c() => {
+                    r.context("waiting for SIGINT")?;
+                    break "SIGINT";
+                }
+                _ = term.recv() => break "SIGTERM",
                 _ = ticker.tick() => if args.status_every_s > 0.0 { eprintln!("{}", status_line(&handle.stats())) },
             }
-        }
-    });
+        };
+        anyhow::Ok(why)
+    })?;
     let server = handle.stop()?;
     let st = server.stats();
-    eprintln!("stopped: {}", status_line(&st));
+    eprintln!(
+        "stopped ({why}; session ended with Bye, commanded devices held): {}",
+        status_line(&st)
+    );
     if args.json {
         println!("{}", stats_json(&st));
     }
@@ -187,13 +198,17 @@ where
 
 fn status_line(s: &ServerStats) -> String {
     format!(
-        "ticks {} overruns {} sessions {} trips {} applied {} refused {} | {}",
+        "ticks {} overruns {} sessions {} hellos refused {} (role {}) challenges {} trips {} applied {} refused {} limited {} | {}",
         s.ticks,
         s.overruns,
         s.sessions_opened,
+        s.hellos_refused,
+        s.hellos_refused_role,
+        s.challenges_sent,
         s.watchdog_trips,
         s.commands_applied,
         s.commands_refused,
+        s.commands_limited,
         s.link
     )
 }
@@ -210,6 +225,15 @@ fn stats_json(s: &ServerStats) -> serde_json::Value {
         "overruns": s.overruns,
         "sessions_opened": s.sessions_opened,
         "sessions_ended": s.sessions_ended,
+        "hellos_refused": s.hellos_refused,
+        "hellos_refused_role": s.hellos_refused_role,
+        "challenges_sent": s.challenges_sent,
+        "bad_cookies": s.bad_cookies,
+        "hellos_too_short": s.hellos_too_short,
+        "hellos_busy": s.hellos_busy,
+        "commands_limited": s.commands_limited,
+        "commands_ignored_held": s.commands_ignored_held,
+        "lifecycle_requests": s.lifecycle_requests,
         "watchdog_trips": s.watchdog_trips,
         "commands_applied": s.commands_applied,
         "commands_refused": s.commands_refused,
