@@ -140,25 +140,78 @@ fn a_file_cut_at_any_byte_gives_back_every_complete_frame_and_counts_the_rest() 
     }
 }
 
+/// Before: one flipped byte stopped the reader there and the rest of the log was lost (90 % of a
+/// recording with the byte at 10 %), with `inspect`, `export` and `replay` exiting 0.
 #[test]
-fn a_flipped_bit_stops_reading_at_the_damaged_frame_with_a_checksum_error() {
+fn a_flipped_bit_loses_only_the_damaged_frame_and_the_skipped_range_is_reported() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("run.rlog");
     record(&path, 100, (0, 0));
     let mut bytes = std::fs::read(&path).unwrap();
     let mut r = LogReader::new(&bytes[..]).unwrap();
-    for _ in 0..40 {
+    let mut starts = Vec::new();
+    for _ in 0..41 {
+        starts.push(r.recovery().bytes_valid);
         r.next_record().unwrap();
     }
-    let at = r.recovery().bytes_valid as usize + 100; // inside frame 40's payload
+    let (frame40, frame41) = (starts[40], r.recovery().bytes_valid);
+    let at = frame40 as usize + 100; // inside frame 40's payload
     bytes[at] ^= 0x10;
     let mut r = LogReader::new(&bytes[..]).unwrap();
-    let mut n = 0;
-    while r.next_record().unwrap().is_some() {
-        n += 1;
+    let mut frames = Vec::new();
+    while let Some(rec) = r.next_record().unwrap() {
+        if let reprise_runtime::log::Record::Frame(f) = rec {
+            frames.push(f.tick);
+        }
     }
-    assert_eq!(n, 40);
-    assert_eq!(r.recovery().stop, StopReason::BadChecksum);
+    // Every frame but the damaged one, and the trailer.
+    assert_eq!(frames.len(), 99);
+    assert!(!frames.contains(&40) && frames.contains(&41) && frames.contains(&99));
+    let rec = r.recovery();
+    assert_eq!(rec.stop, StopReason::End);
+    assert!(!rec.is_clean());
+    assert_eq!(rec.skipped.len(), 1, "{rec:?}");
+    assert_eq!(
+        (rec.skipped[0].start, rec.skipped[0].end),
+        (frame40, frame41)
+    );
+    assert_eq!(rec.skipped[0].reason, StopReason::BadChecksum);
+    assert_eq!(rec.bytes_valid + rec.bytes_dropped, bytes.len() as u64);
+    assert!(rec.damage_summary().unwrap().contains("1 skipped range"));
+}
+
+/// Garbage overwriting several records, and a wrong length field: the reader skips each damaged
+/// range and resumes at the next valid record.
+#[test]
+fn overwritten_ranges_and_a_bad_length_are_skipped_and_reading_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    record(&path, 200, (0, 0));
+    let mut bytes = std::fs::read(&path).unwrap();
+    let mut r = LogReader::new(&bytes[..]).unwrap();
+    let mut starts = Vec::new();
+    while r.next_record().unwrap().is_some() {
+        starts.push(r.recovery().bytes_valid);
+    }
+    let total = bytes.len();
+    // Garbage over frames ~50-52 (from inside 50 to inside 53).
+    let (a, b) = (starts[49] as usize + 3, starts[52] as usize + 5);
+    for (i, x) in bytes[a..b].iter_mut().enumerate() {
+        *x = (i as u8).wrapping_mul(37).wrapping_add(11);
+    }
+    // A length field of frame 120 claiming more than the file holds.
+    let l = starts[119] as usize;
+    bytes[l..l + 4].copy_from_slice(&(15u32 << 20).to_le_bytes());
+    let mut r = LogReader::new(&bytes[..]).unwrap();
+    let mut n = 0;
+    while let Some(rec) = r.next_record().unwrap() {
+        n += usize::from(matches!(rec, reprise_runtime::log::Record::Frame(_)));
+    }
+    let rec = r.recovery();
+    assert_eq!(rec.skipped.len(), 2, "{rec:?}");
+    assert_eq!(n, 200 - 4 - 1, "{rec:?}");
+    assert_eq!(rec.bytes_valid + rec.bytes_dropped, total as u64);
+    assert_eq!(rec.stop, StopReason::End);
 }
 
 #[test]

@@ -69,6 +69,9 @@ pub fn run(args: Args) -> Result<()> {
     };
     let signal: Signal = args.signal.parse()?;
     let log = read_log(&args.log)?;
+    if let Some(w) = log.recovery.damage_summary() {
+        eprintln!("WARNING: {}: {w}", args.log.display());
+    }
     let frames = log.take_frames(args.take)?;
     let r = write_take_csv(frames, args.take, signal, create(out, args.force)?)?;
     println!(

@@ -25,6 +25,9 @@ fn us(ns: u64) -> f64 {
 /// Run `reprise inspect`.
 pub fn run(args: Args) -> Result<()> {
     let log = read_log(&args.log)?;
+    if let Some(w) = log.recovery.damage_summary() {
+        eprintln!("WARNING: {}: {w}", args.log.display());
+    }
     let h = &log.header;
     if args.json {
         let out = serde_json::json!({
@@ -125,8 +128,11 @@ pub fn run(args: Args) -> Result<()> {
     }
     let r = &log.recovery;
     println!(
-        "recovery  {} valid bytes, {} dropped ({:?})",
-        r.bytes_valid, r.bytes_dropped, r.stop
+        "recovery  {} valid bytes, {} dropped ({:?}), {} damaged range(s) skipped",
+        r.bytes_valid,
+        r.bytes_dropped,
+        r.stop,
+        r.skipped.len()
     );
     Ok(())
 }

@@ -43,6 +43,9 @@ pub fn run(args: Args) -> Result<()> {
         None => Config::default(),
     };
     let log = read_log(&args.log)?;
+    if let Some(w) = log.recovery.damage_summary() {
+        eprintln!("WARNING: {}: {w}", args.log.display());
+    }
     let frames = log.take_frames(args.take)?;
     let clock = clock_for(&cfg.control_loop);
     let mut devs = devices::build(&cfg, clock.time_source(), false)?;

@@ -20,5 +20,5 @@ mod trailer;
 pub use error::LogError;
 pub use frame::Frame;
 pub use header::{software_version, LogHeader};
-pub use reader::{read_log, Log, LogReader, Record, Recovery, StopReason};
+pub use reader::{read_log, Log, LogReader, Record, Recovery, SkippedRange, StopReason};
 pub use trailer::Trailer;

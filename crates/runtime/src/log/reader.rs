@@ -1,8 +1,9 @@
 //! Reading logs, including logs cut off mid-write.
 //!
-//! [`LogReader`] streams records. It stops at the first record that is incomplete (the file was
-//! cut off), fails its checksum or has an implausible length, and [`LogReader::recovery`] says
-//! where and how many bytes it left unread. Every complete record before that point is returned.
+//! [`LogReader`] streams records. At a record that fails its checksum, has an implausible length
+//! or does not decode it resynchronises on the next valid record and reports the skipped range;
+//! a record cut off by the end of the file ends the read. [`LogReader::recovery`] says what was
+//! kept, what was dropped and where. Every valid record is returned.
 //! [`read_log`] reads a whole file into memory, with its takes.
 
 use super::codec::{self, DecodeError, ENVELOPE_LEN, KIND_FRAME, KIND_TRAILER, MAX_PAYLOAD_LEN};
@@ -24,13 +25,13 @@ pub enum Record {
     Trailer(Box<Trailer>),
 }
 
-/// Why reading stopped.
+/// Why reading stopped, or why a range of the file was skipped.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum StopReason {
     /// Still reading.
     NotYet,
-    /// The file ended exactly after a record: nothing lost.
+    /// The file ended exactly after a record: nothing lost at the end.
     End,
     /// The file ends inside a record (cut off mid-write).
     Truncated,
@@ -42,24 +43,62 @@ pub enum StopReason {
     Undecodable(String),
 }
 
+/// A damaged range of the file that the reader skipped to resynchronise on the next valid record.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SkippedRange {
+    /// File offset of the first skipped byte.
+    pub start: u64,
+    /// File offset just after the last skipped byte (where the next valid record starts).
+    pub end: u64,
+    /// What was wrong at `start`.
+    pub reason: StopReason,
+}
+
 /// How much of the file was usable.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Recovery {
     /// Bytes of the header and every complete, valid record.
     pub bytes_valid: u64,
-    /// Bytes after the last valid record that were not used (a partial or corrupt record and
-    /// anything after it).
+    /// Bytes not used: every skipped range and a partial or damaged tail.
     pub bytes_dropped: u64,
     /// Valid records read.
     pub records: u64,
-    /// Why reading stopped.
+    /// Why reading stopped: `End`, or what was wrong with the tail that was dropped.
     pub stop: StopReason,
+    /// Damaged ranges inside the file, each followed by a valid record the reader resumed at.
+    pub skipped: Vec<SkippedRange>,
 }
 
 impl Recovery {
     /// Whether the file was read to its end with nothing dropped.
     pub fn is_clean(&self) -> bool {
-        self.stop == StopReason::End && self.bytes_dropped == 0
+        self.stop == StopReason::End && self.bytes_dropped == 0 && self.skipped.is_empty()
+    }
+
+    /// A one-line account of the damage for a warning, `None` for a clean file.
+    pub fn damage_summary(&self) -> Option<String> {
+        if self.is_clean() {
+            return None;
+        }
+        let skipped: u64 = self.skipped.iter().map(|r| r.end - r.start).sum();
+        let mut s = format!(
+            "damaged log: {} bytes dropped ({} in {} skipped range(s){}), {} valid records kept",
+            self.bytes_dropped,
+            skipped,
+            self.skipped.len(),
+            match self.stop {
+                StopReason::End => String::new(),
+                ref r => format!(", the tail: {r:?}"),
+            },
+            self.records
+        );
+        for r in self.skipped.iter().take(8) {
+            s.push_str(&format!("; bytes {}..{} ({:?})", r.start, r.end, r.reason));
+        }
+        if self.skipped.len() > 8 {
+            s.push_str(&format!("; and {} more ranges", self.skipped.len() - 8));
+        }
+        Some(s)
     }
 }
 
@@ -77,13 +116,26 @@ fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
     Ok(n)
 }
 
-/// A streaming reader of records.
+/// Bytes read from the input at a time.
+const CHUNK: usize = 1 << 16;
+
+/// A streaming reader of records that resynchronises after damage: at a record that fails
+/// its length, checksum or decoding it scans forward byte by byte for the next offset where a
+/// complete record with a known kind and a matching checksum decodes, reports the range it
+/// skipped ([`Recovery::skipped`]) and goes on from there. A record that runs past the end of
+/// the file with nothing valid after it is a cut-off tail ([`StopReason::Truncated`]).
 #[derive(Debug)]
 pub struct LogReader<R> {
     r: R,
     header: LogHeader,
     recovery: Recovery,
-    payload: Vec<u8>,
+    buf: Vec<u8>,
+    head: usize,
+    eof: bool,
+    /// File offset of `buf[head]`.
+    pos: u64,
+    /// The damaged range being skipped: its start and what was wrong there.
+    skipping: Option<(u64, StopReason)>,
 }
 
 impl LogReader<BufReader<std::fs::File>> {
@@ -109,8 +161,13 @@ impl<R: Read> LogReader<R> {
                 bytes_dropped: 0,
                 records: 0,
                 stop: StopReason::NotYet,
+                skipped: Vec::new(),
             },
-            payload: Vec::with_capacity(codec::FRAME_MAX_LEN),
+            buf: Vec::with_capacity(2 * CHUNK),
+            head: 0,
+            eof: false,
+            pos: n,
+            skipping: None,
         })
     }
 
@@ -124,69 +181,149 @@ impl<R: Read> LogReader<R> {
         &self.recovery
     }
 
-    fn stop(&mut self, reason: StopReason, consumed: u64) -> Result<Option<Record>, LogError> {
-        let mut rest = 0u64;
-        if reason != StopReason::End {
-            rest = std::io::copy(&mut self.r, &mut std::io::sink())?;
+    /// Make at least `n` bytes available from the current position unless the input ends first;
+    /// returns how many are.
+    fn fill(&mut self, n: usize) -> std::io::Result<usize> {
+        while self.buf.len() - self.head < n && !self.eof {
+            if self.head > 0 && self.head >= self.buf.len() / 2 {
+                self.buf.drain(..self.head);
+                self.head = 0;
+            }
+            let want = CHUNK.max(n - (self.buf.len() - self.head));
+            let old = self.buf.len();
+            self.buf.resize(old + want, 0);
+            let got = read_full(&mut self.r, self.buf.get_mut(old..).unwrap_or_default())?;
+            self.buf.truncate(old + got);
+            if got < want {
+                self.eof = true;
+            }
         }
-        self.recovery.bytes_dropped = consumed + rest;
-        self.recovery.stop = reason;
+        Ok(self.buf.len() - self.head)
+    }
+
+    fn consume(&mut self, n: usize) {
+        self.head += n;
+        self.pos += n as u64;
+    }
+
+    /// Damage at the current position: open a skipped range (if none is open) and move one
+    /// byte on.
+    fn damaged(&mut self, reason: StopReason) {
+        if self.skipping.is_none() {
+            self.skipping = Some((self.pos, reason));
+        }
+        self.consume(1);
+    }
+
+    /// A valid record starts here: close the skipped range, if any.
+    fn resynchronised(&mut self) {
+        if let Some((start, reason)) = self.skipping.take() {
+            let reason = match reason {
+                // It did not run past the end after all: its length was wrong.
+                StopReason::Truncated => StopReason::BadLength,
+                r => r,
+            };
+            self.recovery.bytes_dropped += self.pos - start;
+            self.recovery.skipped.push(SkippedRange {
+                start,
+                end: self.pos,
+                reason,
+            });
+        }
+    }
+
+    /// The input ended: drop what is left and stop.
+    fn finish(&mut self) -> Result<Option<Record>, LogError> {
+        let rest = (self.buf.len() - self.head) as u64;
+        self.consume(self.buf.len() - self.head);
+        match self.skipping.take() {
+            Some((start, reason)) => {
+                self.recovery.bytes_dropped += self.pos - start;
+                self.recovery.stop = reason;
+            }
+            None if rest > 0 => {
+                self.recovery.bytes_dropped += rest;
+                self.recovery.stop = StopReason::Truncated;
+            }
+            None => self.recovery.stop = StopReason::End,
+        }
         Ok(None)
     }
 
-    /// The next valid record, `None` at the end or at the first damaged record. Only I/O errors
-    /// other than the end of the file are errors.
+    /// The next valid record, `None` at the end. Damaged ranges are skipped and reported in
+    /// [`Self::recovery`]; only I/O errors are errors.
     pub fn next_record(&mut self) -> Result<Option<Record>, LogError> {
-        if self.recovery.stop != StopReason::NotYet {
-            return Ok(None);
-        }
-        let mut env = [0u8; ENVELOPE_LEN];
-        let n = read_full(&mut self.r, &mut env)?;
-        if n == 0 {
-            return self.stop(StopReason::End, 0);
-        }
-        if n < ENVELOPE_LEN {
-            return self.stop(StopReason::Truncated, n as u64);
-        }
-        let len = u32::from_le_bytes([env[0], env[1], env[2], env[3]]);
-        let crc = u32::from_le_bytes([env[4], env[5], env[6], env[7]]);
-        if len == 0 || len > MAX_PAYLOAD_LEN {
-            return self.stop(StopReason::BadLength, n as u64);
-        }
-        self.payload.resize(len as usize, 0);
-        let got = read_full(&mut self.r, &mut self.payload)?;
-        if got < len as usize {
-            return self.stop(StopReason::Truncated, (n + got) as u64);
-        }
-        let consumed = (ENVELOPE_LEN + got) as u64;
-        if crc32fast::hash(&self.payload) != crc {
-            return self.stop(StopReason::BadChecksum, consumed);
-        }
-        let rec = match self.payload.first().copied() {
-            Some(KIND_FRAME) => {
-                codec::decode_frame(&self.payload).map(|f| Record::Frame(Box::new(f)))
+        loop {
+            if self.recovery.stop != StopReason::NotYet {
+                return Ok(None);
             }
-            Some(KIND_TRAILER) => {
-                serde_json::from_slice::<Trailer>(self.payload.get(1..).unwrap_or_default())
+            if self.fill(ENVELOPE_LEN)? < ENVELOPE_LEN {
+                return self.finish();
+            }
+            let env = self
+                .buf
+                .get(self.head..self.head + ENVELOPE_LEN)
+                .unwrap_or_default();
+            let word = |i: usize| {
+                u32::from_le_bytes([
+                    env.get(i).copied().unwrap_or(0),
+                    env.get(i + 1).copied().unwrap_or(0),
+                    env.get(i + 2).copied().unwrap_or(0),
+                    env.get(i + 3).copied().unwrap_or(0),
+                ])
+            };
+            let (len, crc) = (word(0), word(4));
+            if len == 0 || len > MAX_PAYLOAD_LEN {
+                self.damaged(StopReason::BadLength);
+                continue;
+            }
+            let need = ENVELOPE_LEN + len as usize;
+            if self.fill(need)? < need {
+                // Runs past the end of the file: a cut-off tail, unless a valid record follows.
+                self.damaged(StopReason::Truncated);
+                continue;
+            }
+            let payload = self
+                .buf
+                .get(self.head + ENVELOPE_LEN..self.head + need)
+                .unwrap_or_default();
+            let kind = payload.first().copied();
+            if !matches!(kind, Some(KIND_FRAME | KIND_TRAILER)) || crc32fast::hash(payload) != crc {
+                self.damaged(StopReason::BadChecksum);
+                continue;
+            }
+            let rec = match kind {
+                Some(KIND_FRAME) => {
+                    codec::decode_frame(payload).map(|f| Record::Frame(Box::new(f)))
+                }
+                _ => serde_json::from_slice::<Trailer>(payload.get(1..).unwrap_or_default())
                     .map(|t| Record::Trailer(Box::new(t)))
                     .map_err(|_| DecodeError::UnknownCode {
                         what: "trailer",
                         code: KIND_TRAILER,
-                    })
+                    }),
+            };
+            match rec {
+                Ok(r) => {
+                    self.resynchronised();
+                    self.consume(need);
+                    self.recovery.bytes_valid += need as u64;
+                    self.recovery.records += 1;
+                    return Ok(Some(r));
+                }
+                Err(e) => {
+                    // A sound record of an unknown layout: skip it whole.
+                    self.resynchronised();
+                    let start = self.pos;
+                    self.consume(need);
+                    self.recovery.bytes_dropped += need as u64;
+                    self.recovery.skipped.push(SkippedRange {
+                        start,
+                        end: self.pos,
+                        reason: StopReason::Undecodable(e.to_string()),
+                    });
+                }
             }
-            Some(code) => Err(DecodeError::UnknownCode {
-                what: "record kind",
-                code,
-            }),
-            None => Err(DecodeError::Short),
-        };
-        match rec {
-            Ok(r) => {
-                self.recovery.bytes_valid += consumed;
-                self.recovery.records += 1;
-                Ok(Some(r))
-            }
-            Err(e) => self.stop(StopReason::Undecodable(e.to_string()), consumed),
         }
     }
 }
