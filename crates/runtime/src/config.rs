@@ -60,6 +60,42 @@ pub enum ConfigError {
     /// A value is out of range.
     #[error("invalid configuration: {0}")]
     Invalid(String),
+    /// A numeric setting is outside its documented range.
+    #[error("invalid configuration: {0}")]
+    Range(#[from] RangeError),
+    /// The `[safety]` section is inconsistent.
+    #[error("invalid configuration: {0}")]
+    Safety(#[from] crate::safety::SafetyError),
+}
+
+/// A numeric setting outside its documented range, named by its key.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{key} = {value} is outside its range {range}")]
+pub struct RangeError {
+    /// The key, `section.name`.
+    pub key: &'static str,
+    /// The value given.
+    pub value: f64,
+    /// The documented range, e.g. `(0, 5]`.
+    pub range: &'static str,
+}
+
+/// Check that `value` is finite and in `[lo, hi]` (or `(lo, hi]` when `open_low`); the error
+/// names `key` and `range` (the range as documented).
+pub fn check_range(
+    key: &'static str,
+    value: f64,
+    lo: f64,
+    hi: f64,
+    open_low: bool,
+    range: &'static str,
+) -> Result<(), RangeError> {
+    let low_ok = if open_low { value > lo } else { value >= lo };
+    if value.is_finite() && low_ok && value <= hi {
+        Ok(())
+    } else {
+        Err(RangeError { key, value, range })
+    }
 }
 
 fn where_(p: &Option<PathBuf>) -> String {
@@ -91,42 +127,18 @@ impl Config {
         Ok(cfg)
     }
 
-    /// Check values a type cannot express.
+    /// Check every numeric setting against its documented range (the sections' `validate`),
+    /// naming the key of the first one out of range. Device-dependent checks (a force limit
+    /// above the slave's rating, the safety box inside its workspace) happen when the safety
+    /// layer is built for the devices (`Safety::new`).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let l = &self.control_loop;
-        if !(l.rate_hz.is_finite() && l.rate_hz > 0.0 && l.rate_hz <= 100_000.0) {
-            return Err(ConfigError::Invalid(format!(
-                "loop.rate_hz = {} must be in (0, 100000]",
-                l.rate_hz
-            )));
-        }
-        if !(l.device_timeout_ms.is_finite() && l.device_timeout_ms > 0.0) {
-            return Err(ConfigError::Invalid(
-                "loop.device_timeout_ms must be positive".into(),
-            ));
-        }
-        if l.live_every_ticks == 0 {
-            return Err(ConfigError::Invalid(
-                "loop.live_every_ticks must be at least 1".into(),
-            ));
-        }
-        if let Some(p) = l.realtime.fifo_priority {
-            if !(1..=99).contains(&p) {
-                return Err(ConfigError::Invalid(format!(
-                    "loop.realtime.fifo_priority = {p} must be in 1..=99"
-                )));
-            }
-        }
-        if self.recording.queue_capacity < 2 {
-            return Err(ConfigError::Invalid(
-                "recording.queue_capacity must be at least 2".into(),
-            ));
-        }
-        if self.recording.flush_interval_ms == 0 {
-            return Err(ConfigError::Invalid(
-                "recording.flush_interval_ms must be at least 1".into(),
-            ));
-        }
+        self.control_loop.validate()?;
+        self.recording.validate()?;
+        self.safety.validate()?;
+        self.supervisor
+            .socket
+            .validate()
+            .map_err(|e| ConfigError::Invalid(e.to_string()))?;
         Ok(())
     }
 
@@ -275,6 +287,54 @@ impl Default for LoopConfig {
 }
 
 impl LoopConfig {
+    /// Ranges: `rate_hz` (0, 100 000], `spin_us` [0, 100 000], `device_timeout_ms` (0, 1 000],
+    /// `live_every_ticks` [1, 10⁶], `realtime.fifo_priority` [1, 99].
+    pub fn validate(&self) -> Result<(), RangeError> {
+        check_range(
+            "loop.rate_hz",
+            self.rate_hz,
+            0.0,
+            100_000.0,
+            true,
+            "(0, 100000]",
+        )?;
+        check_range(
+            "loop.spin_us",
+            self.spin_us as f64,
+            0.0,
+            100_000.0,
+            false,
+            "[0, 100000]",
+        )?;
+        check_range(
+            "loop.device_timeout_ms",
+            self.device_timeout_ms,
+            0.0,
+            1_000.0,
+            true,
+            "(0, 1000]",
+        )?;
+        check_range(
+            "loop.live_every_ticks",
+            self.live_every_ticks as f64,
+            1.0,
+            1e6,
+            false,
+            "[1, 1000000]",
+        )?;
+        if let Some(p) = self.realtime.fifo_priority {
+            check_range(
+                "loop.realtime.fifo_priority",
+                f64::from(p),
+                1.0,
+                99.0,
+                false,
+                "[1, 99]",
+            )?;
+        }
+        Ok(())
+    }
+
     /// The nominal period, ns.
     pub fn period_ns(&self) -> u64 {
         (1e9 / self.rate_hz).round().max(1.0) as u64
@@ -371,6 +431,29 @@ pub struct RecordingConfig {
     pub notes: String,
 }
 
+impl RecordingConfig {
+    /// Ranges: `flush_interval_ms` [1, 60 000], `queue_capacity` [2, 1 048 576] (a frame is a
+    /// few hundred bytes: at most a few hundred MB queued).
+    pub fn validate(&self) -> Result<(), RangeError> {
+        check_range(
+            "recording.flush_interval_ms",
+            self.flush_interval_ms as f64,
+            1.0,
+            60_000.0,
+            false,
+            "[1, 60000]",
+        )?;
+        check_range(
+            "recording.queue_capacity",
+            self.queue_capacity as f64,
+            2.0,
+            1_048_576.0,
+            false,
+            "[2, 1048576]",
+        )
+    }
+}
+
 impl Default for RecordingConfig {
     fn default() -> Self {
         Self {
@@ -428,5 +511,114 @@ mod tests {
                 .and_then(|v| v.as_integer()),
             Some(5)
         );
+    }
+}
+
+#[cfg(test)]
+mod range_tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Before: every one of these passed `config --check`; `queue_capacity = 1e10` then made
+    /// `record` abort on a 5.8 TB allocation.
+    #[test]
+    fn absurd_values_are_refused_with_the_key_named() {
+        for (toml, key) in [
+            ("[safety]\nmax_force_n = -5.0\n", "safety.max_force_n"),
+            (
+                "[safety]\nworkspace_min_m = [0.1, 0.0, 0.0]\nworkspace_max_m = [0.0, 0.1, 0.1]\n",
+                "safety.workspace_min_m[0]",
+            ),
+            ("[safety]\nwatchdog_ms = 1e12\n", "safety.watchdog_ms"),
+            ("[safety]\ntrip_speed_mps = 1e9\n", "safety.trip_speed_mps"),
+            ("[safety]\nmax_speed_mps = nan\n", "safety.max_speed_mps"),
+            ("[safety]\nstale_ticks = 0\n", "safety.stale_ticks"),
+            (
+                "[recording]\nqueue_capacity = 10000000000\n",
+                "recording.queue_capacity",
+            ),
+            (
+                "[loop]\ndevice_timeout_ms = 1e300\n",
+                "loop.device_timeout_ms",
+            ),
+            (
+                "[supervisor.socket]\nstatus_interval_ms = 0\n",
+                "status_interval_ms",
+            ),
+        ] {
+            let e = Config::from_toml_str(toml).unwrap_err().to_string();
+            assert!(e.contains(key), "{toml}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_force_limit_above_the_slave_rating_is_an_error() {
+        let cfg = Config::from_toml_str("[safety]\nmax_force_n = 20.0\n").unwrap();
+        let e = crate::safety::Safety::new(
+            &cfg.safety,
+            &reprise_hal::DeviceInfo::phantom_premium_15a("s", "t"),
+            &reprise_hal::DeviceInfo::phantom_omni("m", "t"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("max_force_n") && e.contains("8.5"), "{e}");
+    }
+
+    const KEYS: [(&str, &str); 16] = [
+        ("safety", "workspace_margin_m"),
+        ("safety", "workspace_trip_m"),
+        ("safety", "max_speed_mps"),
+        ("safety", "trip_speed_mps"),
+        ("safety", "max_force_n"),
+        ("safety", "trip_contact_force_n"),
+        ("safety", "trip_contact_time_ms"),
+        ("safety", "trip_tracking_error_m"),
+        ("safety", "watchdog_ms"),
+        ("safety", "master_peak_time_s"),
+        ("safety", "slave_peak_time_s"),
+        ("loop", "rate_hz"),
+        ("loop", "device_timeout_ms"),
+        ("recording", "flush_interval_ms"),
+        ("recording", "queue_capacity"),
+        ("safety", "stale_ticks"),
+    ];
+
+    fn value() -> impl Strategy<Value = String> {
+        prop_oneof![
+            any::<f64>().prop_map(|v| format!("{v:?}")),
+            any::<i64>().prop_map(|v| v.to_string()),
+            Just("nan".to_owned()),
+            Just("inf".to_owned()),
+            Just("-inf".to_owned()),
+            "[ -~]{0,12}",
+        ]
+    }
+
+    proptest! {
+        /// Any value for any key: the loader never panics, and a configuration it accepts builds
+        /// a safety layer for the simulated devices unless the force limit is above the rating.
+        #[test]
+        fn the_config_loader_accepts_only_values_in_range(k in 0usize..KEYS.len(), v in value()) {
+            let (section, key) = KEYS[k];
+            let text = format!("[{section}]\n{key} = {v}\n");
+            match Config::from_toml_str(&text) {
+                Ok(cfg) => {
+                    let r = crate::safety::Safety::new(
+                        &cfg.safety,
+                        &reprise_hal::DeviceInfo::phantom_premium_15a("s", "t"),
+                        &reprise_hal::DeviceInfo::phantom_omni("m", "t"),
+                    );
+                    if let Err(e) = r {
+                        let e = e.to_string();
+                        prop_assert!(e.contains("max_force_n") || e.contains("safety box"), "{text}: {e}");
+                    }
+                }
+                Err(e) => {
+                    let e = e.to_string();
+                    prop_assert!(e.contains(key), "{text}: {e}");
+                }
+            }
+        }
     }
 }

@@ -101,6 +101,142 @@ pub struct SafetyConfig {
     pub slave_peak_time_s: f64,
 }
 
+impl SafetyConfig {
+    /// Check every setting against its documented range, naming the key:
+    /// `workspace_margin_m` [0, 0.1], `workspace_min_m`/`workspace_max_m` each coordinate in
+    /// [−2, 2] with min < max, `workspace_trip_m` (0, 0.5], `max_speed_mps` (0, 5],
+    /// `trip_speed_mps` (0, 10] and at least `max_speed_mps`, `max_force_n` (0, 1000],
+    /// `trip_contact_force_n` (0, 1000], `trip_contact_time_ms` [0, 10 000],
+    /// `trip_tracking_error_m` (0, 1], `watchdog_ms` (0, 10 000], `stale_ticks` [1, 1000],
+    /// `master_peak_time_s` and `slave_peak_time_s` (0, 600].
+    pub fn validate(&self) -> Result<(), SafetyError> {
+        use crate::config::check_range as r;
+        r(
+            "safety.workspace_margin_m",
+            self.workspace_margin_m,
+            0.0,
+            0.1,
+            false,
+            "[0, 0.1]",
+        )?;
+        for (key, c) in [
+            ("safety.workspace_min_m", &self.workspace_min_m),
+            ("safety.workspace_max_m", &self.workspace_max_m),
+        ] {
+            if let Some(c) = c {
+                for v in c {
+                    r(key, *v, -2.0, 2.0, false, "[-2, 2] per coordinate")?;
+                }
+            }
+        }
+        if let (Some(lo), Some(hi)) = (self.workspace_min_m, self.workspace_max_m) {
+            for axis in 0..3 {
+                if lo[axis] >= hi[axis] {
+                    return Err(SafetyError::InvertedBox {
+                        axis,
+                        min_m: lo[axis],
+                        max_m: hi[axis],
+                    });
+                }
+            }
+        }
+        r(
+            "safety.workspace_trip_m",
+            self.workspace_trip_m,
+            0.0,
+            0.5,
+            true,
+            "(0, 0.5]",
+        )?;
+        r(
+            "safety.max_speed_mps",
+            self.max_speed_mps,
+            0.0,
+            5.0,
+            true,
+            "(0, 5]",
+        )?;
+        r(
+            "safety.trip_speed_mps",
+            self.trip_speed_mps,
+            0.0,
+            10.0,
+            true,
+            "(0, 10]",
+        )?;
+        r(
+            "safety.trip_speed_mps",
+            self.trip_speed_mps,
+            self.max_speed_mps,
+            10.0,
+            false,
+            "[safety.max_speed_mps, 10]",
+        )?;
+        if let Some(f) = self.max_force_n {
+            r("safety.max_force_n", f, 0.0, 1000.0, true, "(0, 1000]")?;
+        }
+        if let Some(f) = self.trip_contact_force_n {
+            r(
+                "safety.trip_contact_force_n",
+                f,
+                0.0,
+                1000.0,
+                true,
+                "(0, 1000]",
+            )?;
+        }
+        r(
+            "safety.trip_contact_time_ms",
+            self.trip_contact_time_ms,
+            0.0,
+            10_000.0,
+            false,
+            "[0, 10000]",
+        )?;
+        r(
+            "safety.trip_tracking_error_m",
+            self.trip_tracking_error_m,
+            0.0,
+            1.0,
+            true,
+            "(0, 1]",
+        )?;
+        r(
+            "safety.watchdog_ms",
+            self.watchdog_ms,
+            0.0,
+            10_000.0,
+            true,
+            "(0, 10000]",
+        )?;
+        r(
+            "safety.stale_ticks",
+            f64::from(self.stale_ticks),
+            1.0,
+            1000.0,
+            false,
+            "[1, 1000]",
+        )?;
+        r(
+            "safety.master_peak_time_s",
+            self.master_peak_time_s,
+            0.0,
+            600.0,
+            true,
+            "(0, 600]",
+        )?;
+        r(
+            "safety.slave_peak_time_s",
+            self.slave_peak_time_s,
+            0.0,
+            600.0,
+            true,
+            "(0, 600]",
+        )?;
+        Ok(())
+    }
+}
+
 impl Default for SafetyConfig {
     fn default() -> Self {
         Self {
@@ -125,13 +261,28 @@ impl Default for SafetyConfig {
 /// A configuration the safety layer cannot work with.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SafetyError {
-    /// A value is not finite or not positive.
-    #[error("safety.{field} = {value} must be finite and positive")]
-    NotPositive {
-        /// Which key.
-        field: &'static str,
-        /// Its value.
-        value: f64,
+    /// A setting is outside its documented range.
+    #[error(transparent)]
+    Range(#[from] crate::config::RangeError),
+    /// The force limit is above the slave's peak force.
+    #[error("safety.max_force_n = {limit_n} N is above the slave's peak force {peak_n} N ({device}): lower it or leave it unset (= the peak)")]
+    AboveRating {
+        /// The configured limit, N.
+        limit_n: f64,
+        /// The device's peak force, N.
+        peak_n: f64,
+        /// The device.
+        device: String,
+    },
+    /// The configured box corners are inverted.
+    #[error("safety.workspace_min_m[{axis}] = {min_m} is not below safety.workspace_max_m[{axis}] = {max_m}")]
+    InvertedBox {
+        /// 0 = x, 1 = y, 2 = z.
+        axis: usize,
+        /// Lower corner, m.
+        min_m: f64,
+        /// Upper corner, m.
+        max_m: f64,
     },
     /// The safety box is empty.
     #[error("the safety box is empty on axis {axis}: [{min_m}, {max_m}] m (check safety.workspace_* and the slave's workspace)")]
@@ -191,14 +342,6 @@ fn finite(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-fn check_positive(field: &'static str, value: f64) -> Result<(), SafetyError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(SafetyError::NotPositive { field, value })
-    }
-}
-
 /// The safety layer. One per supervisor.
 #[derive(Debug, Clone)]
 pub struct Safety {
@@ -230,30 +373,15 @@ impl Safety {
         slave_info: &DeviceInfo,
         master_info: &DeviceInfo,
     ) -> Result<Self, SafetyError> {
-        check_positive("max_speed_mps", cfg.max_speed_mps)?;
-        check_positive("trip_speed_mps", cfg.trip_speed_mps)?;
-        if let Some(f) = cfg.trip_contact_force_n {
-            check_positive("trip_contact_force_n", f)?;
-        }
-        check_positive("slave_peak_time_s", cfg.slave_peak_time_s)?;
-        if !(cfg.trip_contact_time_ms.is_finite() && cfg.trip_contact_time_ms >= 0.0) {
-            return Err(SafetyError::NotPositive {
-                field: "trip_contact_time_ms",
-                value: cfg.trip_contact_time_ms,
-            });
-        }
-        check_positive("trip_tracking_error_m", cfg.trip_tracking_error_m)?;
-        check_positive("watchdog_ms", cfg.watchdog_ms)?;
-        check_positive("workspace_trip_m", cfg.workspace_trip_m)?;
-        check_positive("master_peak_time_s", cfg.master_peak_time_s)?;
-        if !(cfg.workspace_margin_m.is_finite() && cfg.workspace_margin_m >= 0.0) {
-            return Err(SafetyError::NotPositive {
-                field: "workspace_margin_m",
-                value: cfg.workspace_margin_m,
-            });
-        }
+        cfg.validate()?;
         if let Some(f) = cfg.max_force_n {
-            check_positive("max_force_n", f)?;
+            if f > slave_info.peak_force_n {
+                return Err(SafetyError::AboveRating {
+                    limit_n: f,
+                    peak_n: slave_info.peak_force_n,
+                    device: slave_info.name.clone(),
+                });
+            }
         }
         let margin = Vec3::repeat(cfg.workspace_margin_m);
         let mut lo = slave_info.workspace_min_m + margin;
@@ -274,7 +402,7 @@ impl Safety {
             }
         }
         let peak = slave_info.peak_force_n;
-        let max_force_n = cfg.max_force_n.map_or(peak, |f| f.min(peak));
+        let max_force_n = cfg.max_force_n.unwrap_or(peak);
         Ok(Self {
             cfg: cfg.clone(),
             slave_info: slave_info.clone(),
@@ -684,7 +812,8 @@ mod tests {
         let (s, m) = infos();
         let cfg = SafetyConfig {
             trip_tracking_error_m: 1.0,
-            max_speed_mps: 100.0,
+            max_speed_mps: 5.0,
+            trip_speed_mps: 10.0,
             ..SafetyConfig::default()
         };
         let mut safety = Safety::new(&cfg, &s, &m).unwrap();
@@ -730,7 +859,8 @@ mod tests {
     fn the_force_at_the_measured_state_is_limited_to_the_peak_by_scaling_the_gains() {
         let (s, m) = infos();
         let cfg = SafetyConfig {
-            max_speed_mps: 100.0,
+            max_speed_mps: 5.0,
+            trip_speed_mps: 10.0,
             ..SafetyConfig::default()
         };
         let mut safety = Safety::new(&cfg, &s, &m).unwrap();

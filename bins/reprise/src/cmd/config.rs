@@ -1,6 +1,6 @@
 //! `reprise config`: the configuration file.
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use reprise_runtime::Config;
 use std::path::PathBuf;
 
@@ -30,6 +30,17 @@ pub fn run(args: Args) -> Result<()> {
         bail!("give --default or --check FILE")
     };
     let cfg = Config::load(&path)?;
+    // The device-dependent checks (force limit within the slave's rating, safety box inside its
+    // workspace) against the simulated devices' descriptions when they are configured; with
+    // other backends they run when the devices are opened.
+    if cfg.slave.backend == reprise_runtime::config::Backend::Sim {
+        reprise_runtime::safety::Safety::new(
+            &cfg.safety,
+            &reprise_hal::DeviceInfo::phantom_premium_15a("sim", "sim"),
+            &reprise_hal::DeviceInfo::phantom_omni("sim", "sim"),
+        )
+        .with_context(|| format!("{}", path.display()))?;
+    }
     print!("{}", toml::to_string(&cfg)?);
     Ok(())
 }
