@@ -43,11 +43,13 @@ pub mod frames;
 pub mod lifecycle;
 pub mod net;
 pub mod openhaptics;
+pub mod thermal;
 mod time;
 mod types;
 
 pub use device::{Device, Master, Slave};
 pub use error::{DeviceError, Error, ErrorKind};
 pub use frames::MasterToSlave;
+pub use thermal::ThermalBudget;
 pub use time::{MonotonicTime, SharedTime, TimeSource, VirtualTime};
 pub use types::*;

@@ -81,6 +81,7 @@ pub struct FakeSlave {
     position_m: Vec3,
     velocity_mps: Vec3,
     setpoint_m: Option<Vec3>,
+    frozen: Option<SlaveState>,
     /// Injected read failures.
     pub fail_read: FailEvery,
     /// Injected command failures.
@@ -98,9 +99,24 @@ impl FakeSlave {
             position_m: Vec3::zeros(),
             velocity_mps: Vec3::zeros(),
             setpoint_m: None,
+            frozen: None,
             fail_read: FailEvery::default(),
             fail_command: FailEvery::default(),
         }
+    }
+    /// Freeze (`true`): every read succeeds with the same sample — stamp, position — as the
+    /// last one, as a hung device or server would; `false` thaws it.
+    pub fn set_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen.then(|| {
+            self.frozen.unwrap_or(SlaveState {
+                stamp: Stamp {
+                    device_time_ns: self.time.now_ns(),
+                    seq: self.seq,
+                },
+                position_m: self.position_m,
+                ..SlaveState::default()
+            })
+        });
     }
     /// Put the tip at `p` (test set-up).
     pub fn set_position(&mut self, p: Vec3) {
@@ -204,6 +220,9 @@ impl Slave for FakeSlave {
         self.fail_read.check()?;
         if let Some(e) = self.life.read_refusal() {
             return Err(e);
+        }
+        if let Some(f) = self.frozen {
+            return Ok(f);
         }
         self.seq += 1;
         if let Some(sp) = self.setpoint_m {

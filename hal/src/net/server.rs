@@ -16,13 +16,15 @@
 //! virtual clock. [`DeviceServer::spawn`] runs `poll_once` at the tick rate on its own thread.
 
 use super::codec::MAX_PAYLOAD;
+use super::envelope::{EnvelopeConfig, MasterEnvelope, SlaveEnvelope};
 use super::error::NetError;
 use super::header::{MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
 use super::key::{os_random, Key};
 use super::message::{
-    Bye, ByeReason, CommandMsg, DeviceReport, Heartbeat, Hello, LifecycleOp, LifecycleReply,
-    LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    Bye, ByeReason, Challenge, CommandMsg, Cookie, DeviceReport, Heartbeat, Hello, LifecycleOp,
+    LifecycleReply, LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
+    COOKIE_LEN,
 };
 use super::stats::{LinkStats, RejectReason};
 use super::transport::{bind_udp, Admission, Link, Recv, DEFAULT_SOCKET_BUFFER};
@@ -45,8 +47,13 @@ use std::time::{Duration, Instant};
 /// Most datagrams handled in one poll (the rest wait for the next tick), so a flood cannot
 /// starve the device loop.
 pub const MAX_DATAGRAMS_PER_POLL: usize = 256;
-/// Handshake nonces remembered to refuse replayed Hellos.
-pub const NONCE_MEMORY: usize = 64;
+/// Handshake nonces remembered to refuse replayed Hellos. A nonce is remembered for the cookie
+/// lifetime (a Hello older than that carries an expired cookie and is refused anyway); while all
+/// entries are that young, a new verified Hello is dropped (counted `hellos_busy`), never an
+/// entry evicted early.
+pub const NONCE_MEMORY: usize = 1024;
+/// Default lifetime of a handshake cookie, ns.
+pub const DEFAULT_COOKIE_LIFETIME_NS: u64 = 1_000_000_000;
 
 /// How the server is set up.
 #[derive(Debug, Clone)]
@@ -69,6 +76,10 @@ pub struct ServerConfig {
     pub impairment: Impairment,
     /// Socket buffer size, bytes.
     pub socket_buffer_bytes: usize,
+    /// How long a handshake cookie stays valid after its Challenge, ns (default 1 s).
+    pub cookie_lifetime_ns: u64,
+    /// The server's own limits on what reaches the devices ([`super::envelope`]).
+    pub envelope: EnvelopeConfig,
 }
 
 impl ServerConfig {
@@ -84,6 +95,8 @@ impl ServerConfig {
             hold_damping_ns_per_m: 10.0,
             impairment: Impairment::none(),
             socket_buffer_bytes: DEFAULT_SOCKET_BUFFER,
+            cookie_lifetime_ns: DEFAULT_COOKIE_LIFETIME_NS,
+            envelope: EnvelopeConfig::default(),
         }
     }
 }
@@ -105,10 +118,22 @@ pub struct ServerStats {
     pub sessions_ended: u64,
     /// Handshakes refused (role unavailable, version mismatch).
     pub hellos_refused: u64,
+    /// Of those, refused because a role asked for is not served here.
+    pub hellos_refused_role: u64,
+    /// Challenges sent (answers to a Hello without a valid cookie).
+    pub challenges_sent: u64,
+    /// Hellos whose cookie was present but invalid (expired, another address or nonce, forged).
+    pub bad_cookies: u64,
+    /// Hellos not answered because the reply would have been larger than the Hello.
+    pub hellos_too_short: u64,
+    /// Verified Hellos dropped because the nonce memory was full of unexpired entries.
+    pub hellos_busy: u64,
     /// Commands applied to a device.
     pub commands_applied: u64,
     /// Commands a device refused.
     pub commands_refused: u64,
+    /// Commands the server's envelope changed before applying them (speed, force, damping).
+    pub commands_limited: u64,
     /// Commands dropped because the device is held.
     pub commands_ignored_held: u64,
     /// Late Commands dropped because their device had already received a newer Command (or a
@@ -175,6 +200,17 @@ trait Side {
     type Dev: Device;
     type State: Copy;
     type Command: Copy;
+    type Envelope;
+    fn envelope(info: &DeviceInfo, cfg: &ServerConfig) -> Self::Envelope;
+    /// The command within the envelope at `now_ns`, and whether it changed.
+    fn limit(
+        env: &mut Self::Envelope,
+        c: &Self::Command,
+        measured: Option<&Self::State>,
+        now_ns: u64,
+    ) -> (Self::Command, bool);
+    /// The server's own hold `c` went out at `now_ns`.
+    fn note_hold(env: &mut Self::Envelope, c: &Self::Command, now_ns: u64);
     fn read(dev: &mut Self::Dev) -> Result<Self::State, ErrorKind>;
     fn apply(dev: &mut Self::Dev, c: &Self::Command) -> Result<(), ErrorKind>;
     /// The safe command: master force zero, slave impedance hold at `measured`.
@@ -189,6 +225,19 @@ impl<M: Master> Side for MasterSide<M> {
     type Dev = M;
     type State = MasterState;
     type Command = MasterCommand;
+    type Envelope = MasterEnvelope;
+    fn envelope(info: &DeviceInfo, cfg: &ServerConfig) -> MasterEnvelope {
+        MasterEnvelope::new(info, cfg.envelope)
+    }
+    fn limit(
+        env: &mut MasterEnvelope,
+        c: &MasterCommand,
+        _: Option<&MasterState>,
+        now_ns: u64,
+    ) -> (MasterCommand, bool) {
+        env.limit(*c, now_ns)
+    }
+    fn note_hold(_: &mut MasterEnvelope, _: &MasterCommand, _: u64) {}
     fn read(dev: &mut M) -> Result<MasterState, ErrorKind> {
         dev.read().map_err(|e| e.kind())
     }
@@ -204,6 +253,34 @@ impl<S: Slave> Side for SlaveSide<S> {
     type Dev = S;
     type State = SlaveState;
     type Command = SlaveCommand;
+    type Envelope = SlaveEnvelope;
+    fn envelope(info: &DeviceInfo, cfg: &ServerConfig) -> SlaveEnvelope {
+        SlaveEnvelope::new(info, cfg.envelope)
+    }
+    fn limit(
+        env: &mut SlaveEnvelope,
+        c: &SlaveCommand,
+        measured: Option<&SlaveState>,
+        now_ns: u64,
+    ) -> (SlaveCommand, bool) {
+        match c {
+            SlaveCommand::Idle => {
+                env.note(None, now_ns);
+                (SlaveCommand::Idle, false)
+            }
+            SlaveCommand::Impedance(i) => {
+                let (l, changed) = env.limit(*i, measured, now_ns);
+                (SlaveCommand::Impedance(l), changed)
+            }
+        }
+    }
+    fn note_hold(env: &mut SlaveEnvelope, c: &SlaveCommand, now_ns: u64) {
+        let p = match c {
+            SlaveCommand::Impedance(i) => Some(i.position_m),
+            SlaveCommand::Idle => None,
+        };
+        env.note(p, now_ns);
+    }
     fn read(dev: &mut S) -> Result<SlaveState, ErrorKind> {
         dev.read().map_err(|e| e.kind())
     }
@@ -232,6 +309,7 @@ impl<S: Slave> Side for SlaveSide<S> {
 struct Served<X: Side> {
     dev: X::Dev,
     info: DeviceInfo,
+    envelope: X::Envelope,
     watchdog: Watchdog,
     pending: Option<X::Command>,
     state: Result<X::State, ErrorKind>,
@@ -244,9 +322,11 @@ struct Served<X: Side> {
 }
 
 impl<X: Side> Served<X> {
-    fn new(dev: X::Dev, watchdog_ns: u64) -> Self {
+    fn new(dev: X::Dev, cfg: &ServerConfig) -> Self {
         let info = dev.info().clone();
+        let watchdog_ns = cfg.watchdog_ns;
         Self {
+            envelope: X::envelope(&info, cfg),
             dev,
             info,
             watchdog: Watchdog::new(watchdog_ns),
@@ -284,12 +364,13 @@ impl<X: Side> Served<X> {
     }
 
     /// Put the device in its safe command, measured now.
-    fn engage_hold(&mut self, cfg: &ServerConfig, stats: &mut ServerStats) {
+    fn engage_hold(&mut self, now_ns: u64, cfg: &ServerConfig, stats: &mut ServerStats) {
         let measured = X::read(&mut self.dev).ok().or(self.last_good);
         let c = X::hold(&self.info, measured.as_ref(), cfg);
         if X::apply(&mut self.dev, &c).is_err() {
             stats.hold_errors += 1;
         }
+        X::note_hold(&mut self.envelope, &c, now_ns);
         self.pending = None;
     }
 
@@ -302,9 +383,11 @@ impl<X: Side> Served<X> {
                 .watchdog
                 .last_fed_ns()
                 .map(|l| now_ns.saturating_sub(l));
-            self.engage_hold(cfg, stats);
+            self.engage_hold(now_ns, cfg, stats);
         }
         if let Some(c) = self.pending.take() {
+            let (c, changed) = X::limit(&mut self.envelope, &c, self.last_good.as_ref(), now_ns);
+            stats.commands_limited += u64::from(changed);
             match X::apply(&mut self.dev, &c) {
                 Ok(()) => {
                     stats.commands_applied += 1;
@@ -323,10 +406,10 @@ impl<X: Side> Served<X> {
     }
 
     /// The session ended while the device was being commanded: hold it.
-    fn session_over(&mut self, cfg: &ServerConfig, stats: &mut ServerStats) {
+    fn session_over(&mut self, now_ns: u64, cfg: &ServerConfig, stats: &mut ServerStats) {
         if self.watchdog.is_armed() && !self.held {
             self.held = true;
-            self.engage_hold(cfg, stats);
+            self.engage_hold(now_ns, cfg, stats);
         }
         self.watchdog.disarm();
         self.pending = None;
@@ -335,6 +418,7 @@ impl<X: Side> Served<X> {
 
     fn lifecycle(
         &mut self,
+        now_ns: u64,
         op: LifecycleOp,
         cfg: &ServerConfig,
         stats: &mut ServerStats,
@@ -353,7 +437,7 @@ impl<X: Side> Served<X> {
                 // hold at the measured position (bumpless).
                 self.held = false;
                 self.watchdog.rearm();
-                self.engage_hold(cfg, stats);
+                self.engage_hold(now_ns, cfg, stats);
             }
             LifecycleOp::Disable | LifecycleOp::Close => {
                 self.held = false;
@@ -385,8 +469,10 @@ pub struct DeviceServer<M: Master, S: Slave> {
     master: Option<Served<MasterSide<M>>>,
     slave: Option<Served<SlaveSide<S>>>,
     session: Option<Session>,
-    nonces: [u64; NONCE_MEMORY],
-    nonce_next: usize,
+    /// `(nonce, admitted at ns)` of verified Hellos; nonce 0 marks a free entry.
+    nonces: Box<[(u64, u64); NONCE_MEMORY]>,
+    /// Random per server run: keys the handshake cookies.
+    cookie_secret: Key,
     rng: ChaCha8Rng,
     stats: ServerStats,
 }
@@ -423,18 +509,21 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         let link = Link::new(socket, cfg.key.clone(), cfg.impairment);
         let addr = link.local_addr()?;
         let mut seed = [0u8; 32];
-        os_random(&mut seed).map_err(|source| NetError::Io {
-            op: "read /dev/urandom",
-            source,
-        })?;
+        let mut secret = [0u8; 32];
+        for b in [&mut seed, &mut secret] {
+            os_random(b).map_err(|source| NetError::Io {
+                op: "read /dev/urandom",
+                source,
+            })?;
+        }
         Ok(Self {
-            master: master.map(|m| Served::new(m, cfg.watchdog_ns)),
-            slave: slave.map(|s| Served::new(s, cfg.watchdog_ns)),
+            master: master.map(|m| Served::new(m, &cfg)),
+            slave: slave.map(|s| Served::new(s, &cfg)),
             link,
             addr,
             session: None,
-            nonces: [0; NONCE_MEMORY],
-            nonce_next: 0,
+            nonces: Box::new([(0, 0); NONCE_MEMORY]),
+            cookie_secret: Key::from_bytes(secret),
             rng: ChaCha8Rng::from_seed(seed),
             stats: ServerStats::default(),
             cfg,
@@ -578,10 +667,10 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         }
         let (cfg, stats) = (&self.cfg, &mut self.stats);
         if let Some(m) = self.master.as_mut() {
-            m.session_over(cfg, stats);
+            m.session_over(now_ns, cfg, stats);
         }
         if let Some(sl) = self.slave.as_mut() {
-            sl.session_over(cfg, stats);
+            sl.session_over(now_ns, cfg, stats);
         }
         self.stats.sessions_ended += 1;
     }
@@ -638,6 +727,7 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             }
             MessageKind::Welcome
             | MessageKind::Reject
+            | MessageKind::Challenge
             | MessageKind::State
             | MessageKind::LifecycleReply => {
                 self.link.stats.reject(RejectReason::Unexpected);
@@ -647,14 +737,103 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
 
     fn refuse(&mut self, now_ns: u64, to: SocketAddr, nonce: u64, reason: RefuseReason) {
         self.stats.hellos_refused += 1;
-        let _ = self.link.send(
+        // A Reject may answer a Hello of another version, not verified: never larger than it.
+        let limit = self.link.last_datagram_len();
+        match self.link.send_at_most(
             now_ns,
             to,
             MessageKind::Reject,
             0,
             &Reject { nonce, reason },
-        );
+            limit,
+        ) {
+            Ok(true) => {}
+            Ok(false) => self.stats.hellos_too_short += 1,
+            Err(_) => self.link.stats.send_errors += 1,
+        }
         self.link.flush(u64::MAX, to);
+    }
+
+    /// The cookie for a Hello with `nonce` from `from` at `issued_ns`:
+    /// `issued_ns (u64 LE) ‖ BLAKE3_keyed(secret, issued_ns ‖ address ‖ port ‖ nonce)[0..16]`.
+    fn cookie(&self, issued_ns: u64, from: SocketAddr, nonce: u64) -> Cookie {
+        let mut input = [0u8; 8 + 16 + 2 + 8];
+        input[..8].copy_from_slice(&issued_ns.to_le_bytes());
+        let ip = match from.ip() {
+            std::net::IpAddr::V4(a) => a.to_ipv6_mapped().octets(),
+            std::net::IpAddr::V6(a) => a.octets(),
+        };
+        input[8..24].copy_from_slice(&ip);
+        input[24..26].copy_from_slice(&from.port().to_le_bytes());
+        input[26..].copy_from_slice(&nonce.to_le_bytes());
+        let mac = super::auth::tag(&self.cookie_secret, &input);
+        let mut c = [0u8; COOKIE_LEN];
+        c[..8].copy_from_slice(&issued_ns.to_le_bytes());
+        c[8..].copy_from_slice(&mac);
+        c
+    }
+
+    /// Whether `cookie` was issued by this server run to `from` for `nonce` within the cookie
+    /// lifetime (constant-time comparison of the MAC).
+    fn cookie_valid(&self, cookie: &Cookie, now_ns: u64, from: SocketAddr, nonce: u64) -> bool {
+        let mut issued = [0u8; 8];
+        issued.copy_from_slice(&cookie[..8]);
+        let issued_ns = u64::from_le_bytes(issued);
+        if issued_ns > now_ns || now_ns - issued_ns > self.cfg.cookie_lifetime_ns {
+            return false;
+        }
+        let want = self.cookie(issued_ns, from, nonce);
+        want.iter()
+            .zip(cookie.iter())
+            .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+            == 0
+    }
+
+    /// Answer a Hello without a valid cookie with a Challenge, never larger than the Hello.
+    fn challenge(&mut self, now_ns: u64, to: SocketAddr, nonce: u64) {
+        let c = Challenge {
+            nonce,
+            cookie: self.cookie(now_ns, to, nonce),
+        };
+        let limit = self.link.last_datagram_len();
+        match self
+            .link
+            .send_at_most(now_ns, to, MessageKind::Challenge, 0, &c, limit)
+        {
+            Ok(true) => self.stats.challenges_sent += 1,
+            Ok(false) => self.stats.hellos_too_short += 1,
+            Err(_) => self.link.stats.send_errors += 1,
+        }
+        self.link.flush(u64::MAX, to);
+    }
+
+    /// Remember a verified Hello's nonce: `false` if it was seen within the cookie lifetime (a
+    /// replay) or the memory is full of such nonces (counted busy).
+    fn remember_nonce(&mut self, now_ns: u64, nonce: u64) -> bool {
+        let lifetime = self.cfg.cookie_lifetime_ns;
+        let mut free = None;
+        for (i, (n, at)) in self.nonces.iter_mut().enumerate() {
+            if *n != 0 && now_ns.saturating_sub(*at) > lifetime {
+                *n = 0;
+            }
+            if *n == nonce && nonce != 0 {
+                self.link.stats.reject(RejectReason::ReplayedHello);
+                return false;
+            }
+            if *n == 0 && free.is_none() {
+                free = Some(i);
+            }
+        }
+        match free.and_then(|i| self.nonces.get_mut(i)) {
+            Some(slot) => {
+                *slot = (nonce, now_ns);
+                true
+            }
+            None => {
+                self.stats.hellos_busy += 1;
+                false
+            }
+        }
     }
 
     fn hello(&mut self, now_ns: u64, from: SocketAddr, header: &super::header::Header) {
@@ -665,6 +844,15 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         let Some(hello) = self.link.decode::<Hello>() else {
             return;
         };
+        // Nothing of a Hello is acted on before its cookie shows that the sender receives at
+        // its source address: a captured or spoofed Hello only earns a Challenge, no larger.
+        if !self.cookie_valid(&hello.cookie, now_ns, from, hello.nonce) {
+            if hello.cookie != [0; COOKIE_LEN] {
+                self.stats.bad_cookies += 1;
+            }
+            self.challenge(now_ns, from, hello.nonce);
+            return;
+        }
         if let Some(s) = self
             .session
             .filter(|s| s.nonce == hello.nonce && s.peer == from)
@@ -679,17 +867,13 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
             }
             return;
         }
-        if self.nonces.contains(&hello.nonce) {
-            self.link.stats.reject(RejectReason::ReplayedHello);
+        if !self.remember_nonce(now_ns, hello.nonce) {
             return;
         }
-        if let Some(slot) = self.nonces.get_mut(self.nonce_next) {
-            *slot = hello.nonce;
-        }
-        self.nonce_next = (self.nonce_next + 1) % NONCE_MEMORY;
         if (hello.roles.master() && self.master.is_none())
             || (hello.roles.slave() && self.slave.is_none())
         {
+            self.stats.hellos_refused_role += 1;
             self.refuse(now_ns, from, hello.nonce, RefuseReason::RoleUnavailable);
             return;
         }
@@ -797,11 +981,11 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
                 let (cfg, stats) = (&self.cfg, &mut self.stats);
                 let (result, status) = match req.target {
                     Target::Master => match self.master.as_mut().filter(|_| s.roles.master()) {
-                        Some(m) => (m.lifecycle(req.op, cfg, stats), m.dev.status()),
+                        Some(m) => (m.lifecycle(now_ns, req.op, cfg, stats), m.dev.status()),
                         None => (Err(ErrorKind::Unavailable), DeviceStatus::Closed),
                     },
                     Target::Slave => match self.slave.as_mut().filter(|_| s.roles.slave()) {
-                        Some(sl) => (sl.lifecycle(req.op, cfg, stats), sl.dev.status()),
+                        Some(sl) => (sl.lifecycle(now_ns, req.op, cfg, stats), sl.dev.status()),
                         None => (Err(ErrorKind::Unavailable), DeviceStatus::Closed),
                     },
                 };

@@ -40,6 +40,9 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let cfg = super::load_config(args.config.as_deref())?;
     let log = read_log(&args.log)?;
+    if let Some(w) = log.recovery.damage_summary() {
+        eprintln!("WARNING: {}: {w}", args.log.display());
+    }
     let frames = log.take_frames(args.take)?;
     let clock = clock_for(&cfg.control_loop);
     let mut devs = devices::build(&cfg, clock.time_source(), false)?;
