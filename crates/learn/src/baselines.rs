@@ -13,11 +13,11 @@
 //!   ([`crate::Reproduction::Dmp`], start phase by least acceleration since the model has no
 //!   position).
 //!
-//! Both share everything else with the proposed method ([`crate::learn()`]): the same
-//! preprocessing ([`crate::preprocess`]: time base, Savitzky–Golay smoothing and differentiation),
-//! DMP gains, `τ` and anchor from the reference, the same choice of the number of components
-//! ([`crate::ComponentChoice`]: fixed, or the BIC minimiser over the same candidates), the same
-//! covariance floor — so that only the alignment differs (METHOD.md, "Baselines"). Their GMMs are
+//! Both share everything else with the proposed method ([`crate::learn()`]): the one preparation
+//! of [`crate::prepare`] (time base, Savitzky–Golay smoothing and differentiation, DMP gains, `τ`,
+//! goal or anchor and amplitude from the reference, skill assembly), the same choice of the
+//! number of components ([`crate::ComponentChoice`]: fixed, or the BIC minimiser over the same
+//! candidates), the same covariance floor — so that only the alignment and encoding differ. Their GMMs are
 //! initialised over `K` equal bins of the reference's time (pbdlib's `init_GMM_timeBased`), the
 //! start that serves a time-indexed model best, then refined by EM.
 //!
@@ -37,180 +37,19 @@
 pub mod dtw_dmp;
 pub mod dtw_gmr;
 
-use crate::canonical::{CanonicalSystem, SkillKind};
-use crate::demo::{check_consistent, Demonstration};
+use crate::canonical::CanonicalSystem;
+use crate::demo::Demonstration;
 use crate::dtw::{DtwOptions, DtwWorkspace, Series};
 use crate::error::{LearnError, Result};
 use crate::gmm::{bic, fit_from, Em, Gmm};
-use crate::learn::{Amplitude, LearnOptions, LearnReport, Learned, Method, TakeReport};
+use crate::options::LearnOptions;
 use crate::phase_em::{ComponentChoice, EmProgress, IterationStat, PhaseSpan, Stage};
 use crate::phase_path::phase_of_progress;
-use crate::preprocess::{preprocess, Processed};
-use crate::skill::{
-    DmpParams, LearnSummary, ModelGroup, Provenance, Reproduction, Skill, SkillModel,
-};
-use crate::transform::forcing_target;
+use crate::prepare::{LearnReport, Learned, Prepared, TakeReport};
+use crate::skill::{LearnSummary, ModelGroup, Reproduction, SkillModel};
 
 /// EM iterations of a baseline's final GMM fit (from the time-bin start).
 const FIT_ITERATIONS: usize = 100;
-
-/// The learn entry point for the DTW methods ([`Method::DtwGmr`], [`Method::DtwDmp`]); called by
-/// [`crate::learn()`].
-pub fn learn_baseline(
-    demos: &[Demonstration],
-    opts: &LearnOptions,
-    progress: &mut dyn FnMut(&EmProgress),
-) -> Result<Learned> {
-    match opts.method {
-        Method::DtwGmr => dtw_gmr::learn(demos, opts, progress),
-        Method::DtwDmp => dtw_dmp::learn(demos, opts, progress),
-        other => Err(LearnError::InvalidOption(format!(
-            "`{}` is not a DTW baseline (dtw-gmr, dtw-dmp)",
-            other.as_str()
-        ))),
-    }
-}
-
-/// The takes after the preprocessing every method shares, and the DMP constants taken from the
-/// reference (as in [`crate::learn()`]).
-pub(crate) struct Prepared {
-    pub processed: Vec<Processed>,
-    pub reference: usize,
-    pub dof: usize,
-    pub period_s: f64,
-    pub tau: f64,
-    pub canonical: CanonicalSystem,
-    pub goal: Vec<f64>,
-    pub amplitude: Vec<f64>,
-}
-
-impl Prepared {
-    /// Preprocesses `demos` with `opts` (time base, smoothing) and derives `τ = 1/T_ref`, the goal
-    /// (discrete: the reference's last position) or anchor (rhythmic: its mean position) and the
-    /// amplitude term exactly as the proposed method does.
-    pub(crate) fn new(demos: &[Demonstration], opts: &LearnOptions) -> Result<Self> {
-        check_consistent(demos)?;
-        let r = opts.reference;
-        let reference = demos.get(r).ok_or_else(|| {
-            LearnError::InvalidOption(format!(
-                "reference {r} but only {} demonstrations",
-                demos.len()
-            ))
-        })?;
-        let dof = reference.dof();
-        let t_ref = reference.duration_s();
-        let processed: Vec<Processed> = demos
-            .iter()
-            .map(|d| preprocess(d, opts.time_base, opts.smooth, t_ref))
-            .collect::<Result<_>>()?;
-        let pref = processed.get(r).ok_or_else(|| {
-            LearnError::Inconsistent(format!(
-                "{}: reference lost in preprocessing",
-                reference.name
-            ))
-        })?;
-        if pref.len() < 4 || processed.iter().any(|p| p.len() < 4) {
-            return Err(LearnError::Usage(
-                "a take has fewer than 4 samples after preprocessing".into(),
-            ));
-        }
-        let period_s = pref.t_s.last().copied().unwrap_or(0.0);
-        if !(period_s > 0.0) {
-            return Err(LearnError::Inconsistent(format!(
-                "{}: reference too short",
-                reference.name
-            )));
-        }
-        let canonical = match opts.kind {
-            SkillKind::Rhythmic => CanonicalSystem::rhythmic(),
-            SkillKind::Discrete => CanonicalSystem::discrete(opts.discrete_s_end),
-        };
-        let n_ref = pref.len();
-        let goal: Vec<f64> = pref
-            .x
-            .iter()
-            .map(|col| match opts.kind {
-                SkillKind::Rhythmic => col.iter().sum::<f64>() / n_ref as f64,
-                SkillKind::Discrete => col.last().copied().unwrap_or(0.0),
-            })
-            .collect();
-        let mode = match (opts.amplitude, opts.kind) {
-            (Amplitude::Auto, SkillKind::Rhythmic) => Amplitude::One,
-            (Amplitude::Auto, SkillKind::Discrete) => Amplitude::GoalMinusStart,
-            (m, _) => m,
-        };
-        let amplitude: Vec<f64> = pref
-            .x
-            .iter()
-            .zip(&goal)
-            .map(|(col, g)| match mode {
-                Amplitude::GoalMinusStart => {
-                    let a = g - col.first().copied().unwrap_or(0.0);
-                    let scale = col.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-12);
-                    if a.abs() > 1e-6 * scale {
-                        a
-                    } else {
-                        1.0
-                    }
-                }
-                _ => 1.0,
-            })
-            .collect();
-        Ok(Self {
-            processed,
-            reference: r,
-            dof,
-            period_s,
-            tau: 1.0 / period_s,
-            canonical,
-            goal,
-            amplitude,
-        })
-    }
-
-    /// Samples in the reference after preprocessing.
-    pub(crate) fn n_ref(&self) -> usize {
-        self.processed
-            .get(self.reference)
-            .map(Processed::len)
-            .unwrap_or(0)
-    }
-
-    /// Positions of take `j`, row-major `n × dof`.
-    pub(crate) fn positions(&self, j: usize) -> Vec<f64> {
-        let Some(p) = self.processed.get(j) else {
-            return Vec::new();
-        };
-        let mut rows = Vec::with_capacity(p.len() * self.dof);
-        for i in 0..p.len() {
-            rows.extend(p.x.iter().map(|col| col[i]));
-        }
-        rows
-    }
-
-    /// Forcing-term targets of take `j` with the reference's `τ`, goal and amplitude
-    /// (`F = ẍ/(τ² a) − α_x(β_x(g − x) − ẋ/τ)/a`, paper III-B), row-major `n × dof`.
-    pub(crate) fn forcing(&self, j: usize, opts: &LearnOptions) -> Vec<f64> {
-        let Some(p) = self.processed.get(j) else {
-            return Vec::new();
-        };
-        let mut rows = Vec::with_capacity(p.len() * self.dof);
-        for i in 0..p.len() {
-            for d in 0..self.dof {
-                rows.push(forcing_target(
-                    opts.gains,
-                    self.tau,
-                    self.goal[d],
-                    self.amplitude[d],
-                    p.x[d][i],
-                    p.xd[d][i],
-                    p.xdd[d][i],
-                ));
-            }
-        }
-        rows
-    }
-}
 
 /// One take aligned to the reference by DTW (module docs).
 #[derive(Debug, Clone, PartialEq)]
@@ -401,11 +240,6 @@ pub(crate) fn finish(
     log_likelihood: f64,
     bic_table: Vec<(usize, f64)>,
 ) -> Result<Learned> {
-    let r = prep.reference;
-    let pref = prep
-        .processed
-        .get(r)
-        .ok_or_else(|| LearnError::Usage(format!("reference {r} missing")))?;
     let k = group.gmm.k();
     let spans: Vec<PhaseSpan> = aligned
         .iter()
@@ -424,12 +258,12 @@ pub(crate) fn finish(
         .collect();
     let takes: Vec<TakeReport> = demos
         .iter()
-        .zip(&prep.processed)
         .zip(aligned)
         .zip(&spans)
-        .map(|(((d, p), a), s)| TakeReport {
+        .enumerate()
+        .map(|(j, ((d, a), s))| TakeReport {
             name: d.name.clone(),
-            t_s: p.t_s.iter().map(|t| t / p.time_scale).collect(),
+            t_s: prep.real_times(j),
             progress: vec![a.progress.clone()],
             spans: vec![*s],
         })
@@ -453,43 +287,11 @@ pub(crate) fn finish(
         log_likelihood: vec![log_likelihood],
         spans,
     };
-    let reference = demos
-        .get(r)
-        .ok_or_else(|| LearnError::Usage(format!("reference {r} missing")))?;
-    let skill = Skill {
-        kind: opts.kind,
-        method: opts.method,
-        dof_names: reference.dof_names.clone(),
-        units: vec![opts.units.clone(); prep.dof],
-        dmp: DmpParams {
-            canonical: prep.canonical,
-            gains: opts.gains,
-            tau: prep.tau,
-            goal: prep.goal.clone(),
-            amplitude: prep.amplitude.clone(),
-        },
-        model: SkillModel {
-            reproduction,
-            groups: vec![group],
-        },
-        reference_period_s: prep.period_s,
-        reference_start: pref
-            .x
-            .iter()
-            .map(|c| c.first().copied().unwrap_or(0.0))
-            .collect(),
-        reference_start_velocity: pref
-            .xd
-            .iter()
-            .map(|c| c.first().copied().unwrap_or(0.0))
-            .collect(),
-        reference_start_phase: prep.canonical.initial_phase(),
-        start_phase_method: opts.start_phase,
-        options: opts.clone(),
-        provenance: Provenance::of(demos, r),
-        summary,
+    let model = SkillModel {
+        reproduction,
+        groups: vec![group],
     };
-    skill.validate()?;
+    let skill = prep.skill(demos, opts, model, summary)?;
     Ok(Learned { skill, report })
 }
 
@@ -507,6 +309,8 @@ pub(crate) fn report_stage(progress: &mut dyn FnMut(&EmProgress), stage: Stage) 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::canonical::SkillKind;
+    use crate::options::Method;
     use crate::synth::{draw_takes, sample_takes, SynthOptions};
     use crate::RolloutLength;
 
@@ -562,8 +366,7 @@ mod tests {
         let takes = draw_takes(&SynthOptions::default(), 3);
         let demos = sample_takes(&takes, 100.0, 3).unwrap();
         for method in [Method::DtwGmr, Method::DtwDmp] {
-            let mut opts = LearnOptions::new(SkillKind::Rhythmic);
-            opts.method = method;
+            let mut opts = LearnOptions::for_method(method, SkillKind::Rhythmic);
             opts.em.components = ComponentChoice::Fixed(20);
             let learned = crate::learn(&demos, &opts, &mut |_| {}).unwrap();
             assert_eq!(learned.skill.method, method);

@@ -3,6 +3,10 @@
 //! Matrices are row-major `d × d` slices. A covariance is never inverted: a Mahalanobis distance
 //! `(x-μ)ᵀ Σ⁻¹ (x-μ)` is `|L⁻¹(x-μ)|²` with `Σ = L Lᵀ`, and `ln|Σ| = 2 Σᵢ ln Lᵢᵢ`.
 
+/// `ln(2π)`, the constant of every Gaussian log-density
+/// `ln N(x; μ, Σ) = −½ (d ln 2π + ln|Σ| + |L⁻¹(x − μ)|²)`.
+pub const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
 /// Factors `a = L Lᵀ` into `l` (lower triangle, row-major; the upper triangle is zeroed).
 /// Returns `false` when `a` is not (numerically) positive definite or not finite.
 pub fn cholesky(a: &[f64], d: usize, l: &mut [f64]) -> bool {

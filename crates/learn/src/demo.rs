@@ -21,6 +21,46 @@ use std::path::{Path, PathBuf};
 
 /// Fewest samples a demonstration may have (the smoothing filter needs a window).
 pub const MIN_ROWS: usize = 10;
+/// Largest demonstration file read, bytes (256 MiB: about 1.5 h of three DOF at 1 kHz).
+pub const MAX_CSV_BYTES: u64 = 256 << 20;
+/// Longest field accepted, bytes (a number needs at most about 25).
+pub const MAX_FIELD_BYTES: usize = 64;
+/// Largest piece of input an error message quotes, characters.
+pub const MAX_QUOTED_CHARS: usize = 40;
+
+/// Why a file with metadata `meta` is not read as an input of at most `max_bytes` (`what`
+/// names the kind of input), or `None`. A directory, FIFO or device is refused before reading:
+/// reading it would fail late, block forever or never end.
+pub(crate) fn input_file_problem(
+    meta: &std::fs::Metadata,
+    max_bytes: u64,
+    what: &str,
+) -> Option<String> {
+    if !meta.is_file() {
+        Some("not a regular file".into())
+    } else if meta.len() > max_bytes {
+        Some(format!(
+            "{} bytes is more than {what} may have ({max_bytes})",
+            meta.len()
+        ))
+    } else {
+        None
+    }
+}
+
+/// `s` as an error message quotes it: whole if at most [`MAX_QUOTED_CHARS`] characters, else
+/// its first ones, `…` and its length, so that no input can make an error message large.
+pub fn truncated(s: &str) -> String {
+    truncated_to(s, MAX_QUOTED_CHARS)
+}
+
+/// [`truncated`] with a limit of `max_chars` characters.
+pub fn truncated_to(s: &str, max_chars: usize) -> String {
+    match s.char_indices().nth(max_chars) {
+        None => s.to_string(),
+        Some((cut, _)) => format!("{}… ({} bytes)", &s[..cut], s.len()),
+    }
+}
 
 /// One demonstration: time stamps and one position column per DOF.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -125,6 +165,13 @@ impl Demonstration {
     /// Reads a demonstration CSV file.
     pub fn from_csv_path(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
+        let meta = std::fs::metadata(path).map_err(|source| LearnError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        if let Some(why) = input_file_problem(&meta, MAX_CSV_BYTES, "a demonstration") {
+            return Err(demo_err(path, 0, why));
+        }
         let bytes = std::fs::read(path).map_err(|source| LearnError::Io {
             path: path.to_path_buf(),
             source,
@@ -135,6 +182,16 @@ impl Demonstration {
     /// Parses demonstration CSV from memory; `file` names the source in errors.
     pub fn from_csv_bytes(file: impl AsRef<Path>, bytes: &[u8]) -> Result<Self> {
         let file = file.as_ref();
+        if bytes.len() as u64 > MAX_CSV_BYTES {
+            return Err(demo_err(
+                file,
+                0,
+                format!(
+                    "{} bytes is more than a demonstration may have ({MAX_CSV_BYTES})",
+                    bytes.len()
+                ),
+            ));
+        }
         let text = match std::str::from_utf8(bytes) {
             Ok(t) => t,
             Err(e) => {
@@ -172,7 +229,7 @@ impl Demonstration {
                 header_line,
                 format!(
                     "the first header column must be `t` (time in seconds), found `{}`",
-                    names.first().map(String::as_str).unwrap_or("")
+                    truncated(names.first().map(String::as_str).unwrap_or(""))
                 ),
             ));
         }
@@ -180,6 +237,17 @@ impl Demonstration {
             return Err(demo_err(file, header_line, "no DOF columns after `t`"));
         }
         for (i, n) in names.iter().enumerate() {
+            if n.len() > MAX_FIELD_BYTES || n.chars().any(char::is_control) {
+                return Err(demo_err(
+                    file,
+                    header_line,
+                    format!(
+                        "header column {} `{}` is not a name of at most {MAX_FIELD_BYTES} printable bytes",
+                        i + 1,
+                        truncated(n)
+                    ),
+                ));
+            }
             if n.is_empty() {
                 return Err(demo_err(
                     file,
@@ -191,7 +259,7 @@ impl Demonstration {
                 return Err(demo_err(
                     file,
                     header_line,
-                    format!("header column `{n}` appears twice"),
+                    format!("header column `{}` appears twice", truncated(n)),
                 ));
             }
         }
@@ -206,6 +274,17 @@ impl Demonstration {
                     continue;
                 }
                 let field = field.trim();
+                if field.len() > MAX_FIELD_BYTES {
+                    return Err(demo_err(
+                        file,
+                        line,
+                        format!(
+                            "column `{}`: `{}` is longer than a number may be ({MAX_FIELD_BYTES} bytes)",
+                            names[j],
+                            truncated(field)
+                        ),
+                    ));
+                }
                 let v: f64 = field.parse().map_err(|_| {
                     demo_err(
                         file,
@@ -419,6 +498,39 @@ mod tests {
         let e = check_consistent(&[a, b]).unwrap_err().to_string();
         assert!(e.contains("b.csv") && e.contains("a.csv"), "{e}");
         assert!(check_consistent(&[]).is_err());
+    }
+
+    #[test]
+    fn a_huge_field_is_refused_without_being_echoed() {
+        let big = "1".repeat(100 << 20);
+        let csv = format!("t,x\n0,{big}\n");
+        let e = err_of(&csv);
+        assert!(
+            e.contains("longer than a number may be"),
+            "{}",
+            truncated(&e)
+        );
+        assert!(e.len() < 300, "error of {} bytes", e.len());
+        let e = err_of(&format!("t,{}\n0,1\n", "x".repeat(10_000)));
+        assert!(
+            e.contains("header column 2") && e.len() < 300,
+            "{}",
+            truncated(&e)
+        );
+    }
+
+    #[test]
+    fn a_file_that_is_too_large_or_not_regular_is_refused_before_reading() {
+        let dir = std::env::temp_dir().join(format!("reprise-demo-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let e = Demonstration::from_csv_path(&dir).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        let big = dir.join("big.csv");
+        let f = std::fs::File::create(&big).unwrap();
+        f.set_len(MAX_CSV_BYTES + 1).unwrap();
+        let e = Demonstration::from_csv_path(&big).unwrap_err().to_string();
+        assert!(e.contains("more than a demonstration may have"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -20,7 +20,7 @@
 //! are stored only for the blocks where they are nonzero. Results are bit-identical at every
 //! instruction-set level.
 
-use crate::cholesky::{cholesky, forward_solve, log_det};
+use crate::cholesky::{cholesky, forward_solve, log_det, LN_2PI};
 use crate::circular::{wrap_2pi, wrap_pi};
 use crate::error::{LearnError, Result};
 use crate::kmeans::kmeans_pp;
@@ -96,8 +96,6 @@ macro_rules! with_dim_mode {
         }
     };
 }
-
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 /// A Gaussian mixture over `dim` dimensions.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -13,15 +13,13 @@
 //! [`GmrQuery`] is the precomputed, allocation-free form for the per-tick query with one input
 //! (the phase).
 
-use crate::cholesky::{cholesky, forward_solve, log_det, solve};
+use crate::cholesky::{cholesky, forward_solve, log_det, solve, LN_2PI};
 use crate::circular::{circular_mean, wrap_2pi};
 use crate::error::{LearnError, Result};
 use crate::gmm::{log_sum_exp, Gmm};
 use crate::simd::Level;
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{PI, TAU};
-
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 impl Gmm {
     /// The conditional mixture over the dimensions not in `inputs` (in increasing index order),

@@ -25,8 +25,10 @@
 //!
 //! Modules, one concept each: [`demo`] (CSV), [`preprocess`] (resampling, Savitzky–Golay),
 //! [`canonical`] and [`transform`] (the DMP), [`kmeans`], [`gmm`], [`gmr`], [`circular`],
-//! [`phase_path`] and [`phase_em`] (alignment), [`learn`] (the pipeline), [`skill`],
-//! [`skill_file`], [`stepper`] (the 1 kHz executor and start-phase inference).
+//! [`phase_path`] and [`phase_em`] (alignment), [`options`] (every setting, a leaf module),
+//! [`prepare`] (the preparation every method shares), [`learn`] (the entry point and phase-EM
+//! encoding), [`baselines`] (DTW alignment and encoding), [`skill`], [`skill_file`],
+//! [`stepper`] (the 1 kHz executor and start-phase inference), [`rollout`] (offline execution).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 // `!(x > 0.0)` is how numerical code here rejects NaN along with non-positive values, and index
@@ -44,9 +46,12 @@ pub mod gmm;
 pub mod gmr;
 pub mod kmeans;
 pub mod learn;
+pub mod options;
 pub mod phase_em;
 pub mod phase_path;
+pub mod prepare;
 pub mod preprocess;
+pub mod rollout;
 pub mod simd;
 pub mod skill;
 pub mod skill_file;
@@ -59,13 +64,16 @@ pub use demo::{check_consistent, read_demonstrations, Demonstration};
 pub use error::{LearnError, Location, Result};
 pub use gmm::{fit, fit_from, FitOptions, FitReport, Gmm};
 pub use gmr::GmrQuery;
-pub use learn::{learn, Amplitude, LearnOptions, LearnReport, Learned, Method, TakeReport};
+pub use learn::learn;
+pub use options::{Amplitude, LearnOptions, Method, StartPhaseMethod};
 pub use phase_em::{
     ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
     PhaseEmOptions, PhaseSpan, PhaseUpdate, Stage,
 };
+pub use prepare::{LearnReport, Learned, TakeReport};
 pub use preprocess::{SmoothOptions, TimeBase};
-pub use skill::{DmpParams, Reproduction, RolloutLength, Skill, SkillModel, Trajectory};
+pub use rollout::{RolloutLength, RolloutStart, StartPhase, Trajectory};
+pub use skill::{DmpParams, ForcingGate, Reproduction, Skill, SkillModel};
 pub use skill_file::Format;
-pub use stepper::{SkillStepper, StartPhaseMethod, StepOutput};
+pub use stepper::{SkillStepper, StepOutput};
 pub use transform::Gains;

@@ -19,12 +19,10 @@
 //! anywhere in the first cycle and run on past `2π`.
 
 use crate::canonical::CanonicalSystem;
-use crate::cholesky::{cholesky, forward_solve, log_det};
+use crate::cholesky::{cholesky, forward_solve, log_det, LN_2PI};
 use crate::circular::wrap_pi;
 use crate::error::{LearnError, Result};
 use crate::gmm::Gmm;
-
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
 /// Settings of the path search.
 #[derive(Debug, Clone, Copy, PartialEq)]

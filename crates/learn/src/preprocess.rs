@@ -288,6 +288,16 @@ pub fn preprocess(
             demo.name
         )));
     }
+    // Time steps the smoothing window cannot serve are almost always a wrong time unit: say so
+    // rather than let the Savitzky–Golay filter fail on a window of one or two samples.
+    let (step, window) = (median_dt(t), smooth.window_s);
+    if dur < window || step > window {
+        return Err(LearnError::Inconsistent(format!(
+            "{}: {} s long with samples {step:.3e} s apart, but smoothing needs a take longer \
+             than its {window} s window and samples closer than that: is `t` in seconds?",
+            demo.name, dur
+        )));
+    }
     match time_base {
         TimeBase::CommonRate { rate_hz } => {
             if !(rate_hz > 0.0 && rate_hz.is_finite()) {

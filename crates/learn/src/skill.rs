@@ -1,17 +1,50 @@
 //! A learned skill: everything needed to execute it, and nothing about how it was found beyond
-//! a summary and provenance.
+//! a summary, the settings used (as text) and provenance.
 //!
 //! Learned state ([`SkillModel`], [`DmpParams`]) is kept apart from configuration
-//! ([`crate::LearnOptions`], recorded in [`Skill::options`]). Files: [`crate::skill_file`].
+//! ([`crate::LearnOptions`], recorded as JSON text in [`Skill::learn_settings`]). Files:
+//! [`crate::skill_file`] (format: docs/skill-format.md). Execution: [`crate::SkillStepper`] and
+//! [`Skill::rollout`].
 
 use crate::canonical::{CanonicalSystem, SkillKind};
 use crate::error::{LearnError, Result};
 use crate::gmm::Gmm;
-use crate::learn::{LearnOptions, Method};
+use crate::options::{Amplitude, LearnOptions, Method, StartPhaseMethod};
 use crate::phase_em::PhaseSpan;
-use crate::stepper::{SkillStepper, StartPhaseMethod};
 use crate::transform::Gains;
 use serde::{Deserialize, Serialize};
+use std::f64::consts::TAU;
+
+/// How the forcing term is gated by the phase.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ForcingGate {
+    /// `γ(s) = 1`: the forcing term is never switched off (rhythmic skills; discrete skills of
+    /// format version 1, executed as they were learned).
+    None,
+    /// Discrete: `γ(s) = min(1, s/s_end)²`, `s_end` the phase at the end of the reference. It is 1
+    /// over every demonstrated phase (so the targets learned are the ones executed) and falls
+    /// to 0 after the reference's duration, so the DMP converges to its goal whatever the GMR
+    /// extrapolates (docs/method.md, "Discrete skills").
+    AfterEnd,
+}
+
+impl ForcingGate {
+    /// `γ(s)` for a clock whose movement ends at `s_end`.
+    #[inline]
+    pub fn at(self, s: f64, s_end: f64) -> f64 {
+        match self {
+            ForcingGate::None => 1.0,
+            ForcingGate::AfterEnd => {
+                if s >= s_end {
+                    1.0
+                } else {
+                    let r = (s / s_end).max(0.0);
+                    r * r
+                }
+            }
+        }
+    }
+}
 
 /// DMP parameters shared by every DOF (paper III-A).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -24,8 +57,13 @@ pub struct DmpParams {
     pub tau: f64,
     /// Goal (discrete) or anchor (rhythmic) per DOF, in the skill's units.
     pub goal: Vec<f64>,
-    /// Amplitude term `a` per DOF.
+    /// Amplitude term `a` per DOF that the forcing-term targets were divided by (the diagonal of
+    /// the reference's scaling matrix; 1 unless [`Amplitude::GoalMinusStart`]).
     pub amplitude: Vec<f64>,
+    /// How the forcing term follows a new start and goal (never [`Amplitude::Auto`]).
+    pub scaling: Amplitude,
+    /// Phase gate of the forcing term.
+    pub gate: ForcingGate,
 }
 
 /// How the skill is reproduced from its model.
@@ -38,7 +76,7 @@ pub enum Reproduction {
 }
 
 /// One GMM and what its dimensions mean.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ModelGroup {
     /// The mixture.
     pub gmm: Gmm,
@@ -53,7 +91,7 @@ pub struct ModelGroup {
 }
 
 /// The learned model: one joint group, or one group per DOF.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SkillModel {
     /// How to reproduce.
     pub reproduction: Reproduction,
@@ -119,7 +157,7 @@ pub struct LearnSummary {
 }
 
 /// A learned skill.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Skill {
     /// Discrete or rhythmic.
     pub kind: SkillKind,
@@ -143,8 +181,9 @@ pub struct Skill {
     pub reference_start_phase: f64,
     /// Default start-phase inference for an arbitrary start state.
     pub start_phase_method: StartPhaseMethod,
-    /// Options used.
-    pub options: LearnOptions,
+    /// The learning options, as JSON text (a record for people and tools; execution never
+    /// reads it).
+    pub learn_settings: String,
     /// Provenance.
     pub provenance: Provenance,
     /// Summary of learning.
@@ -162,43 +201,40 @@ pub enum RolloutLength {
     Duration(f64),
 }
 
-/// A rolled-out trajectory.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Trajectory {
-    /// DOF names.
-    pub dof_names: Vec<String>,
-    /// Time from the start, s.
-    pub t_s: Vec<f64>,
-    /// `x[i][d]`: position of DOF `d` at sample `i`.
-    pub x: Vec<Vec<f64>>,
-    /// Velocity, same layout.
-    pub xdot: Vec<Vec<f64>>,
-    /// Phase at each sample (wrapped for rhythmic).
-    pub phase: Vec<f64>,
+/// Largest magnitude accepted for a position, velocity, goal or amplitude, in the skill's units
+/// (1 km for metres: far beyond any workspace, far below where `f64` arithmetic degrades).
+pub const MAX_POSITION: f64 = 1e3;
+/// Largest magnitude accepted for a GMM mean or covariance entry (forcing terms are large
+/// numbers: `α_x β_x (g − x)` with `α_x β_x` up to 1e8).
+pub const MAX_MODEL_VALUE: f64 = 1e12;
+/// Range of the reference period, s.
+pub const PERIOD_RANGE_S: (f64, f64) = (1e-2, 1e5);
+/// Largest `α_x` or `β_x` accepted.
+pub const MAX_GAIN: f64 = 1e4;
+
+fn field(name: &str, what: String) -> LearnError {
+    LearnError::Usage(format!("invalid skill: `{name}` {what}"))
 }
 
-impl Trajectory {
-    /// CSV `t,<dof names>` (positions only), full precision.
-    pub fn to_csv(&self) -> String {
-        let mut s = String::from("t");
-        for n in &self.dof_names {
-            s.push(',');
-            s.push_str(n);
-        }
-        s.push('\n');
-        for (t, x) in self.t_s.iter().zip(&self.x) {
-            s.push_str(&format!("{t}"));
-            for v in x {
-                s.push_str(&format!(",{v}"));
-            }
-            s.push('\n');
-        }
-        s
+fn check_values(name: &str, v: &[f64], len: usize, max_abs: f64) -> Result<()> {
+    if v.len() != len {
+        return Err(field(
+            name,
+            format!("has {} values, expected {len}", v.len()),
+        ));
     }
+    if let Some((i, x)) = v
+        .iter()
+        .enumerate()
+        .find(|(_, x)| !(x.is_finite() && x.abs() <= max_abs))
+    {
+        return Err(field(
+            name,
+            format!("[{i}] = {x} is not finite or beyond ±{max_abs:e}"),
+        ));
+    }
+    Ok(())
 }
-
-/// Integration rate used inside a rollout regardless of the output rate, Hz.
-pub const ROLLOUT_INTERNAL_RATE_HZ: f64 = 1000.0;
 
 impl Skill {
     /// Number of DOF.
@@ -206,157 +242,217 @@ impl Skill {
         self.dof_names.len()
     }
 
-    /// Checks internal consistency (used after loading a file).
+    /// The options the skill was learned with, read back from [`Skill::learn_settings`] (to
+    /// learn again the same way). Fails if this version cannot read them.
+    pub fn learn_options(&self) -> Result<LearnOptions> {
+        serde_json::from_str(&self.learn_settings).map_err(|e| {
+            LearnError::Usage(format!(
+                "the skill's learning settings cannot be read by this version: {}",
+                crate::demo::truncated_to(&e.to_string(), 200)
+            ))
+        })
+    }
+
+    /// Checks every field: finite and in range, consistent shapes and indices, positive-definite
+    /// covariances. Errors name the field. Run on every skill learned and every file loaded.
     pub fn validate(&self) -> Result<()> {
         let d = self.dof();
-        let bad = |m: String| Err(LearnError::Usage(format!("inconsistent skill: {m}")));
         if d == 0 {
-            return bad("no DOF".into());
+            return Err(field("dof_names", "is empty".into()));
         }
-        if self.dmp.goal.len() != d
-            || self.dmp.amplitude.len() != d
-            || self.reference_start.len() != d
-            || self.reference_start_velocity.len() != d
-            || self.units.len() != d
-        {
-            return bad("per-DOF arrays of the wrong length".into());
+        for (i, n) in self.dof_names.iter().enumerate() {
+            if n.is_empty() || n.len() > 64 || n.chars().any(char::is_control) {
+                return Err(field(
+                    "dof_names",
+                    format!("[{i}] must be 1–64 printable characters"),
+                ));
+            }
+            if self.dof_names[..i].contains(n) {
+                return Err(field("dof_names", format!("[{i}] `{n}` appears twice")));
+            }
         }
-        if !self.dmp.tau.is_finite() || self.dmp.tau <= 0.0 || !(self.reference_period_s > 0.0) {
-            return bad(format!(
-                "tau {} / period {}",
-                self.dmp.tau, self.reference_period_s
+        if self.units.len() != d || self.units.iter().any(|u| u.len() > 32) {
+            return Err(field(
+                "units",
+                format!("needs {d} entries of at most 32 bytes"),
             ));
         }
-        let finite = self
-            .dmp
-            .goal
-            .iter()
-            .chain(&self.dmp.amplitude)
-            .chain(&self.reference_start)
-            .chain(&self.reference_start_velocity)
-            .all(|v| v.is_finite());
-        if !finite {
-            return bad("non-finite DMP parameter".into());
+        let p = self.reference_period_s;
+        if !(p >= PERIOD_RANGE_S.0 && p <= PERIOD_RANGE_S.1) {
+            return Err(field(
+                "reference_period_s",
+                format!(
+                    "{p} is outside [{}, {}] s",
+                    PERIOD_RANGE_S.0, PERIOD_RANGE_S.1
+                ),
+            ));
+        }
+        let tau = self.dmp.tau;
+        if !(tau.is_finite() && tau > 0.0 && (tau * p - 1.0).abs() <= 1e-6) {
+            return Err(field(
+                "dmp.tau",
+                format!("{tau} 1/s is not 1/reference_period_s ({})", 1.0 / p),
+            ));
+        }
+        match self.dmp.canonical {
+            CanonicalSystem::Rhythmic { omega } => {
+                if !(omega > 0.0 && omega <= 1e3) {
+                    return Err(field(
+                        "dmp.canonical.omega",
+                        format!("{omega} is not in (0, 1e3]"),
+                    ));
+                }
+            }
+            CanonicalSystem::Discrete { alpha_s } => {
+                if !(alpha_s > 0.0 && alpha_s <= 30.0) {
+                    return Err(field(
+                        "dmp.canonical.alpha_s",
+                        format!("{alpha_s} is not in (0, 30]"),
+                    ));
+                }
+            }
+        }
+        if self.kind != self.dmp.canonical.kind() {
+            return Err(field(
+                "dmp.canonical",
+                format!(
+                    "is {} for a {} skill",
+                    self.dmp.canonical.kind().as_str(),
+                    self.kind.as_str()
+                ),
+            ));
+        }
+        let g = self.dmp.gains;
+        for (name, v) in [
+            ("dmp.gains.alpha_x", g.alpha_x),
+            ("dmp.gains.beta_x", g.beta_x),
+        ] {
+            if !(v > 0.0 && v <= MAX_GAIN) {
+                return Err(field(name, format!("{v} is not in (0, {MAX_GAIN:e}]")));
+            }
+        }
+        check_values("dmp.goal", &self.dmp.goal, d, MAX_POSITION)?;
+        check_values("dmp.amplitude", &self.dmp.amplitude, d, MAX_POSITION)?;
+        if let Some(i) = self.dmp.amplitude.iter().position(|a| *a == 0.0) {
+            return Err(field("dmp.amplitude", format!("[{i}] is 0")));
+        }
+        if self.dmp.scaling == Amplitude::Auto {
+            return Err(field("dmp.scaling", "must be resolved (not Auto)".into()));
+        }
+        if self.kind == SkillKind::Rhythmic && self.dmp.gate != ForcingGate::None {
+            return Err(field(
+                "dmp.gate",
+                "must be None for a rhythmic skill".into(),
+            ));
+        }
+        check_values("reference_start", &self.reference_start, d, MAX_POSITION)?;
+        check_values(
+            "reference_start_velocity",
+            &self.reference_start_velocity,
+            d,
+            MAX_POSITION,
+        )?;
+        let s0 = self.reference_start_phase;
+        let s0_ok = match self.kind {
+            SkillKind::Rhythmic => (0.0..TAU).contains(&s0),
+            SkillKind::Discrete => s0 > 0.0 && s0 <= 1.0,
+        };
+        if !s0_ok {
+            return Err(field(
+                "reference_start_phase",
+                format!("{s0} is outside the {} phase range", self.kind.as_str()),
+            ));
+        }
+        if self.model.groups.is_empty() {
+            return Err(field("model.groups", "is empty".into()));
         }
         let mut covered = vec![0usize; d];
         for (gi, g) in self.model.groups.iter().enumerate() {
-            g.gmm.validate()?;
+            let at = |f: &str| format!("model.groups[{gi}].{f}");
+            g.gmm
+                .validate()
+                .map_err(|e| field(&at("gmm"), e.to_string()))?;
             let dim = g.gmm.dim();
-            let dims_ok = |v: &Option<Vec<usize>>| {
-                v.as_ref()
-                    .map(|v| {
-                        v.len() == g.dofs.len() && v.iter().all(|&i| i < dim && i != g.phase_dim)
-                    })
-                    .unwrap_or(true)
-            };
-            if g.phase_dim >= dim || !dims_ok(&g.forcing_dims) || !dims_ok(&g.position_dims) {
-                return bad(format!("group {gi}: dimension indices out of range"));
+            for c in 0..g.gmm.k() {
+                if g.gmm
+                    .mean(c)
+                    .iter()
+                    .chain(g.gmm.cov(c))
+                    .any(|v| v.abs() > MAX_MODEL_VALUE)
+                {
+                    return Err(field(
+                        &at("gmm"),
+                        format!("component {c} has a value beyond ±{MAX_MODEL_VALUE:e}"),
+                    ));
+                }
+            }
+            if g.phase_dim >= dim {
+                return Err(field(
+                    &at("phase_dim"),
+                    format!("{} ≥ dim {dim}", g.phase_dim),
+                ));
+            }
+            for (i, &c) in g.gmm.circular().iter().enumerate() {
+                let want = i == g.phase_dim && self.dmp.canonical.is_circular();
+                if c != want {
+                    return Err(field(
+                        &at("gmm.circular"),
+                        format!("[{i}] is {c}; only a rhythmic phase is circular"),
+                    ));
+                }
+            }
+            if g.dofs.is_empty() {
+                return Err(field(&at("dofs"), "is empty".into()));
+            }
+            let mut used = vec![false; dim];
+            used[g.phase_dim] = true;
+            for (name, dims) in [
+                ("forcing_dims", &g.forcing_dims),
+                ("position_dims", &g.position_dims),
+            ] {
+                let Some(v) = dims else { continue };
+                if v.len() != g.dofs.len() {
+                    return Err(field(
+                        &at(name),
+                        format!("has {} entries for {} DOF", v.len(), g.dofs.len()),
+                    ));
+                }
+                for &i in v {
+                    if i >= dim || used[i] {
+                        return Err(field(
+                            &at(name),
+                            format!("dimension {i} is out of range or used twice"),
+                        ));
+                    }
+                    used[i] = true;
+                }
             }
             let needed = match self.model.reproduction {
                 Reproduction::Dmp => g.forcing_dims.is_some(),
                 Reproduction::PositionGmr => g.position_dims.is_some(),
             };
             if !needed {
-                return bad(format!(
-                    "group {gi} lacks the outputs its reproduction needs"
+                return Err(field(
+                    &at("forcing_dims"),
+                    "is missing: the reproduction needs it".into(),
                 ));
             }
             for &dof in &g.dofs {
                 if dof >= d {
-                    return bad(format!("group {gi}: DOF {dof} out of range"));
+                    return Err(field(&at("dofs"), format!("DOF {dof} ≥ {d}")));
                 }
                 covered[dof] += 1;
             }
         }
-        if covered.iter().any(|&c| c != 1) {
-            return bad("every DOF must be covered by exactly one model group".into());
+        if let Some(i) = covered.iter().position(|&c| c != 1) {
+            return Err(field(
+                "model.groups",
+                format!(
+                    "cover DOF {i} {} times; every DOF needs exactly one",
+                    covered[i]
+                ),
+            ));
         }
         Ok(())
-    }
-
-    /// Pure DMP rollout, no devices. From `start` (positions; velocity zero, phase inferred with
-    /// the skill's start-phase method) or, with `None`, from where and how the reference started.
-    /// Integrates at [`ROLLOUT_INTERNAL_RATE_HZ`] (or faster) and samples at `rate_hz`.
-    pub fn rollout(
-        &self,
-        start: Option<&[f64]>,
-        length: RolloutLength,
-        rate_hz: f64,
-    ) -> Result<Trajectory> {
-        if !(rate_hz > 0.0 && rate_hz.is_finite() && rate_hz <= 1e6) {
-            return Err(LearnError::Usage(format!(
-                "rollout rate {rate_hz} Hz must be in (0, 1e6]"
-            )));
-        }
-        let d = self.dof();
-        let mut stepper = SkillStepper::new(self)?;
-        let zeros = vec![0.0; d];
-        match start {
-            Some(x0) => {
-                if x0.len() != d || x0.iter().any(|v| !v.is_finite()) {
-                    return Err(LearnError::Usage(format!(
-                        "start has {} finite values; the skill has {d} DOF ({})",
-                        x0.len(),
-                        self.dof_names.join(",")
-                    )));
-                }
-                let s0 = stepper.infer_start_phase(x0, None, self.start_phase_method);
-                stepper.reset(s0, x0, &zeros)?;
-            }
-            None => stepper.reset(
-                self.reference_start_phase,
-                &self.reference_start,
-                &self.reference_start_velocity,
-            )?,
-        }
-        let duration_s = match length {
-            RolloutLength::Duration(s) if s > 0.0 && s.is_finite() => s,
-            RolloutLength::Cycles(c) if c > 0.0 && c.is_finite() => match self.kind {
-                SkillKind::Rhythmic => {
-                    // Exactly c cycles of phase: the clock is linear.
-                    c * std::f64::consts::TAU / self.dmp.canonical.rate(0.0, self.dmp.tau)
-                }
-                SkillKind::Discrete => {
-                    // The first cycle finishes the movement from the start phase (progress u0 to
-                    // 1); each further one is one more reference duration at the goal.
-                    let u0 = self.dmp.canonical.progress(stepper.phase().max(1e-300));
-                    ((1.0 - u0).max(0.0) + (c - 1.0).max(0.0)) * self.reference_period_s
-                }
-            },
-            other => {
-                return Err(LearnError::Usage(format!(
-                    "rollout length {other:?} must be positive and finite"
-                )))
-            }
-        };
-        let duration_s = duration_s.max(0.0);
-        let n_out = (duration_s * rate_hz).round() as usize + 1;
-        if n_out > 50_000_000 {
-            return Err(LearnError::Usage(format!(
-                "rollout of {n_out} samples is too long"
-            )));
-        }
-        let out_dt = 1.0 / rate_hz;
-        let sub = (ROLLOUT_INTERNAL_RATE_HZ / rate_hz).ceil().max(1.0) as usize;
-        let dt = out_dt / sub as f64;
-        let mut traj = Trajectory {
-            dof_names: self.dof_names.clone(),
-            t_s: Vec::with_capacity(n_out),
-            x: Vec::with_capacity(n_out),
-            xdot: Vec::with_capacity(n_out),
-            phase: Vec::with_capacity(n_out),
-        };
-        for i in 0..n_out {
-            traj.t_s.push(i as f64 * out_dt);
-            traj.x.push(stepper.position().to_vec());
-            traj.xdot.push(stepper.velocity().to_vec());
-            traj.phase.push(stepper.phase());
-            if i + 1 < n_out {
-                for _ in 0..sub {
-                    stepper.step(dt, None);
-                }
-            }
-        }
-        Ok(traj)
     }
 }

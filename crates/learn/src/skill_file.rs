@@ -1,4 +1,5 @@
-//! Skill files: versioned, checksummed, written atomically.
+//! Skill files: versioned, checksummed, size-capped, written atomically, and checked field by
+//! field when read (docs/skill-format.md).
 //!
 //! Binary layout (little-endian):
 //!
@@ -6,15 +7,24 @@
 //! magic    8 bytes  "RPRSKILL"
 //! version  u32      FORMAT_VERSION
 //! length   u64      payload bytes
-//! payload  bincode 2 (serde, standard config) of the Skill
+//! payload  bincode 2 (serde, standard config) of the version's record
 //! checksum 32 bytes blake3(payload)
 //! ```
 //!
 //! JSON form: `{"magic": "reprise-skill", "format_version": N, "skill": {...}}`. [`load`] tells
 //! the two apart by the first byte. Writing goes to a temporary file in the same directory,
 //! which is fsynced and renamed over the target, so a reader never sees half a file.
+//!
+//! The payload is a record of the file's own ([`v2`], the version written), not the in-memory
+//! types: version 1 ([`v1`], frozen) is still read. Every loaded skill passes
+//! [`Skill::validate`], so a damaged or hostile file is an error naming the field, never a
+//! panic or a non-finite command.
+
+mod v1;
+mod v2;
 
 use crate::error::{LearnError, Result};
+use crate::gmm::Gmm;
 use crate::skill::Skill;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
@@ -24,10 +34,12 @@ use std::path::{Path, PathBuf};
 pub const MAGIC: &[u8; 8] = b"RPRSKILL";
 /// The `magic` field of a JSON skill file.
 pub const JSON_MAGIC: &str = "reprise-skill";
-/// Version written; files of a higher version are refused.
-pub const FORMAT_VERSION: u32 = 1;
-/// Largest payload accepted, bytes.
-pub const MAX_PAYLOAD: u64 = 1 << 30;
+/// Version written; files of a higher version are refused, version 1 is still read.
+pub const FORMAT_VERSION: u32 = 2;
+/// Largest payload accepted, bytes (a skill of 100 components over 7 dimensions is ~50 kB).
+pub const MAX_PAYLOAD: u64 = 64 << 20;
+/// Largest skill file accepted, bytes (JSON is about three times the binary size).
+pub const MAX_FILE_BYTES: u64 = 4 * MAX_PAYLOAD;
 
 /// Binary (default) or JSON.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -39,10 +51,63 @@ pub enum Format {
 }
 
 #[derive(Serialize, Deserialize)]
-struct JsonFile {
+struct JsonFile<T> {
     magic: String,
     format_version: u32,
-    skill: Skill,
+    skill: T,
+}
+
+/// The magic and version of a JSON file, read before its body.
+#[derive(Deserialize)]
+struct JsonHeader {
+    magic: String,
+    format_version: u32,
+}
+
+/// An invalid field of a skill record.
+pub(crate) fn field_err(name: &str, what: String) -> LearnError {
+    LearnError::Usage(format!("invalid skill: `{name}` {what}"))
+}
+
+/// A GMM of group `i` from its arrays, shapes checked (with the field named) before the
+/// checked constructor verifies weights, finiteness and positive-definite covariances.
+pub(crate) fn gmm_from(
+    i: usize,
+    dim: usize,
+    weights: Vec<f64>,
+    means: Vec<f64>,
+    covs: Vec<f64>,
+    circular: Vec<bool>,
+) -> Result<Gmm> {
+    let at = |f: &str| format!("groups[{i}].{f}");
+    let k = weights.len();
+    if dim == 0 || dim > 64 {
+        return Err(field_err(&at("dim"), format!("{dim} is not in 1..=64")));
+    }
+    if k == 0 || k > 10_000 {
+        return Err(field_err(
+            &at("weights"),
+            format!("has {k} components, not 1..=10000"),
+        ));
+    }
+    let shape = |f: &str, got: usize, want: usize| {
+        if got == want {
+            Ok(())
+        } else {
+            Err(field_err(
+                &at(f),
+                format!("has {got} values; K × … needs {want}"),
+            ))
+        }
+    };
+    shape("means", means.len(), k * dim)?;
+    shape("covs", covs.len(), k * dim * dim)?;
+    shape("circular", circular.len(), dim)?;
+    Gmm::new(dim, weights, means, covs, circular).map_err(|e| field_err(&at("gmm"), e.to_string()))
+}
+
+fn bincode_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_limit::<{ MAX_PAYLOAD as usize }>()
 }
 
 fn err(path: &Path, reason: impl Into<String>) -> LearnError {
@@ -56,8 +121,9 @@ fn err(path: &Path, reason: impl Into<String>) -> LearnError {
 pub fn encode(skill: &Skill, format: Format) -> Result<Vec<u8>> {
     match format {
         Format::Binary => {
-            let payload = bincode::serde::encode_to_vec(skill, bincode::config::standard())
-                .map_err(|e| LearnError::Numerical(format!("cannot encode skill: {e}")))?;
+            let payload =
+                bincode::serde::encode_to_vec(v2::SkillV2::of(skill), bincode_config())
+                    .map_err(|e| LearnError::Numerical(format!("cannot encode skill: {e}")))?;
             let mut out = Vec::with_capacity(payload.len() + 52);
             out.extend_from_slice(MAGIC);
             out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
@@ -70,7 +136,7 @@ pub fn encode(skill: &Skill, format: Format) -> Result<Vec<u8>> {
             let f = JsonFile {
                 magic: JSON_MAGIC.into(),
                 format_version: FORMAT_VERSION,
-                skill: skill.clone(),
+                skill: v2::SkillV2::of(skill),
             };
             let mut s = serde_json::to_vec_pretty(&f)
                 .map_err(|e| LearnError::Numerical(format!("cannot encode skill: {e}")))?;
@@ -84,16 +150,45 @@ pub fn encode(skill: &Skill, format: Format) -> Result<Vec<u8>> {
 pub fn decode(path: &Path, bytes: &[u8]) -> Result<Skill> {
     let first = bytes.iter().find(|b| !b.is_ascii_whitespace()).copied();
     let skill = if first == Some(b'{') {
-        let f: JsonFile = serde_json::from_slice(bytes)
-            .map_err(|e| err(path, format!("not a valid JSON skill file: {e}")))?;
-        if f.magic != JSON_MAGIC {
+        let h: JsonHeader = serde_json::from_slice(bytes).map_err(|e| {
+            err(
+                path,
+                format!(
+                    "not a valid JSON skill file: {}",
+                    crate::demo::truncated_to(&e.to_string(), 200)
+                ),
+            )
+        })?;
+        if h.magic != JSON_MAGIC {
             return Err(err(
                 path,
-                format!("JSON magic `{}` is not `{JSON_MAGIC}`", f.magic),
+                format!(
+                    "JSON magic `{}` is not `{JSON_MAGIC}`",
+                    crate::demo::truncated(&h.magic)
+                ),
             ));
         }
-        check_version(path, f.format_version)?;
-        f.skill
+        check_version(path, h.format_version)?;
+        let bad = |e: serde_json::Error| {
+            err(
+                path,
+                format!(
+                    "not a valid JSON skill file: {}",
+                    crate::demo::truncated_to(&e.to_string(), 200)
+                ),
+            )
+        };
+        match h.format_version {
+            1 => serde_json::from_slice::<JsonFile<v1::SkillV1>>(bytes)
+                .map_err(bad)?
+                .skill
+                .into_skill(),
+            _ => serde_json::from_slice::<JsonFile<v2::SkillV2>>(bytes)
+                .map_err(bad)?
+                .skill
+                .into_skill(),
+        }
+        .map_err(|e| err(path, e.to_string()))?
     } else {
         if bytes.len() < 20 || &bytes[..8] != MAGIC {
             return Err(err(
@@ -133,13 +228,24 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Skill> {
         if blake3::hash(payload).as_bytes() != &bytes[20 + len..need] {
             return Err(err(path, "checksum mismatch: the file is corrupt"));
         }
-        let (skill, used): (Skill, usize) =
-            bincode::serde::decode_from_slice(payload, bincode::config::standard())
-                .map_err(|e| err(path, format!("payload does not decode: {e}")))?;
+        let bad =
+            |e: bincode::error::DecodeError| err(path, format!("payload does not decode: {e}"));
+        let (skill, used) = match version {
+            1 => {
+                let (s, used): (v1::SkillV1, usize) =
+                    bincode::serde::decode_from_slice(payload, bincode_config()).map_err(bad)?;
+                (s.into_skill(), used)
+            }
+            _ => {
+                let (s, used): (v2::SkillV2, usize) =
+                    bincode::serde::decode_from_slice(payload, bincode_config()).map_err(bad)?;
+                (s.into_skill(), used)
+            }
+        };
         if used != len {
             return Err(err(path, "payload has trailing bytes: corrupt file"));
         }
-        skill
+        skill.map_err(|e| err(path, e.to_string()))?
     };
     skill.validate().map_err(|e| err(path, e.to_string()))?;
     Ok(skill)
@@ -158,9 +264,14 @@ fn check_version(path: &Path, v: u32) -> Result<()> {
     Ok(())
 }
 
-/// Loads a skill file (binary or JSON).
+/// Loads a skill file (binary or JSON, format version 1 or 2): a regular file of at most
+/// [`MAX_FILE_BYTES`], every field checked.
 pub fn load(path: impl AsRef<Path>) -> Result<Skill> {
     let path = path.as_ref();
+    let meta = std::fs::metadata(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
+    if let Some(why) = crate::demo::input_file_problem(&meta, MAX_FILE_BYTES, "a skill file") {
+        return Err(err(path, why));
+    }
     let bytes = std::fs::read(path).map_err(|e| err(path, format!("cannot read: {e}")))?;
     decode(path, &bytes)
 }

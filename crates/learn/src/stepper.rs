@@ -18,27 +18,18 @@
 //! measurement.
 
 use crate::canonical::{CanonicalSystem, SkillKind};
-use crate::cholesky::{cholesky, forward_solve, log_det};
+use crate::cholesky::{cholesky, forward_solve, log_det, LN_2PI};
 use crate::circular::{wrap_2pi, wrap_pi};
 use crate::error::{LearnError, Result};
 use crate::gmr::GmrQuery;
-use crate::skill::{Reproduction, Skill};
+use crate::options::Amplitude;
+pub use crate::options::StartPhaseMethod;
+use crate::skill::{ForcingGate, Reproduction, Skill};
 use crate::transform::{acceleration, Gains};
-use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
-const LN_2PI: f64 = 1.837_877_066_409_345_5;
 /// Phase samples searched by start-phase inference.
 pub const START_PHASE_GRID: usize = 720;
-
-/// How to find the phase of an arbitrary start state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum StartPhaseMethod {
-    /// Paper IV-A: the sampled phase with the least `Σ_d |ẍ_d|` at the state.
-    LeastAcceleration,
-    /// The phase of highest `p(s | x)` under the position–phase marginal of the model.
-    Posterior,
-}
 
 /// What one step commands.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -51,6 +42,9 @@ pub struct StepOutput<'a> {
     pub xddot: &'a [f64],
     /// Phase after the step (wrapped into `[0, 2π)` for rhythmic).
     pub phase: f64,
+    /// False once a step would have produced a non-finite sample: the stepper then holds its
+    /// last finite position at rest until the next reset ([`SkillStepper::is_faulted`]).
+    pub valid: bool,
 }
 
 struct Query {
@@ -125,7 +119,34 @@ pub struct SkillStepper {
     /// The canonical system's step for `advance_dt`: the phase increment (rhythmic) or the
     /// decay factor (discrete).
     advance: f64,
+    gate: ForcingGate,
+    scaling: Amplitude,
+    /// The reference's goal (anchor) and start: the frame the forcing terms were learned in.
+    ref_goal: Vec<f64>,
+    ref_start: Vec<f64>,
+    /// The start the spatial scaling is computed for ([`SkillStepper::set_goal`]).
+    start: Vec<f64>,
+    /// `D × D`, row-major: the executed forcing term is `map · F(s)` (the scaling matrix `A`).
+    map: Vec<f64>,
+    /// Whether `map` is diagonal (then `A F` is computed per DOF, exactly as `a_d F_d`).
+    map_diagonal: bool,
+    /// `D × D`: takes a displacement of the current movement back to the reference's frame.
+    unmap: Vec<f64>,
+    /// Whether the goal or start differ from the reference's.
+    retargeted: bool,
+    /// Scratch: `A F`, and a state mapped into the reference's frame.
+    fa: Vec<f64>,
+    xr: Vec<f64>,
+    vr: Vec<f64>,
+    /// State before the current step, restored when the step is not finite.
+    x_prev: Vec<f64>,
+    xd_prev: Vec<f64>,
+    faulted: bool,
 }
+
+/// A goal and start that coincide to this fraction of their magnitude (plus 1e-12) define no
+/// direction: the similarity scaling then leaves the forcing term as learned.
+const DEGENERATE_DISPLACEMENT: f64 = 1e-9;
 
 impl SkillStepper {
     /// Prepares a stepper for `skill` (allocates; call outside the loop). Refuses a skill whose
@@ -210,7 +231,172 @@ impl SkillStepper {
             s_end: canonical.phase_of_progress(1.0),
             advance_dt: f64::NAN,
             advance: 0.0,
+            gate: skill.dmp.gate,
+            scaling: skill.dmp.scaling,
+            ref_goal: skill.dmp.goal.clone(),
+            ref_start: skill.reference_start.clone(),
+            start: skill.reference_start.clone(),
+            map: (0..d * d)
+                .map(|i| {
+                    if i % (d + 1) == 0 {
+                        skill.dmp.amplitude[i / d]
+                    } else {
+                        0.0
+                    }
+                })
+                .collect(),
+            map_diagonal: true,
+            unmap: (0..d * d)
+                .map(|i| if i % (d + 1) == 0 { 1.0 } else { 0.0 })
+                .collect(),
+            retargeted: false,
+            fa: vec![0.0; d],
+            xr: vec![0.0; d],
+            vr: vec![0.0; d],
+            x_prev: vec![0.0; d],
+            xd_prev: vec![0.0; d],
+            faulted: false,
         })
+    }
+
+    /// Moves the goal (discrete) or the centre of the cycle (rhythmic) to `goal`; for a discrete
+    /// skill the movement is taken to start at `start` (default: the reference's start). Until
+    /// called, the stepper executes the skill as learned.
+    ///
+    /// The forcing term follows the skill's spatial scaling `A` ([`Amplitude`], docs/method.md):
+    /// `One` translates; `GoalMinusStart` scales each DOF by `(g − x₀)_d / (g − x₀)_ref,d`;
+    /// `Similarity` rotates and scales by the smallest rotation `R` and the ratio of lengths that
+    /// take the reference's `g − x₀` onto the new one. For a rhythmic skill the whole cycle is
+    /// translated (its start moves with its centre). A DMP whose `A` maps `g − x₀` exactly
+    /// reproduces the similarity-transformed movement `x₀' + A (x(t) − x₀)`. Does not allocate.
+    pub fn set_goal(&mut self, goal: &[f64], start: Option<&[f64]>) -> Result<()> {
+        let d = self.dof();
+        let limit = crate::skill::MAX_POSITION;
+        let ok = |v: &[f64]| v.len() == d && v.iter().all(|x| x.is_finite() && x.abs() <= limit);
+        if !ok(goal) || !start.map(ok).unwrap_or(true) {
+            return Err(LearnError::Usage(format!(
+                "a goal and start need {d} finite values within ±{limit} each"
+            )));
+        }
+        self.goal.copy_from_slice(goal);
+        match (self.kind, start) {
+            (SkillKind::Discrete, Some(x0)) => self.start.copy_from_slice(x0),
+            (SkillKind::Discrete, None) => self.start.copy_from_slice(&self.ref_start),
+            (SkillKind::Rhythmic, _) => {
+                for i in 0..d {
+                    self.start[i] = self.ref_start[i] + (goal[i] - self.ref_goal[i]);
+                }
+            }
+        }
+        self.retargeted = self.goal != self.ref_goal || self.start != self.ref_start;
+        self.compute_map();
+        Ok(())
+    }
+
+    /// `map` and `unmap` for the current goal and start (see [`SkillStepper::set_goal`]).
+    fn compute_map(&mut self) {
+        let d = self.dof();
+        for r in 0..d {
+            for c in 0..d {
+                self.map[r * d + c] = if r == c { self.amplitude[r] } else { 0.0 };
+                self.unmap[r * d + c] = if r == c { 1.0 } else { 0.0 };
+            }
+        }
+        self.map_diagonal = true;
+        if !self.retargeted || self.kind == SkillKind::Rhythmic {
+            return;
+        }
+        match self.scaling {
+            Amplitude::One | Amplitude::Auto => {}
+            Amplitude::GoalMinusStart => {
+                for i in 0..d {
+                    let dr = self.ref_goal[i] - self.ref_start[i];
+                    // The learned `a` is `g − x₀` of the reference unless that was ~0 (then 1).
+                    if dr != 0.0 && self.amplitude[i] == dr {
+                        let dn = self.goal[i] - self.start[i];
+                        self.map[i * d + i] = dn;
+                        self.unmap[i * d + i] = if dn != 0.0 { dr / dn } else { 1.0 };
+                    }
+                }
+            }
+            Amplitude::Similarity => {
+                let (mut nr, mut nn, mut mag) = (0.0f64, 0.0f64, 0.0f64);
+                for i in 0..d {
+                    self.xr[i] = self.ref_goal[i] - self.ref_start[i];
+                    self.vr[i] = self.goal[i] - self.start[i];
+                    nr += self.xr[i] * self.xr[i];
+                    nn += self.vr[i] * self.vr[i];
+                    mag = mag.max(self.ref_goal[i].abs()).max(self.ref_start[i].abs());
+                }
+                let (nr, nn) = (nr.sqrt(), nn.sqrt());
+                if nr <= DEGENERATE_DISPLACEMENT * mag + 1e-12 {
+                    return;
+                }
+                let scale = nn / nr;
+                if d == 1 {
+                    let m = self.vr[0] / self.xr[0];
+                    self.map[0] = m * self.amplitude[0];
+                    self.unmap[0] = if m != 0.0 { 1.0 / m } else { 1.0 };
+                    return;
+                }
+                self.map_diagonal = false;
+                if nn == 0.0 {
+                    self.map.iter_mut().for_each(|v| *v = 0.0);
+                    return;
+                }
+                // a = unit reference displacement (in xr), b = unit new one (in vr).
+                for i in 0..d {
+                    self.xr[i] /= nr;
+                    self.vr[i] /= nn;
+                }
+                let c: f64 = (0..d).map(|i| self.xr[i] * self.vr[i]).sum();
+                // R = I + K + K²/(1 + c), K = b aᵀ − a bᵀ (the rotation in the plane of a and b),
+                // K² = c (b aᵀ + a bᵀ) − b bᵀ − a aᵀ. Antiparallel: a half turn in the plane of
+                // a and the axis least aligned with it.
+                let antiparallel = c < -1.0 + 1e-12;
+                if antiparallel {
+                    let k = (0..d)
+                        .min_by(|&i, &j| self.xr[i].abs().total_cmp(&self.xr[j].abs()))
+                        .unwrap_or(0);
+                    let ak = self.xr[k];
+                    let mut nw = 0.0;
+                    for i in 0..d {
+                        self.fa[i] = f64::from(u8::from(i == k)) - ak * self.xr[i];
+                        nw += self.fa[i] * self.fa[i];
+                    }
+                    let nw = nw.sqrt();
+                    self.fa.iter_mut().for_each(|v| *v /= nw);
+                }
+                for r in 0..d {
+                    for col in 0..d {
+                        let (a, b) = (&self.xr, &self.vr);
+                        let id = if r == col { 1.0 } else { 0.0 };
+                        let rot = if antiparallel {
+                            id - 2.0 * a[r] * a[col] - 2.0 * self.fa[r] * self.fa[col]
+                        } else {
+                            id + b[r] * a[col] - a[r] * b[col]
+                                + (c * (b[r] * a[col] + a[r] * b[col])
+                                    - b[r] * b[col]
+                                    - a[r] * a[col])
+                                    / (1.0 + c)
+                        };
+                        self.map[r * d + col] = scale * rot * self.amplitude[col];
+                        // R⁻¹ = Rᵀ.
+                        self.unmap[col * d + r] = rot / scale;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The goal (discrete) or centre (rhythmic) being executed.
+    pub fn goal(&self) -> &[f64] {
+        &self.goal
+    }
+
+    /// Whether a step has been refused for producing a non-finite sample since the last reset.
+    pub fn is_faulted(&self) -> bool {
+        self.faulted
     }
 
     /// Number of DOF.
@@ -243,6 +429,7 @@ impl SkillStepper {
         };
         self.turns = 0;
         self.start_phase = self.phase;
+        self.faulted = false;
         Ok(())
     }
 
@@ -282,9 +469,17 @@ impl SkillStepper {
 
     /// One tick of `dt` seconds. With `measured = Some((x, ẋ))` the step starts from the
     /// measured state (ignored if its length is wrong or it is not finite), else from the
-    /// stepper's own state. A non-positive or non-finite `dt` advances nothing. Never allocates.
+    /// stepper's own state. A non-positive or non-finite `dt` advances nothing. A step whose
+    /// result is not finite is refused: the stepper holds its last finite position at rest,
+    /// stops its phase and reports `valid: false` until the next reset. Never allocates.
+    ///
+    /// DMP: `ẍ = τ²(α_x(β_x(g − x) − ẋ/τ) + γ(s) [A F(s)])`, `γ` the skill's [`ForcingGate`],
+    /// `A` its spatial scaling ([`SkillStepper::set_goal`]).
     pub fn step(&mut self, dt: f64, measured: Option<(&[f64], &[f64])>) -> StepOutput<'_> {
         let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+        if self.faulted {
+            return self.output();
+        }
         if let Some((xm, vm)) = measured {
             let d = self.dof();
             if xm.len() == d && vm.len() == d && xm.iter().chain(vm).all(|v| v.is_finite()) {
@@ -292,27 +487,46 @@ impl SkillStepper {
                 self.xd.copy_from_slice(vm);
             }
         }
+        self.x_prev.copy_from_slice(&self.x);
+        self.xd_prev.copy_from_slice(&self.xd);
         match self.reproduction {
             Reproduction::Dmp => {
                 let s = self.phase();
                 self.forcing_at(s);
-                for i in 0..self.x.len() {
+                let gamma = self.gate.at(s, self.s_end);
+                let d = self.x.len();
+                if !self.map_diagonal {
+                    for r in 0..d {
+                        let row = &self.map[r * d..(r + 1) * d];
+                        self.fa[r] =
+                            gamma * row.iter().zip(&self.f).map(|(m, f)| m * f).sum::<f64>();
+                    }
+                }
+                for i in 0..d {
+                    let (amp, f) = if self.map_diagonal {
+                        (self.map[i * d + i], gamma * self.f[i])
+                    } else {
+                        (1.0, self.fa[i])
+                    };
                     let a = acceleration(
                         self.gains,
                         self.tau,
                         self.goal[i],
-                        self.amplitude[i],
+                        amp,
                         self.x[i],
                         self.xd[i],
-                        self.f[i],
+                        f,
                     );
                     self.xdd[i] = a;
                     self.xd[i] += a * dt;
                     self.x[i] += self.xd[i] * dt;
                 }
-                self.advance_phase(dt);
+                if self.state_is_finite() {
+                    self.advance_phase(dt);
+                }
             }
             Reproduction::PositionGmr => {
+                let s_before = (self.phase, self.turns);
                 self.advance_phase(dt);
                 let s = self.phase();
                 let h = 1e-3;
@@ -320,20 +534,50 @@ impl SkillStepper {
                 self.position_at(s + h, true);
                 self.position_at(s - h, false);
                 self.forcing_at(s); // positions at s into f
-                for i in 0..self.x.len() {
+                let d = self.x.len();
+                for i in 0..d {
+                    // A moved centre translates the trajectory.
+                    let shift = self.goal[i] - self.ref_goal[i];
                     let dxds = (self.p_plus[i] - self.p_minus[i]) / (2.0 * h);
                     let d2 = (self.p_plus[i] - 2.0 * self.f[i] + self.p_minus[i]) / (h * h);
-                    self.x[i] = self.f[i];
+                    self.x[i] = self.f[i] + shift;
                     self.xd[i] = dxds * rate;
                     self.xdd[i] = d2 * rate * rate;
                 }
+                if !self.state_is_finite() {
+                    (self.phase, self.turns) = s_before;
+                }
             }
         }
+        if !self.state_is_finite() {
+            self.x.copy_from_slice(&self.x_prev);
+            if !self.x.iter().all(|v| v.is_finite()) {
+                // Unreachable from a reset (which refuses a non-finite state); kept so that a
+                // non-finite sample can never leave the stepper.
+                self.x.copy_from_slice(&self.ref_start);
+            }
+            self.xd.iter_mut().for_each(|v| *v = 0.0);
+            self.xdd.iter_mut().for_each(|v| *v = 0.0);
+            self.faulted = true;
+        }
+        self.output()
+    }
+
+    fn state_is_finite(&self) -> bool {
+        self.x
+            .iter()
+            .chain(&self.xd)
+            .chain(&self.xdd)
+            .all(|v| v.is_finite())
+    }
+
+    fn output(&self) -> StepOutput<'_> {
         StepOutput {
             x: &self.x,
             xdot: &self.xd,
             xddot: &self.xdd,
             phase: self.phase(),
+            valid: !self.faulted,
         }
     }
 
@@ -427,27 +671,55 @@ impl SkillStepper {
         if method == StartPhaseMethod::Posterior && self.posterior.is_empty() {
             return self.canonical.initial_phase();
         }
+        // The state in the reference's frame: `o_ref + U (x − o)`, `o` the start (discrete) or
+        // centre (rhythmic) of the current movement, `U` the inverse of its spatial scaling.
+        for i in 0..d {
+            let v = xdot.map(|v| v[i]).unwrap_or(0.0);
+            if self.retargeted {
+                let o_ref = match self.kind {
+                    SkillKind::Discrete => self.ref_start[i],
+                    SkillKind::Rhythmic => self.ref_goal[i],
+                };
+                let row = &self.unmap[i * d..(i + 1) * d];
+                let mut dx = 0.0;
+                let mut dv = 0.0;
+                for j in 0..d {
+                    let oj = match self.kind {
+                        SkillKind::Discrete => self.start[j],
+                        SkillKind::Rhythmic => self.goal[j],
+                    };
+                    dx += row[j] * (x[j] - oj);
+                    dv += row[j] * xdot.map(|v| v[j]).unwrap_or(0.0);
+                }
+                self.xr[i] = o_ref + dx;
+                self.vr[i] = dv;
+            } else {
+                self.xr[i] = x[i];
+                self.vr[i] = v;
+            }
+        }
         let mut best = (f64::NEG_INFINITY, self.canonical.initial_phase());
         for i in 0..START_PHASE_GRID {
             let s = self.grid_phase(i);
             let score = match method {
-                StartPhaseMethod::Posterior => self
-                    .posterior
-                    .iter_mut()
-                    .map(|p| p.log_joint(x, s))
-                    .sum::<f64>(),
+                StartPhaseMethod::Posterior => {
+                    let xr = &self.xr;
+                    self.posterior
+                        .iter_mut()
+                        .map(|p| p.log_joint(xr, s))
+                        .sum::<f64>()
+                }
                 StartPhaseMethod::LeastAcceleration => {
                     self.forcing_at(s);
                     -(0..d)
                         .map(|j| {
-                            let v = xdot.map(|v| v[j]).unwrap_or(0.0);
                             acceleration(
                                 self.gains,
                                 self.tau,
-                                self.goal[j],
+                                self.ref_goal[j],
                                 self.amplitude[j],
-                                x[j],
-                                v,
+                                self.xr[j],
+                                self.vr[j],
                                 self.f[j],
                             )
                             .abs()
@@ -468,7 +740,7 @@ mod tests {
     #![allow(clippy::unwrap_used, clippy::expect_used)]
     use super::*;
     use crate::gmm::Gmm;
-    use crate::learn::{LearnOptions, Method};
+    use crate::options::{Amplitude, Method};
     use crate::skill::{DmpParams, InputRecord, LearnSummary, ModelGroup, Provenance, SkillModel};
 
     /// One DOF, one component, constant forcing term: the phase is all that matters here.
@@ -492,6 +764,8 @@ mod tests {
                 tau: 0.7,
                 goal: vec![0.1],
                 amplitude: vec![1.0],
+                scaling: Amplitude::One,
+                gate: ForcingGate::None,
             },
             model: SkillModel {
                 reproduction: Reproduction::Dmp,
@@ -508,7 +782,7 @@ mod tests {
             reference_start_velocity: vec![0.0],
             reference_start_phase: canonical.initial_phase(),
             start_phase_method: StartPhaseMethod::Posterior,
-            options: LearnOptions::new(kind),
+            learn_settings: String::new(),
             provenance: Provenance {
                 software_version: "test".into(),
                 inputs: vec![InputRecord {

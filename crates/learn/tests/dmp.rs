@@ -6,8 +6,8 @@ mod common;
 
 use reprise_learn::transform::{acceleration, forcing_target};
 use reprise_learn::{
-    learn, ComponentChoice, Demonstration, Gains, LearnOptions, RolloutLength, SkillKind,
-    SkillStepper,
+    learn, Amplitude, ComponentChoice, Demonstration, Gains, LearnOptions, RolloutLength,
+    SkillKind, SkillStepper,
 };
 use std::f64::consts::TAU;
 
@@ -129,7 +129,7 @@ fn a_discrete_skill_learned_from_minimum_jerk_reaches_its_goal_and_follows_the_p
     opts.em.components = ComponentChoice::Fixed(10);
     let l = learn(&demos, &opts, &mut |_| {}).unwrap();
     assert!((l.skill.dmp.goal[0] - 0.4).abs() < 1e-3);
-    assert!((l.skill.dmp.amplitude[0] - 0.3).abs() < 1e-3, "a = g - x0");
+    assert_eq!(l.skill.dmp.scaling, Amplitude::Similarity);
     // The slower take's estimated progress runs from 0 to 1 too.
     let span = l.report.takes[1].spans[0];
     assert!(span.start < 0.05 && span.span > 0.9, "{span:?}");
@@ -149,4 +149,71 @@ fn a_discrete_skill_learned_from_minimum_jerk_reaches_its_goal_and_follows_the_p
         / 201.0)
         .sqrt();
     assert!(rms < 0.01, "path rms {rms}");
+}
+
+#[test]
+fn a_step_that_would_leave_the_finite_numbers_is_refused_and_the_last_position_held() {
+    let skill = common::constant_forcing_skill(SkillKind::Rhythmic, 0.1, 3.0);
+    let mut st = SkillStepper::new(&skill).unwrap();
+    st.reset(0.0, &[0.2], &[0.0]).unwrap();
+    let before = st.step(1e-3, None).x[0];
+    let out = st.step(1e300, None);
+    assert!(!out.valid);
+    assert_eq!(out.x, [before]);
+    assert_eq!(out.xdot, [0.0]);
+    assert!(st.is_faulted());
+    // It holds until reset.
+    let out = st.step(1e-3, None);
+    assert!(!out.valid && out.x == [before]);
+    st.reset(0.0, &[0.2], &[0.0]).unwrap();
+    assert!(st.step(1e-3, None).valid);
+}
+
+fn line_demo(dt: f64, amplitude: f64) -> Demonstration {
+    let n = 40;
+    let t: Vec<f64> = (0..n).map(|i| i as f64 * dt).collect();
+    let x: Vec<f64> = (0..n)
+        .map(|i| amplitude * (i as f64 / n as f64 * TAU).sin())
+        .collect();
+    Demonstration::new("take.csv", vec!["x".into()], t, vec![x]).unwrap()
+}
+
+#[test]
+fn a_motionless_take_is_refused_with_a_clear_error() {
+    for kind in [SkillKind::Rhythmic, SkillKind::Discrete] {
+        let e = learn(
+            &[line_demo(0.01, 2e-5)],
+            &LearnOptions::new(kind),
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("take.csv") && e.contains("does not move"), "{e}");
+    }
+}
+
+#[test]
+fn time_steps_in_the_wrong_unit_say_so_instead_of_blaming_the_filter() {
+    // Nanosecond steps (a 40 ns take) and one-second steps (milliseconds written as seconds).
+    for dt in [1e-9, 1.0] {
+        let e = learn(
+            &[line_demo(dt, 0.05)],
+            &LearnOptions::new(SkillKind::Rhythmic),
+            &mut |_| {},
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("is `t` in seconds?"), "dt {dt}: {e}");
+        assert!(!e.contains("Savitzky"), "{e}");
+    }
+}
+
+#[test]
+fn em_dmp_paper_refuses_settings_that_are_not_the_papers() {
+    let mut opts = LearnOptions::paper();
+    opts.gains = Gains::default();
+    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("em-dmp-paper fixes the gains"), "{e}");
 }

@@ -106,11 +106,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         MethodArg::DtwGmr => Method::DtwGmr,
         MethodArg::DtwDmp => Method::DtwDmp,
     };
-    let mut opts = match method {
-        Method::EmDmpPaper => LearnOptions::paper_for(kind),
-        _ => LearnOptions::new(kind),
-    };
-    opts.method = method;
+    let mut opts = LearnOptions::for_method(method, kind);
     opts.em.seed = args.seed;
     if let Some(k) = args.components {
         anyhow::ensure!(k >= 1, "--components must be at least 1");

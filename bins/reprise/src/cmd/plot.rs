@@ -91,9 +91,10 @@ pub fn run(args: Args) -> Result<()> {
             &traj,
         ));
         if !demos.is_empty() {
-            let learned = learn(&demos, &skill.options, &mut |_| {}).with_context(|| {
-                format!("learning again with the options of {}", path.display())
-            })?;
+            let learned =
+                learn(&demos, &skill.learn_options()?, &mut |_| {}).with_context(|| {
+                    format!("learning again with the options of {}", path.display())
+                })?;
             let one = learned
                 .skill
                 .rollout(None, RolloutLength::Cycles(1.0), 100.0)?;

@@ -1,7 +1,7 @@
 //! DTW-aligned forcing terms + GMM, reproduced through the DMP (Alizadeh 2014; the paper's
 //! Fig. 5c–7c).
 //!
-//! 1. Preprocess every take as the proposed method does ([`super::Prepared`]) and compute its
+//! 1. Preprocess every take as the proposed method does ([`crate::prepare`]) and compute its
 //!    forcing-term targets with the reference's `τ`, anchor and amplitude (paper III-B):
 //!    `F = ẍ/(τ² a) − α_x(β_x(g − x) − ẋ/τ)/a`.
 //! 2. DTW-align each take's forcing terms `[F_1..F_D]` to the reference's
@@ -12,20 +12,21 @@
 //!    transformation system integrates from the current state. The model has no position, so the
 //!    start phase is the paper's least summed |acceleration| (IV-A).
 
-use super::{align_to_reference, assemble_rows, finish, fit_time_based, report_stage, Prepared};
+use super::{align_to_reference, assemble_rows, finish, fit_time_based, report_stage};
 use crate::demo::Demonstration;
 use crate::error::{LearnError, Result};
-use crate::learn::{LearnOptions, Learned};
+use crate::options::LearnOptions;
 use crate::phase_em::{EmProgress, Stage};
+use crate::prepare::{Learned, Prepared};
 use crate::skill::{ModelGroup, Reproduction};
 
 /// Learns the DTW + DMP baseline (module docs).
-pub fn learn(
+pub(crate) fn learn(
     demos: &[Demonstration],
     opts: &LearnOptions,
+    prep: &Prepared,
     progress: &mut dyn FnMut(&EmProgress),
 ) -> Result<Learned> {
-    let prep = Prepared::new(demos, opts)?;
     let dof = prep.dof;
     report_stage(progress, Stage::Aligning);
     let series: Vec<Vec<f64>> = (0..demos.len()).map(|j| prep.forcing(j, opts)).collect();
@@ -47,7 +48,7 @@ pub fn learn(
     finish(
         demos,
         opts,
-        &prep,
+        prep,
         group,
         Reproduction::Dmp,
         &aligned,

@@ -1,6 +1,6 @@
 //! DTW + GMM/GMR over position (Calinon, Guenter & Billard 2007; the paper's Fig. 5b–7b).
 //!
-//! 1. Preprocess every take as the proposed method does ([`super::Prepared`]).
+//! 1. Preprocess every take as the proposed method does ([`crate::prepare`]).
 //! 2. DTW-align each take's positions to the reference's ([`super::align_to_reference`]).
 //! 3. Attach the reference's phase `s(r)` and fit a GMM over `[x_1..x_D, s]` from equal time bins
 //!    ([`super::fit_time_based`]); rhythmic phases are circular, so every difference to a
@@ -11,20 +11,21 @@
 //!    enter the motion (the paper's second criticism); the start phase is the highest posterior
 //!    `p(s | x)` of the model's position–phase mixture.
 
-use super::{align_to_reference, assemble_rows, finish, fit_time_based, report_stage, Prepared};
+use super::{align_to_reference, assemble_rows, finish, fit_time_based, report_stage};
 use crate::demo::Demonstration;
 use crate::error::Result;
-use crate::learn::{LearnOptions, Learned};
+use crate::options::LearnOptions;
 use crate::phase_em::{EmProgress, Stage};
+use crate::prepare::{Learned, Prepared};
 use crate::skill::{ModelGroup, Reproduction};
 
 /// Learns the DTW + GMR baseline (module docs).
-pub fn learn(
+pub(crate) fn learn(
     demos: &[Demonstration],
     opts: &LearnOptions,
+    prep: &Prepared,
     progress: &mut dyn FnMut(&EmProgress),
 ) -> Result<Learned> {
-    let prep = Prepared::new(demos, opts)?;
     let dof = prep.dof;
     report_stage(progress, Stage::Aligning);
     let series: Vec<Vec<f64>> = (0..demos.len()).map(|j| prep.positions(j)).collect();
@@ -43,7 +44,7 @@ pub fn learn(
     finish(
         demos,
         opts,
-        &prep,
+        prep,
         group,
         Reproduction::PositionGmr,
         &aligned,

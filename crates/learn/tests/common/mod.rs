@@ -3,7 +3,7 @@
 
 use reprise_learn::skill::{InputRecord, LearnSummary, ModelGroup, Provenance};
 use reprise_learn::{
-    CanonicalSystem, DmpParams, Gains, Gmm, LearnOptions, Reproduction, Skill, SkillKind,
+    Amplitude, CanonicalSystem, DmpParams, ForcingGate, Gains, Gmm, Reproduction, Skill, SkillKind,
     SkillModel, StartPhaseMethod,
 };
 
@@ -33,6 +33,11 @@ pub fn constant_forcing_skill(kind: SkillKind, goal: f64, f0: f64) -> Skill {
             tau: 0.5,
             goal: vec![goal],
             amplitude: vec![1.0],
+            scaling: Amplitude::One,
+            gate: match kind {
+                SkillKind::Discrete => ForcingGate::AfterEnd,
+                SkillKind::Rhythmic => ForcingGate::None,
+            },
         },
         model: SkillModel {
             reproduction: Reproduction::Dmp,
@@ -49,7 +54,7 @@ pub fn constant_forcing_skill(kind: SkillKind, goal: f64, f0: f64) -> Skill {
         reference_start_velocity: vec![0.0],
         reference_start_phase: canonical.initial_phase(),
         start_phase_method: StartPhaseMethod::Posterior,
-        options: LearnOptions::new(kind),
+        learn_settings: String::new(),
         provenance: Provenance {
             software_version: "test".into(),
             inputs: vec![InputRecord {

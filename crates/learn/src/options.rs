@@ -1,0 +1,235 @@
+//! Everything that configures learning and execution, and nothing else: a leaf module that
+//! [`crate::learn()`], the baselines, [`crate::skill`] and [`crate::stepper`] all read, so none of
+//! them has to import another for its settings.
+//!
+//! [`Method`] decides behaviour: [`LearnOptions::for_method`] gives each method's settings, and
+//! [`LearnOptions::validate`] (run by [`crate::learn()`]) refuses options that a method does not
+//! allow, so a skill cannot record one method while it was learned with another.
+
+use crate::canonical::SkillKind;
+use crate::error::{LearnError, Result};
+use crate::phase_em::PhaseEmOptions;
+use crate::preprocess::{SmoothOptions, TimeBase};
+use crate::transform::Gains;
+use serde::{Deserialize, Serialize};
+
+/// The learning method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Method {
+    /// DMP + GMM with phase-EM alignment, our defaults (docs/method.md).
+    EmDmp,
+    /// DMP + GMM with phase-EM, the paper's form as written ([`LearnOptions::paper_for`]).
+    EmDmpPaper,
+    /// Baseline: DTW alignment + GMM/GMR over `[s, x]` (Calinon 2007), in `baselines.rs`.
+    DtwGmr,
+    /// Baseline: DTW alignment of forcing terms + GMM over `[s, F]` (Alizadeh 2014), in
+    /// `baselines.rs`.
+    DtwDmp,
+}
+
+impl Method {
+    /// Every method, in the order of the comparison tables.
+    pub const ALL: [Method; 4] = [
+        Method::EmDmp,
+        Method::EmDmpPaper,
+        Method::DtwGmr,
+        Method::DtwDmp,
+    ];
+
+    /// The command-line name.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Method::EmDmp => "em-dmp",
+            Method::EmDmpPaper => "em-dmp-paper",
+            Method::DtwGmr => "dtw-gmr",
+            Method::DtwDmp => "dtw-dmp",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = LearnError;
+    fn from_str(s: &str) -> Result<Self> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| {
+                LearnError::InvalidOption(format!(
+                    "unknown method `{}` (em-dmp, em-dmp-paper, dtw-gmr, dtw-dmp)",
+                    crate::demo::truncated(s)
+                ))
+            })
+    }
+}
+
+/// How the forcing term follows the movement's start and goal (the spatial scaling of the DMP).
+///
+/// With `A` the matrix this gives, the transformation system is driven by `A F(s)`; forcing-term
+/// targets are computed with the reference's `A` (docs/method.md, "Discrete skills").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Amplitude {
+    /// `A = I`: the forcing term is the same whatever the start and goal (the paper's
+    /// peg-in-hole setting; a new goal translates the movement).
+    One,
+    /// `A = diag(g − x₀)`, per DOF (Ijspeert et al. 2013): each axis scales on its own, and a
+    /// DOF whose reference displacement is ~0 keeps `a = 1`.
+    GoalMinusStart,
+    /// `A = (|g − x₀| / |g_ref − x₀,ref|) R`, `R` the smallest rotation taking the reference's
+    /// `g − x₀` onto the new one: the shape scales and rotates with `g − x₀` (frame-independent
+    /// spatial scaling, Koutras & Doulgeri 2020).
+    Similarity,
+    /// `One` for rhythmic, `Similarity` for discrete.
+    Auto,
+}
+
+impl Amplitude {
+    /// The concrete choice for `kind` (resolves [`Amplitude::Auto`]).
+    pub fn resolve(self, kind: SkillKind) -> Amplitude {
+        match (self, kind) {
+            (Amplitude::Auto, SkillKind::Rhythmic) => Amplitude::One,
+            (Amplitude::Auto, SkillKind::Discrete) => Amplitude::Similarity,
+            (m, _) => m,
+        }
+    }
+}
+
+/// How to find the phase of an arbitrary start state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum StartPhaseMethod {
+    /// Paper IV-A: the sampled phase with the least `Σ_d |ẍ_d|` at the state.
+    LeastAcceleration,
+    /// The phase of highest `p(s | x)` under the position–phase marginal of the model.
+    Posterior,
+}
+
+/// Everything that configures learning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnOptions {
+    /// Discrete or rhythmic.
+    pub kind: SkillKind,
+    /// Method (recorded in the skill). Set it with [`LearnOptions::for_method`]:
+    /// [`LearnOptions::validate`] refuses settings the method does not allow.
+    pub method: Method,
+    /// Index of the reference ("complete") demonstration.
+    pub reference: usize,
+    /// Common time base.
+    pub time_base: TimeBase,
+    /// Smoothing before differentiation.
+    pub smooth: SmoothOptions,
+    /// DMP gains.
+    pub gains: Gains,
+    /// Spatial scaling of the forcing term.
+    pub amplitude: Amplitude,
+    /// Discrete phase at the end of the reference (`α_s = ln(1/s_end)`).
+    pub discrete_s_end: f64,
+    /// Phase-EM (the EM methods; the DTW baselines use only `components`, `reg_relative` and
+    /// `seed`).
+    pub em: PhaseEmOptions,
+    /// Unit of every DOF, recorded in the skill.
+    pub units: String,
+    /// Start-phase inference recorded as the skill's default.
+    pub start_phase: StartPhaseMethod,
+    /// After phase-EM, re-time every take's forcing terms to the reference's phase rate and refit
+    /// (ours; the paper keeps each take's own timing).
+    pub retime_forcing: bool,
+}
+
+impl Default for LearnOptions {
+    /// Our defaults, rhythmic.
+    fn default() -> Self {
+        Self::new(SkillKind::Rhythmic)
+    }
+}
+
+impl LearnOptions {
+    /// Our defaults for `kind` (docs/method.md).
+    pub fn new(kind: SkillKind) -> Self {
+        Self {
+            kind,
+            method: Method::EmDmp,
+            reference: 0,
+            time_base: TimeBase::CommonRate { rate_hz: 50.0 },
+            smooth: SmoothOptions::default(),
+            gains: Gains::default(),
+            amplitude: Amplitude::Auto,
+            discrete_s_end: 0.01,
+            em: PhaseEmOptions::default(),
+            units: "m".into(),
+            start_phase: StartPhaseMethod::Posterior,
+            retime_forcing: false,
+        }
+    }
+
+    /// The settings of `method` for `kind`: [`LearnOptions::paper_for`] for
+    /// [`Method::EmDmpPaper`], our defaults with `method` recorded otherwise.
+    pub fn for_method(method: Method, kind: SkillKind) -> Self {
+        match method {
+            Method::EmDmpPaper => Self::paper_for(kind),
+            m => Self {
+                method: m,
+                ..Self::new(kind)
+            },
+        }
+    }
+
+    /// The paper's form (rhythmic): per-DOF GMMs with `K = 20`, per-sample phase update, no
+    /// global alignment, every take resampled to `n = 500` samples, `a = 1`, least-acceleration
+    /// start phase, the conventional `α_x = 25` (the paper gives no gains).
+    pub fn paper() -> Self {
+        Self::paper_for(SkillKind::Rhythmic)
+    }
+
+    /// The paper's form for `kind`.
+    pub fn paper_for(kind: SkillKind) -> Self {
+        Self {
+            method: Method::EmDmpPaper,
+            time_base: TimeBase::FixedSamples { n: 500 },
+            amplitude: Amplitude::One,
+            em: PhaseEmOptions::paper(),
+            start_phase: StartPhaseMethod::LeastAcceleration,
+            retime_forcing: false,
+            gains: Gains::critically_damped(25.0),
+            ..Self::new(kind)
+        }
+    }
+
+    /// Checks the options: numeric ranges, and that the settings that define
+    /// [`Method::EmDmpPaper`] (model form, global alignment, phase update, time base, amplitude,
+    /// gains, start phase, no re-timing) are the paper's. Free for every method: the reference,
+    /// the number of components, the seed, the smoothing, `discrete_s_end` and the units.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(LearnError::InvalidOption(m));
+        let g = self.gains;
+        if !(g.alpha_x > 0.0 && g.alpha_x <= 1e4 && g.beta_x > 0.0 && g.beta_x <= 1e4) {
+            return bad(format!(
+                "gains alpha_x {} / beta_x {} must be in (0, 1e4]",
+                g.alpha_x, g.beta_x
+            ));
+        }
+        if !(self.discrete_s_end > 0.0 && self.discrete_s_end < 1.0) {
+            return bad(format!(
+                "discrete_s_end {} must be in (0, 1)",
+                self.discrete_s_end
+            ));
+        }
+        if self.method == Method::EmDmpPaper {
+            let p = Self::paper_for(self.kind);
+            let fixed = [
+                ("model form", self.em.model == p.em.model),
+                ("global alignment", self.em.alignment == p.em.alignment),
+                ("phase update", self.em.update == p.em.update),
+                ("time base", self.time_base == p.time_base),
+                ("amplitude", self.amplitude == p.amplitude),
+                ("gains", self.gains == p.gains),
+                ("start-phase method", self.start_phase == p.start_phase),
+                ("re-timing", self.retime_forcing == p.retime_forcing),
+            ];
+            if let Some((what, _)) = fixed.iter().find(|(_, same)| !same) {
+                return bad(format!(
+                    "em-dmp-paper fixes the {what} to the paper's; learn with em-dmp to change it"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
