@@ -136,3 +136,78 @@ fn bad_inputs_fail_with_a_message_naming_the_problem() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("junk.skill"));
 }
+
+#[test]
+fn a_discrete_skill_reproduced_towards_a_new_goal_ends_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("reach.csv");
+    let mut text = String::from("t,x,y\n");
+    for i in 0..=200 {
+        let u = i as f64 / 200.0;
+        let s = 10.0 * u.powi(3) - 15.0 * u.powi(4) + 6.0 * u.powi(5);
+        let bow = 0.01 * (std::f64::consts::PI * s).sin();
+        text.push_str(&format!("{},{},{}\n", 2.0 * u, 0.08 * s, bow));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let skill = dir.path().join("reach.json");
+    let st = reprise()
+        .args(["learn", "--kind", "discrete", "--format", "json", "--out"])
+        .arg(&skill)
+        .arg(&csv)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let traj = dir.path().join("traj.csv");
+    let out = reprise()
+        .args(["reproduce", "--skill"])
+        .arg(&skill)
+        .args([
+            "--start",
+            "0.01,0.02",
+            "--goal",
+            "0.05,-0.06",
+            "--cycles",
+            "1.5",
+            "--out",
+        ])
+        .arg(&traj)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&traj).unwrap();
+    let last: Vec<f64> = text
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|f| f.parse().unwrap())
+        .collect();
+    assert!(
+        (last[1] - 0.05).abs() < 1e-4 && (last[2] + 0.06).abs() < 1e-4,
+        "ends at {last:?}"
+    );
+
+    // A damaged skill file: a non-zero exit naming the field, and nothing written.
+    let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&skill).unwrap()).unwrap();
+    v["skill"]["groups"][0]["means"]
+        .as_array_mut()
+        .unwrap()
+        .pop();
+    std::fs::write(&skill, serde_json::to_vec(&v).unwrap()).unwrap();
+    let bad = dir.path().join("bad.csv");
+    let out = reprise()
+        .args(["reproduce", "--skill"])
+        .arg(&skill)
+        .arg("--out")
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("groups[0].means"), "{err}");
+    assert!(!bad.exists());
+}

@@ -2,7 +2,9 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
-use reprise_learn::{learn, ComponentChoice, LearnOptions, SkillStepper, StartPhaseMethod};
+use reprise_learn::{
+    learn, ComponentChoice, LearnOptions, SkillKind, SkillStepper, StartPhaseMethod,
+};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -62,4 +64,24 @@ fn stepping_reset_and_start_phase_inference_do_not_allocate() {
     let after = ALLOCS.load(Ordering::SeqCst);
     assert!(sum.is_finite());
     assert_eq!(after - before, 0, "allocations on the hot path");
+
+    // A discrete skill moved to a new start and goal: the rotation and its inverse are
+    // computed in place, and stepping with the full scaling matrix allocates nothing either.
+    let mut dopts = LearnOptions::new(SkillKind::Discrete);
+    dopts.em.components = ComponentChoice::Fixed(10);
+    let dskill = learn(&demos[..1], &dopts, &mut |_| {}).unwrap().skill;
+    let mut ds = SkillStepper::new(&dskill).unwrap();
+    let start: Vec<f64> = dskill.reference_start.iter().map(|x| x + 0.01).collect();
+    let goal: Vec<f64> = dskill.dmp.goal.iter().rev().copied().collect();
+    let before = ALLOCS.load(Ordering::SeqCst);
+    ds.set_goal(&goal, Some(&start)).unwrap();
+    let s0 = ds.infer_start_phase(&start, None, StartPhaseMethod::Posterior);
+    ds.reset(s0.max(0.5), &start, &v).unwrap();
+    let mut sum = 0.0;
+    for _ in 0..2000 {
+        sum += ds.step(1e-3, None).x[0];
+    }
+    let after = ALLOCS.load(Ordering::SeqCst);
+    assert!(sum.is_finite());
+    assert_eq!(after - before, 0, "allocations moving the goal or stepping");
 }

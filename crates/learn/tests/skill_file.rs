@@ -411,8 +411,8 @@ fn a_million_damaged_skill_files_never_panic_the_loader_or_the_stepper() {
 
 #[test]
 fn the_learning_options_are_recorded_and_read_back() {
-    use reprise_learn::{learn, LearnOptions, Method};
     use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
+    use reprise_learn::{learn, LearnOptions, Method};
     let demos = sample_takes(&draw_takes(&SynthOptions::default(), 1), 50.0, 1).unwrap();
     let mut opts = LearnOptions::for_method(Method::DtwDmp, SkillKind::Rhythmic);
     opts.em.components = reprise_learn::ComponentChoice::Fixed(8);
