@@ -1,6 +1,6 @@
 //! Demonstrations and the demonstration CSV format.
 //!
-//! The format (DESIGN.md, "Demonstration CSV"): a header row whose first column is `t` (seconds,
+//! The format: a header row whose first column is `t` (seconds,
 //! strictly increasing) followed by one column per degree of freedom (`x,y,z` for a Cartesian
 //! position in metres). Any sample rate; rows need not be evenly spaced. Blank lines and lines
 //! starting with `#` are ignored. Every malformed input is a [`LearnError::Demo`] naming the file,

@@ -3,8 +3,8 @@
 //! The learning core of Reprise: Dynamic Movement Primitives whose forcing terms are encoded by a
 //! Gaussian mixture, fitted with an EM that treats the phase of every demonstration but one as
 //! missing, so that demonstrations differing in speed, start point and completeness are aligned
-//! and encoded at once (the paper in `seeds/000_7f84abcddb7e4c3a.txt`, section III; our defaults
-//! and every deviation are in `docs/method.md`).
+//! and encoded at once ("Novel Learning From Demonstration Approach for Repetitive Teleoperation
+//! Tasks", section III; our defaults and every deviation are in `docs/method.md`).
 //!
 //! ```no_run
 //! use reprise_learn::{learn, read_demonstrations, skill_file, LearnOptions, RolloutLength, SkillKind, SkillStepper};
