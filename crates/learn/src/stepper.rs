@@ -30,6 +30,9 @@ use std::f64::consts::TAU;
 
 /// Phase samples searched by start-phase inference.
 pub const START_PHASE_GRID: usize = 720;
+/// Discrete posterior start phase: phases whose log-posterior is within this of the best count
+/// as equally likely, and the earliest is taken, nats.
+pub const START_TIE_NATS: f64 = 1.0;
 
 /// What one step commands.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -142,6 +145,8 @@ pub struct SkillStepper {
     x_prev: Vec<f64>,
     xd_prev: Vec<f64>,
     faulted: bool,
+    /// Scratch: the score of every start-phase grid sample.
+    scores: Vec<f64>,
 }
 
 /// A goal and start that coincide to this fraction of their magnitude (plus 1e-12) define no
@@ -256,6 +261,7 @@ impl SkillStepper {
             x_prev: vec![0.0; d],
             xd_prev: vec![0.0; d],
             faulted: false,
+            scores: vec![0.0; START_PHASE_GRID],
         })
     }
 
@@ -727,8 +733,21 @@ impl SkillStepper {
                         .sum::<f64>()
                 }
             };
+            self.scores[i] = score;
             if score > best.0 {
                 best = (score, s);
+            }
+        }
+        if self.kind == SkillKind::Discrete && method == StartPhaseMethod::Posterior {
+            // A state the model cannot place in time (at rest before the movement, where the
+            // posterior is flat) is the start of the movement: the earliest phase whose
+            // posterior is within START_TIE_NATS of the best.
+            if let Some(i) = self
+                .scores
+                .iter()
+                .position(|&v| v >= best.0 - START_TIE_NATS)
+            {
+                return self.grid_phase(i);
             }
         }
         best.1

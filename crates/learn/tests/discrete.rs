@@ -185,8 +185,19 @@ fn start_phase_inference_stays_available_and_finds_the_start_of_the_reference() 
         )
         .unwrap();
     let u0 = skill.dmp.canonical.progress(traj.phase[0]);
-    // The reference rests for 0.5 s of its 3 s: any progress up to 1/6 is "at the start".
-    assert!(u0 < 0.25, "inferred progress {u0} at the reference's start");
+    // The reference rests for 0.5 s of its 3 s, where the posterior is flat: the earliest of
+    // the equally likely phases is taken, the start of the movement.
+    assert!(u0 < 0.02, "inferred progress {u0} at the reference's start");
+    // Mid-movement, the posterior is peaked and the inferred progress is where the state is.
+    let path = skill
+        .rollout(None, RolloutLength::Cycles(1.0), 100.0)
+        .unwrap();
+    let mid = path.x.len() / 2;
+    let u_mid = skill.dmp.canonical.progress(path.phase[mid]);
+    let mut st = SkillStepper::new(&skill).unwrap();
+    let s = st.infer_start_phase(&path.x[mid], None, skill.start_phase_method);
+    let u = skill.dmp.canonical.progress(s);
+    assert!((u - u_mid).abs() < 0.05, "inferred {u}, true {u_mid}");
 }
 
 #[test]
