@@ -402,7 +402,7 @@ fn damaged_skill_files_never_panic_the_loader_or_the_stepper() {
 
 /// The long run documented in the README ("Longer checks"): a million damaged files.
 #[test]
-#[ignore = "long: about a minute in release; run with --ignored"]
+#[ignore = "long: about two minutes in release; run with --ignored"]
 fn a_million_damaged_skill_files_never_panic_the_loader_or_the_stepper() {
     for seed in 0..1_000_000u64 {
         fuzz_case(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15), seed % 2 == 0);
