@@ -55,6 +55,9 @@ pub fn run(args: Args) -> Result<()> {
         let input = std::fs::File::open(&args.log)
             .with_context(|| format!("cannot open {}", args.log.display()))?;
         let r = write_mcap(std::io::BufReader::new(input), create(out, args.force)?)?;
+        if let Some(w) = r.recovery.damage_summary() {
+            eprintln!("WARNING: {}: {w}", args.log.display());
+        }
         println!(
             "wrote {} ({} frames, {} messages, {} bytes)",
             out.display(),

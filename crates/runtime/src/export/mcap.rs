@@ -38,7 +38,7 @@ pub const TOPICS: [&str; 6] = [
 ];
 
 /// What an export wrote.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct McapReport {
     /// Frames read from the log.
     pub frames: u64,
@@ -46,6 +46,8 @@ pub struct McapReport {
     pub messages: u64,
     /// Bytes written.
     pub bytes: u64,
+    /// How much of the log was usable (damaged ranges skipped).
+    pub recovery: crate::log::Recovery,
 }
 
 /// Writes and counts bytes, keeping a CRC of everything written.
@@ -295,5 +297,6 @@ pub fn write_mcap<R: Read, W: Write>(log: R, out: W) -> Result<McapReport, Expor
         frames,
         messages: messages_total,
         bytes: o.n,
+        recovery: reader.recovery().clone(),
     })
 }
