@@ -4,37 +4,16 @@
 //! through the loop, brings teleoperation back.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise_hal::{Device, DeviceInfo, DeviceStatus, ErrorKind, Vec3, VirtualTime};
-use reprise_runtime::fake::fake_pair_on;
-use reprise_runtime::supervisor::{Command, Supervisor};
-use reprise_runtime::{Cause, Config, ControlLoop, Mode, RunLimit, TripReason, VirtualClock};
+mod supervisor_common;
+
+use reprise_hal::{Device, DeviceStatus, ErrorKind};
+use reprise_runtime::supervisor::Command;
+use reprise_runtime::{Cause, Mode, RunLimit, TripReason};
+use supervisor_common::fake_cell_in_teleop;
 
 #[test]
 fn a_faulted_slave_sends_the_cell_to_hold_and_an_engage_re_enables_it() {
-    let time = VirtualTime::new();
-    let (m, mut s) = fake_pair_on(&time);
-    s.set_position(Vec3::new(0.0, -0.03, 0.0));
-    let cfg = Config::default();
-    let sup = Supervisor::new(
-        &cfg,
-        &DeviceInfo::phantom_omni("m", "fake"),
-        &DeviceInfo::phantom_premium_15a("s", "fake"),
-    )
-    .unwrap();
-    let sender = sup.command_sender();
-    let mut lp = ControlLoop::new(
-        m,
-        s,
-        sup,
-        Box::new(VirtualClock::with_time(time)),
-        cfg.control_loop.clone(),
-    );
-    lp.run(RunLimit::ticks(500));
-    let engaged = lp.handler().mode();
-    assert!(
-        matches!(engaged, Mode::TeleopEngaged | Mode::TeleopAligning),
-        "{engaged:?}"
-    );
+    let (mut lp, sender) = fake_cell_in_teleop();
     // The slave faults; its reads go on succeeding.
     lp.slave_mut()
         .set_status(DeviceStatus::Fault(ErrorKind::CommunicationLost));

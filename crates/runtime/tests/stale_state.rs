@@ -5,40 +5,19 @@
 //! engaged and commands went on being sent.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod supervisor_common;
+
 use reprise_hal::net::{ClientConfig, DeviceServer, Key, NetLink, NoDevice, Roles, ServerConfig};
-use reprise_hal::{Device, DeviceInfo, Master, MonotonicTime, Slave, Vec3, VirtualTime};
-use reprise_runtime::fake::{fake_pair_on, FakeMaster, FakeSlave};
+use reprise_hal::{Device, Master, MonotonicTime, Slave, Vec3};
+use reprise_runtime::fake::{FakeMaster, FakeSlave};
 use reprise_runtime::supervisor::{Command, Supervisor};
-use reprise_runtime::{
-    Cause, Config, ControlLoop, Events, Mode, RunLimit, TickHandler, TickInput, TripReason,
-    VirtualClock,
-};
+use reprise_runtime::{Cause, Config, Events, Mode, RunLimit, TickHandler, TickInput, TripReason};
+use supervisor_common::fake_cell_in_teleop;
 
 #[test]
 fn a_frozen_local_slave_trips_to_hold_as_stale_within_the_limit() {
-    let time = VirtualTime::new();
-    let (m, mut s) = fake_pair_on(&time);
-    s.set_position(Vec3::new(0.0, -0.03, 0.0));
+    let (mut lp, sender) = fake_cell_in_teleop();
     let cfg = Config::default();
-    let sup = Supervisor::new(
-        &cfg,
-        &DeviceInfo::phantom_omni("m", "fake"),
-        &DeviceInfo::phantom_premium_15a("s", "fake"),
-    )
-    .unwrap();
-    let sender = sup.command_sender();
-    let mut lp = ControlLoop::new(
-        m,
-        s,
-        sup,
-        Box::new(VirtualClock::with_time(time)),
-        cfg.control_loop.clone(),
-    );
-    lp.run(RunLimit::ticks(500));
-    assert!(matches!(
-        lp.handler().mode(),
-        Mode::TeleopEngaged | Mode::TeleopAligning
-    ));
     lp.slave_mut().set_frozen(true);
     let limit = u64::from(cfg.safety.stale_ticks);
     lp.run(RunLimit::ticks(limit + 1));

@@ -177,3 +177,40 @@ pub fn run_until(sup: &mut Supervisor, plant: &mut Plant, mode: Mode, max: u32) 
     }
     false
 }
+
+/// The loop of a fake master and slave (slave at (0, −0.03, 0)) on virtual time with the default
+/// supervisor, run 500 ticks into teleoperation; with the supervisor's command sender.
+pub fn fake_cell_in_teleop() -> (
+    reprise_runtime::ControlLoop<
+        reprise_runtime::fake::FakeMaster,
+        reprise_runtime::fake::FakeSlave,
+        Supervisor,
+    >,
+    reprise_runtime::supervisor::CommandSender,
+) {
+    let time = reprise_hal::VirtualTime::new();
+    let (m, mut s) = reprise_runtime::fake::fake_pair_on(&time);
+    s.set_position(Vec3::new(0.0, -0.03, 0.0));
+    let cfg = Config::default();
+    let sup = Supervisor::new(
+        &cfg,
+        &DeviceInfo::phantom_omni("m", "fake"),
+        &DeviceInfo::phantom_premium_15a("s", "fake"),
+    )
+    .unwrap();
+    let sender = sup.command_sender();
+    let mut lp = reprise_runtime::ControlLoop::new(
+        m,
+        s,
+        sup,
+        Box::new(reprise_runtime::VirtualClock::with_time(time)),
+        cfg.control_loop.clone(),
+    );
+    lp.run(reprise_runtime::RunLimit::ticks(500));
+    let engaged = lp.handler().mode();
+    assert!(
+        matches!(engaged, Mode::TeleopEngaged | Mode::TeleopAligning),
+        "{engaged:?}"
+    );
+    (lp, sender)
+}
