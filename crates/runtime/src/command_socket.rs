@@ -36,13 +36,16 @@ pub const MAX_LINE_BYTES: usize = 4096;
 pub const MIN_TOKEN_BYTES: usize = 32;
 /// File name of the default Unix socket.
 pub const DEFAULT_SOCKET_NAME: &str = "reprise-command.sock";
+/// Longest Unix socket path accepted by the OS, bytes (`sun_path` is 108 with its terminator).
+pub const MAX_SOCKET_PATH: usize = 107;
 
 /// `[supervisor.socket]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommandSocketConfig {
-    /// Where to listen: `""` (default) a Unix socket `reprise-command.sock` in
-    /// `$XDG_RUNTIME_DIR` when set, else in the run's directory; `unix:PATH` a Unix socket at
+    /// Where to listen: `""` (default) a Unix socket `reprise-command.sock` in the run's
+    /// directory (in `$XDG_RUNTIME_DIR` when that path would be too long for a socket address);
+    /// `unix:PATH` a Unix socket at
     /// PATH; `tcp:ADDR` (or a bare `ADDR` such as `127.0.0.1:47100`) TCP, which needs
     /// `token_file`.
     pub listen: String,
@@ -77,11 +80,18 @@ impl CommandSocketConfig {
     pub fn endpoint(&self, run_dir: &Path) -> Result<Endpoint, CommandSocketError> {
         let l = self.listen.trim();
         if l.is_empty() {
+            // The run's directory (one socket per run directory, so concurrent runs in
+            // different directories do not collide), unless its path is too long for a Unix
+            // socket address; then `$XDG_RUNTIME_DIR`.
+            let in_run_dir = run_dir.join(DEFAULT_SOCKET_NAME);
+            let too_long = in_run_dir.as_os_str().len() >= MAX_SOCKET_PATH;
             let dir = std::env::var_os("XDG_RUNTIME_DIR")
                 .map(PathBuf::from)
-                .filter(|d| d.is_dir())
-                .unwrap_or_else(|| run_dir.to_path_buf());
-            return Ok(Endpoint::Unix(dir.join(DEFAULT_SOCKET_NAME)));
+                .filter(|d| too_long && d.is_dir());
+            return Ok(Endpoint::Unix(match dir {
+                Some(d) => d.join(DEFAULT_SOCKET_NAME),
+                None => in_run_dir,
+            }));
         }
         if let Some(p) = l.strip_prefix("unix:") {
             return Ok(Endpoint::Unix(PathBuf::from(p)));

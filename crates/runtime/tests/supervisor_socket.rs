@@ -264,27 +264,17 @@ fn tcp_wants_the_token_first_and_a_private_token_file() {
     assert!(queued_commands(&mut sup, &mut plant).contains(&Mode::Hold));
 }
 
-/// The default is a Unix socket in the run's directory (without `$XDG_RUNTIME_DIR`), and a stale
-/// socket file of a run that is gone is replaced.
+/// The default is a Unix socket in the run's directory (so runs in different directories do not
+/// collide), and a stale socket file of a run that is gone is replaced.
 #[test]
 fn the_default_is_a_unix_socket_and_a_stale_file_is_replaced() {
     let dir = tempfile::tempdir().unwrap();
     let cfg = CommandSocketConfig::default();
     let ep = cfg.endpoint(dir.path()).unwrap();
-    match std::env::var_os("XDG_RUNTIME_DIR").filter(|d| std::path::Path::new(d).is_dir()) {
-        Some(x) => assert_eq!(
-            ep,
-            reprise_runtime::command_socket::Endpoint::Unix(
-                std::path::PathBuf::from(x).join("reprise-command.sock")
-            )
-        ),
-        None => assert_eq!(
-            ep,
-            reprise_runtime::command_socket::Endpoint::Unix(
-                dir.path().join("reprise-command.sock")
-            )
-        ),
-    }
+    assert_eq!(
+        ep,
+        reprise_runtime::command_socket::Endpoint::Unix(dir.path().join("reprise-command.sock"))
+    );
     let rt = runtime();
     let path = dir.path().join("stale.sock");
     drop(std::os::unix::net::UnixListener::bind(&path).unwrap());

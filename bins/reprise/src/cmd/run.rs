@@ -20,7 +20,7 @@ use std::path::{Path, PathBuf};
 ///
 /// Builds the configured devices, loads the skill, and runs the 1 kHz loop on its own thread
 /// with the supervisor (teleoperation at startup), the command socket (a Unix socket of mode
-/// 0600 in $XDG_RUNTIME_DIR or DIR, path printed; TCP only with a token file, see --socket) and
+/// 0600, DIR/reprise-command.sock, path printed; TCP only with a token file, see --socket) and
 /// a recorder writing DIR/run-NNN.rlog. Commands on
 /// the socket (newline-delimited JSON, docs/command-socket.md): status, engage, disengage,
 /// start {cycles}, stop, hold, subscribe.
