@@ -74,7 +74,7 @@ fn a_slave_frozen_behind_a_device_server_trips_to_hold_as_stale() {
     // this test about the frozen device, not about the machine's stalls.
     let mut cfg = Config::default();
     cfg.safety.stale_ticks = 50;
-    let mut sup = Supervisor::new(&cfg, master.info(), slave.info()).unwrap();
+    let mut sup = Supervisor::new(cfg.sections(), master.info(), slave.info()).unwrap();
     let mut events = Events::default();
     let mut last_s = slave.read().unwrap();
     let (mut hold_at, mut stale, mut first_cause) = (None, false, None);

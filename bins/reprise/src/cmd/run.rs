@@ -132,6 +132,11 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(t) = &args.socket_token {
         socket_cfg.token_file = Some(t.clone());
     }
+    // The socket lives beside the log unless configured otherwise.
+    let dir = path
+        .parent()
+        .map(std::path::Path::to_path_buf)
+        .unwrap_or_else(|| std::path::PathBuf::from("."));
     let listener = rt
         .block_on(CommandSocket::bind(&socket_cfg, &dir))
         .context("cannot open the command socket (is another `reprise run` using it? set --socket or [supervisor.socket] listen)")?;

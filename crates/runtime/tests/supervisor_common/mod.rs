@@ -193,7 +193,7 @@ pub fn fake_cell_in_teleop() -> (
     s.set_position(Vec3::new(0.0, -0.03, 0.0));
     let cfg = Config::default();
     let sup = Supervisor::new(
-        &cfg,
+        cfg.sections(),
         &DeviceInfo::phantom_omni("m", "fake"),
         &DeviceInfo::phantom_premium_15a("s", "fake"),
     )
