@@ -4,10 +4,10 @@
 //!
 //! Data: two smooth closed 3-D curves of the peg-in-hole kind (a loop with a vertical dip), the
 //! second one traversed with a non-uniform speed profile and a small spatial offset, so the
-//! optimal path is far from the diagonal. Reference point (issue 7): dtaidistance's C
-//! implementation takes about 0.3 s for 8 000 samples without the path and 0.7 s with it on the
-//! project's machine (issue 10 asks for 3× that with the path; `bench/run.sh` measures both sides
-//! on the same data). `REPRISE_SIMD=baseline` times the portable kernel instead of AVX-512.
+//! optimal path is far from the diagonal. Reference point: dtaidistance's C implementation
+//! takes about 0.3 s for 8 000 samples without the path and 0.7 s with it on the project's
+//! machine; the target is at least 3× faster with the path (`bench/run.sh` measures both sides
+//! on the same data, docs/performance.md). `REPRISE_SIMD=baseline` times the portable kernel instead of AVX-512.
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
