@@ -73,6 +73,7 @@ pub mod encoder;
 pub mod kinematics;
 mod lifecycle;
 pub mod master;
+pub mod mix;
 pub mod noise;
 pub mod operator;
 pub mod score;
@@ -85,7 +86,8 @@ pub use cycle::{nominal_cycle, CyclePath, CycleSample, CycleShape, Segment};
 pub use master::{
     HandCommand, HandDriver, MasterCounters, SimMaster, SimMasterConfig, StylusSense,
 };
-pub use operator::{Action, OperatorConfig, OperatorTruth, SimOperator, TakeSpec};
+pub use mix::{jitter_timestamps, MixPlan};
+pub use operator::{Action, OperatorConfig, OperatorTruth, SimOperator, TakeSpec, TimingHabits};
 pub use score::{score_trajectory, HoleEntry, Score, ScoreConfig, ScoreError};
 pub use slave::{SimSlave, SimSlaveConfig, SlaveCounters};
 pub use world::{ContactConfig, PegConfig, PlateConfig, WorldConfig, WorldError};

@@ -44,11 +44,11 @@
 //! still.
 
 use crate::camera::{Camera, CameraConfig, SlaveView};
-use crate::cycle::{min_jerk, CyclePath, CycleShape};
+use crate::cycle::{min_jerk, CyclePath, CycleShape, Segment};
 use crate::master::{HandCommand, HandDriver, StylusSense};
 use crate::noise::SmoothNoise;
 use crate::world::WorldConfig;
-use rand::SeedableRng;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use reprise_hal::{Buttons, MasterToSlave, Vec3};
@@ -159,6 +159,69 @@ pub struct OperatorConfig {
     pub button_press_s: f64,
     /// Whether the hand holds the stylus at the start (default true).
     pub initially_gripping: bool,
+    /// Uneven timing of the cycle's segments, holds and pauses (default: none).
+    pub habits: TimingHabits,
+}
+
+/// How unevenly a person times the cycle (module docs, "Timing habits"). The default is none of
+/// it: every segment at the take's speed, no extra holds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TimingHabits {
+    /// Each segment's (descent, dwell, ascent, traverse) duration is multiplied by a factor drawn
+    /// uniformly from `[1 − spread, 1 + spread]`, independently per segment (0 = off).
+    pub segment_spread: f64,
+    /// Extra hold at the insertion depth of every dip, s, uniform in `[lo, hi]`.
+    pub insertion_s: (f64, f64),
+    /// Extra hover above each hole before its descent, s, uniform in `[lo, hi]` (besides the
+    /// wait for alignment).
+    pub hover_s: (f64, f64),
+    /// Probability of a pause somewhere in each traverse.
+    pub pause_probability: f64,
+    /// Length of such a pause, s, uniform in `[lo, hi]`.
+    pub pause_s: (f64, f64),
+    /// Spatial wander of each take drawn uniformly from `[lo, hi]`, m, instead of
+    /// [`OperatorConfig::wander_m`] (`None`: the configured value).
+    pub wander_range_m: Option<(f64, f64)>,
+}
+
+impl Default for TimingHabits {
+    fn default() -> Self {
+        Self {
+            segment_spread: 0.0,
+            insertion_s: (0.0, 0.0),
+            hover_s: (0.0, 0.0),
+            pause_probability: 0.0,
+            pause_s: (0.0, 0.0),
+            wander_range_m: None,
+        }
+    }
+}
+
+impl TimingHabits {
+    /// A realistic operator: segments ±40 %, insertions held 0.25–1 s, hovers of 0–0.8 s, a
+    /// pause of 0.2–1.2 s in a third of the traverses, wander 2–5 mm.
+    pub fn realistic() -> Self {
+        Self {
+            segment_spread: 0.4,
+            insertion_s: (0.25, 1.0),
+            hover_s: (0.0, 0.8),
+            pause_probability: 0.35,
+            pause_s: (0.2, 1.2),
+            wander_range_m: Some((0.002, 0.005)),
+        }
+    }
+
+    /// Whether any habit is on.
+    pub fn is_active(&self) -> bool {
+        *self != Self::default()
+    }
+
+    /// The longest extra time these habits can add to one cycle, s (four holes).
+    pub fn max_extra_per_cycle_s(&self, cycle_period_s: f64) -> f64 {
+        4.0 * (self.insertion_s.1.max(0.0) + self.hover_s.1.max(0.0) + self.pause_s.1.max(0.0))
+            + cycle_period_s * self.segment_spread.max(0.0) / 0.3
+    }
 }
 
 impl Default for OperatorConfig {
@@ -186,6 +249,7 @@ impl Default for OperatorConfig {
             settle_s: 0.3,
             button_press_s: 0.12,
             initially_gripping: true,
+            habits: TimingHabits::default(),
         }
     }
 }
@@ -251,6 +315,15 @@ impl OperatorTruth {
 
 const HISTORY: usize = 512;
 
+/// Uniform in `[lo, hi]` (`lo` when the interval is empty).
+fn uniform(rng: &mut ChaCha8Rng, lo: f64, hi: f64) -> f64 {
+    if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
+}
+
 /// Where a take is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct TakeRun {
@@ -261,6 +334,15 @@ struct TakeRun {
     gate_since_s: Option<f64>,
     speed: f64,
     gain: f64,
+    /// Wander of this take, m.
+    wander_m: f64,
+    /// Segment the phase is in (cycle · 16 + hole · 4 + segment), for the timing habits.
+    segment: i64,
+    /// Duration factor of that segment.
+    segment_factor: f64,
+    /// A hold scheduled at a phase: `(phase, duration s)`.
+    hold: Option<(f64, f64)>,
+    hold_since_s: Option<f64>,
 }
 
 /// The simulated operator (module docs).
@@ -272,6 +354,7 @@ pub struct SimOperator {
     camera: Camera,
     script: Vec<Action>,
     rng: ChaCha8Rng,
+    habit_rng: ChaCha8Rng,
     wander: SmoothNoise,
     speed_noise: SmoothNoise,
     tremor: SmoothNoise,
@@ -320,6 +403,7 @@ impl SimOperator {
             camera,
             script,
             rng,
+            habit_rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4ab1_75ee_d000_0004),
             wander,
             speed_noise,
             tremor,
@@ -496,6 +580,10 @@ impl SimOperator {
                         .speed
                         .unwrap_or_else(|| (self.cfg.take_speed_sigma * gain * xi).exp());
                     let fraction = spec.abort_at.unwrap_or(1.0).clamp(0.0, 1.0);
+                    let wander_m = match self.cfg.habits.wander_range_m {
+                        Some((lo, hi)) => uniform(&mut self.habit_rng, lo, hi),
+                        None => self.cfg.wander_m,
+                    };
                     self.take = Some(TakeRun {
                         phi: phi_start,
                         phi_start,
@@ -504,6 +592,11 @@ impl SimOperator {
                         gate_since_s: None,
                         speed: speed.max(0.05),
                         gain,
+                        wander_m,
+                        segment: i64::MIN,
+                        segment_factor: 1.0,
+                        hold: None,
+                        hold_since_s: None,
                     });
                     self.takes_done += 1;
                     self.truth
@@ -548,10 +641,27 @@ impl SimOperator {
         };
         let variation =
             1.0 + self.cfg.within_take_speed_sigma * run.gain * self.speed_noise.scalar_at(t_s);
-        let rate = TAU / self.cfg.cycle_period_s.max(1e-3) * run.speed * variation.max(0.3);
+        let mut rate = TAU / self.cfg.cycle_period_s.max(1e-3) * run.speed * variation.max(0.3);
+        if self.cfg.habits.is_active() {
+            self.enter_segment(&mut run);
+            rate /= run.segment_factor.max(0.05);
+        }
+        let mut holding = false;
+        if let Some((at, duration_s)) = run.hold {
+            if run.phi >= at {
+                let since = *run.hold_since_s.get_or_insert(t_s);
+                if t_s - since >= duration_s {
+                    run.hold = None;
+                    run.hold_since_s = None;
+                } else {
+                    holding = true;
+                }
+            }
+        }
         let mut done = false;
         if run.phi >= run.phi_end {
             done = true;
+        } else if holding {
         } else if run.phi >= run.next_gate {
             // At the top of a descent: wait until the peg is seen over the hole.
             let (hole, _, _) = self.path.locate(run.next_gate);
@@ -564,15 +674,66 @@ impl SimOperator {
                 run.gate_since_s = None;
             }
         } else {
-            run.phi = (run.phi + rate * dt_s).min(run.next_gate).min(run.phi_end);
+            let hold_at = run.hold.map_or(f64::INFINITY, |h| h.0);
+            run.phi = (run.phi + rate * dt_s)
+                .min(run.next_gate)
+                .min(run.phi_end)
+                .min(hold_at);
         }
         self.target_s = self.path.position_at(run.phi);
         let envelope = self.path.wander_envelope(run.phi);
-        let w = self.wander.at(t_s) * (self.cfg.wander_m * run.gain * envelope);
+        let w = self.wander.at(t_s) * (run.wander_m * run.gain * envelope);
         self.wander_now = Vec3::new(w.x, 0.5 * w.y, w.z);
         self.publish_phase(run.phi, run.phi - run.phi_start);
         self.take = Some(run);
         done
+    }
+
+    /// On entering a new segment of the cycle: draw its duration factor and schedule its hold
+    /// (timing habits, module docs).
+    fn enter_segment(&mut self, run: &mut TakeRun) {
+        let (hole, segment, _) = self.path.locate(run.phi);
+        let kind = match segment {
+            Segment::Descend => 0,
+            Segment::Dwell => 1,
+            Segment::Ascend => 2,
+            Segment::Traverse => 3,
+        };
+        let id = (run.phi / TAU).floor() as i64 * 16 + hole as i64 * 4 + kind;
+        if id == run.segment {
+            return;
+        }
+        run.segment = id;
+        let h = self.cfg.habits;
+        let r = &mut self.habit_rng;
+        run.segment_factor = uniform(r, 1.0 - h.segment_spread, 1.0 + h.segment_spread);
+        let (lo, hi) = match segment {
+            Segment::Descend => h.hover_s,
+            Segment::Dwell => h.insertion_s,
+            Segment::Ascend => (0.0, 0.0),
+            Segment::Traverse => {
+                if uniform(r, 0.0, 1.0) < h.pause_probability {
+                    h.pause_s
+                } else {
+                    (0.0, 0.0)
+                }
+            }
+        };
+        let duration_s = uniform(r, lo, hi);
+        if duration_s > 0.0 {
+            let s = self.path.shape;
+            let at = match segment {
+                Segment::Traverse => {
+                    run.phi
+                        + uniform(r, 0.2, 0.8)
+                            * (1.0 - 2.0 * s.descend_fraction - s.dwell_fraction)
+                            * FRAC_PI_2
+                }
+                _ => run.phi,
+            };
+            run.hold = Some((at, duration_s));
+            run.hold_since_s = None;
+        }
     }
 
     fn publish_phase(&self, phi: f64, progress: f64) {

@@ -12,6 +12,10 @@
 //!    - Experiment 3 — incomplete takes: the takes of experiment 1 (same seed), every one but the
 //!      reference clipped at a fraction drawn uniformly from `[0.4, 0.7]` of its duration (as the
 //!      paper builds its experiment 3 from the data of experiment 1).
+//!    - Experiment 4 — realistic mix ([`MixPlan`]): 4–6 takes, each starting above a hole drawn
+//!      at random, by an operator who times every segment independently (±40 %), holds each
+//!      insertion 0.25–1 s, hovers and pauses unevenly and wanders 2–5 mm; 1–3 takes clipped
+//!      to 30–80 %; timestamps with ±0.3 ms jitter. The reference is the last take (full).
 //! 2. **Learn**: every method learns from the same takes with the same reference (the last take:
 //!    a full take by the most practised operator).
 //! 3. **Run**: every skill runs on the simulated slave through the supervisor's autonomous mode
@@ -28,6 +32,9 @@
 //!   with `t_r` the time at which the reference take's true phase was `φ` (the middle of the
 //!   interval when the operator paused there), `u_r` the method's progress of the reference.
 //!   The per-DOF paper form contributes every DOF's estimate.
+//! - **Dip-bottom (landmark) error** ([`landmark_rms`]): every complete dip of every
+//!   non-reference take against the reference's dip at the same hole, in estimated phase; a
+//!   dip's bottom is midway (in phase) between its half-depth crossings.
 //! - **Trajectory error** of the first reproduced cycle (the slave's measured positions over one
 //!   reference period from the start) against [`reprise_sim::nominal_cycle`], both resampled to
 //!   [`TRAJ_SAMPLES`] uniform samples: *time-indexed RMSE* after the best circular shift of the
@@ -46,7 +53,10 @@ use reprise_learn::dtw::{DtwOptions, DtwWorkspace, Series};
 use reprise_learn::{
     learn, Demonstration, LearnOptions, LearnReport, Learned, Method, RolloutLength, SkillKind,
 };
-use reprise_sim::{nominal_cycle, score_trajectory, Action, CyclePath, ScoreConfig, TakeSpec};
+use reprise_sim::{
+    jitter_timestamps, nominal_cycle, score_trajectory, Action, CyclePath, MixPlan, ScoreConfig,
+    TakeSpec,
+};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 use std::path::{Path, PathBuf};
@@ -65,7 +75,7 @@ pub const ALL_METHODS: [Method; 4] = [
 /// What to run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExperimentOptions {
-    /// Experiments (1, 2, 3).
+    /// Experiments (1, 2, 3, 4).
     pub experiments: Vec<u8>,
     /// Methods.
     pub methods: Vec<Method>,
@@ -90,7 +100,7 @@ pub struct ExperimentOptions {
 impl Default for ExperimentOptions {
     fn default() -> Self {
         Self {
-            experiments: vec![1, 2, 3],
+            experiments: vec![1, 2, 3, 4],
             methods: ALL_METHODS.to_vec(),
             seeds: 5,
             first_seed: 0,
@@ -132,6 +142,11 @@ pub struct MethodResult {
     pub hole_margin_m: [f64; 4],
     /// Phase-recovery RMS error over the non-reference takes, rad.
     pub phase_rms_rad: Option<f64>,
+    /// Landmark error: RMS over the non-reference takes' dips of the estimated phase of each
+    /// dip's bottom against the reference's dip at the same hole, rad
+    /// ([`reprise_learn::synth::landmark_phase_error`]).
+    #[serde(default)]
+    pub landmark_rms_rad: Option<f64>,
     /// Time-indexed RMSE of the first reproduced cycle against the nominal one, m.
     pub traj_rmse_m: Option<f64>,
     /// DTW RMS of the first reproduced cycle against the nominal one, m.
@@ -204,6 +219,9 @@ pub struct Cell {
     pub holes: Option<Spread>,
     /// Phase-recovery RMS error, rad.
     pub phase_rms_rad: Option<Spread>,
+    /// Landmark (dip-bottom) phase RMS error, rad.
+    #[serde(default)]
+    pub landmark_rms_rad: Option<Spread>,
     /// Time-indexed RMSE, m.
     pub traj_rmse_m: Option<Spread>,
     /// DTW RMS, m.
@@ -470,6 +488,7 @@ fn evaluate_method(
         smallest_margin_m: None,
         hole_margin_m: [f64::NEG_INFINITY; 4],
         phase_rms_rad: None,
+        landmark_rms_rad: None,
         traj_rmse_m: None,
         traj_dtw_m: None,
         components: Vec::new(),
@@ -486,6 +505,7 @@ fn evaluate_method(
     };
     res.components = learned.skill.summary.components.clone();
     res.phase_rms_rad = phase_recovery_rms(&learned.report, takes, reference);
+    res.landmark_rms_rad = landmark_rms(&learned.report, &demos, reference);
     let run = match session::run_skill(cell, &learned.skill, start_m, opts.run_cycles, log_path) {
         Ok(r) => r,
         Err(e) => {
@@ -541,8 +561,8 @@ pub fn run(
             opts.takes
         );
     }
-    if let Some(e) = opts.experiments.iter().find(|e| !(1..=3).contains(*e)) {
-        bail!("experiment {e} does not exist (1, 2, 3)");
+    if let Some(e) = opts.experiments.iter().find(|e| !(1..=4).contains(*e)) {
+        bail!("experiment {e} does not exist (1, 2, 3, 4)");
     }
     if opts.methods.is_empty() || opts.seeds == 0 {
         bail!("nothing to run: give at least one method and one seed");
@@ -568,7 +588,10 @@ pub fn run(
         let mut exp1: Option<Vec<RecordedTake>> = None;
         for &e in &opts.experiments {
             let rec_exp = if e == 3 { 1 } else { e };
+            let mix = (e == 4).then(|| MixPlan::draw(seed));
+            let reference = mix.as_ref().map_or(reference, |p| p.reference);
             let recorded = match (rec_exp, &exp1) {
+                (4, _) => record_mix(opts, seed, mix.as_ref(), &logs)?,
                 (1, Some(t)) => t.clone(),
                 _ => {
                     let c = cell(opts, rec_exp, seed);
@@ -594,7 +617,9 @@ pub fn run(
                     rec.takes
                 }
             };
-            let (takes, kept): (Vec<RecordedTake>, Vec<f64>) = if e == 3 {
+            let (takes, kept): (Vec<RecordedTake>, Vec<f64>) = if let Some(plan) = &mix {
+                clip_mix(&recorded, plan)?
+            } else if e == 3 {
                 let mut out = Vec::new();
                 let mut kept = Vec::new();
                 for (j, t) in recorded.iter().enumerate() {
@@ -651,6 +676,76 @@ pub fn run(
     })
 }
 
+/// The takes of experiment 4 (the realistic mix of `plan`, [`MixPlan`]): the operator with the
+/// plan's timing habits plays the plan's script; every take's timestamps get the plan's jitter.
+fn record_mix(
+    opts: &ExperimentOptions,
+    seed: u64,
+    plan: Option<&MixPlan>,
+    logs: &Path,
+) -> Result<Vec<RecordedTake>> {
+    let Some(plan) = plan else {
+        bail!("experiment 4 without a plan");
+    };
+    let mut c = cell(opts, 4, seed);
+    c.operator.habits = plan.habits;
+    let path = logs.join(format!("exp4-seed{seed}-takes.rlog"));
+    let _ = std::fs::remove_file(&path);
+    let rec = session::record_takes(&c, plan.script(), &path)?;
+    if !opts.keep_logs {
+        let _ = std::fs::remove_file(&path);
+    }
+    if rec.takes.len() != plan.takes.len() {
+        bail!(
+            "experiment 4 seed {seed}: {} takes recorded, {} planned",
+            rec.takes.len(),
+            plan.takes.len()
+        );
+    }
+    rec.takes
+        .into_iter()
+        .enumerate()
+        .map(|(j, mut t)| {
+            let mut ts = t.demo.t_s.clone();
+            jitter_timestamps(
+                &mut ts,
+                plan.jitter_s,
+                seed.wrapping_mul(31).wrapping_add(j as u64),
+            );
+            t.demo = Demonstration::new(
+                t.demo.name.clone(),
+                t.demo.dof_names.clone(),
+                ts,
+                t.demo.columns.clone(),
+            )?;
+            Ok(t)
+        })
+        .collect()
+}
+
+/// The takes of `plan` clipped to their kept fractions, with the fractions.
+fn clip_mix(recorded: &[RecordedTake], plan: &MixPlan) -> Result<(Vec<RecordedTake>, Vec<f64>)> {
+    let mut out = Vec::new();
+    let mut kept = Vec::new();
+    for (j, t) in recorded.iter().enumerate() {
+        let f = plan.kept_fraction.get(j).copied().unwrap_or(1.0);
+        out.push(if f < 1.0 { clip(t, f)? } else { t.clone() });
+        kept.push(f);
+    }
+    Ok((out, kept))
+}
+
+/// The dip-bottom landmark error of a learn report (rad; module docs): dips deeper than 5 mm on
+/// the vertical axis, matched within 15 mm across.
+pub fn landmark_rms(
+    report: &LearnReport,
+    demos: &[Demonstration],
+    reference: usize,
+) -> Option<f64> {
+    reprise_learn::synth::landmark_phase_error(demos, report, reference, 1, 0.005, 0.015)
+        .map(|e| e.bottom_rms_rad)
+}
+
 /// Table I's cells from the trials.
 pub fn summarise(opts: &ExperimentOptions, trials: &[Trial]) -> Vec<Cell> {
     let mut cells = Vec::new();
@@ -669,6 +764,7 @@ pub fn summarise(opts: &ExperimentOptions, trials: &[Trial]) -> Vec<Cell> {
                 method: m.as_str().to_string(),
                 holes: col(&|r| Some(r.holes as f64)),
                 phase_rms_rad: col(&|r| r.phase_rms_rad),
+                landmark_rms_rad: col(&|r| r.landmark_rms_rad),
                 traj_rmse_m: col(&|r| r.traj_rmse_m),
                 traj_dtw_m: col(&|r| r.traj_dtw_m),
                 failures: rs.iter().filter(|r| r.error.is_some()).count(),
@@ -739,6 +835,9 @@ pub fn table_markdown(report: &ExperimentReport) -> String {
     });
     section(&mut s, "Phase-recovery RMS error (deg)", &|c| {
         fmt_spread(&c.phase_rms_rad, 180.0 / std::f64::consts::PI, 1)
+    });
+    section(&mut s, "Dip-bottom phase RMS error (rad)", &|c| {
+        fmt_spread(&c.landmark_rms_rad, 1.0, 3)
     });
     section(&mut s, "Trajectory RMSE, time-indexed (mm)", &|c| {
         fmt_spread(&c.traj_rmse_m, 1e3, 1)

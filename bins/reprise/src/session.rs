@@ -213,7 +213,9 @@ pub(crate) fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
         .map(|a| match a {
             Action::Take(t) => {
                 let speed = t.speed.unwrap_or(0.5).max(0.2);
-                f64::from(t.cycles.max(1)) * op.cycle_period_s / speed
+                f64::from(t.cycles.max(1))
+                    * (op.cycle_period_s / speed
+                        + op.habits.max_extra_per_cycle_s(op.cycle_period_s) / speed.min(1.0))
                     + 4.0 * op.align_timeout_s
                     + 3.0 * op.arrive_timeout_s
                     + 5.0

@@ -82,7 +82,7 @@ impl Processed {
 
 /// Linear interpolation of `(t, y)` at `tq` (clamped at the ends). `t` strictly increasing.
 /// `hint` speeds up monotone queries.
-fn interp(t: &[f64], y: &[f64], tq: f64, hint: &mut usize) -> f64 {
+pub(crate) fn interp(t: &[f64], y: &[f64], tq: f64, hint: &mut usize) -> f64 {
     let n = t.len();
     if n == 0 {
         return 0.0;

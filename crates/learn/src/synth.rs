@@ -343,3 +343,156 @@ pub fn evaluate(
         reproduction_rms_m: (se / traj.x.len().max(1) as f64).sqrt(),
     })
 }
+
+/// One dip of a take into a hole: where the tip passed half depth going down and coming up.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Dip {
+    /// Time of the downward half-depth crossing, s from the take's first row.
+    pub down_s: f64,
+    /// Time of the upward half-depth crossing, s from the take's first row.
+    pub up_s: f64,
+    /// Mean position of the other axes between the two crossings (which hole), in the take's
+    /// units.
+    pub across: Vec<f64>,
+}
+
+/// The complete dips of a take along the axis `up` (higher values are up): maximal runs of rows
+/// below the half level between the take's typical height (its median) and its lowest point,
+/// that begin and end inside the take, crossing times linearly interpolated. A take less than
+/// `min_depth` deep has none.
+pub fn dips(demo: &Demonstration, up: usize, min_depth: f64) -> Vec<Dip> {
+    let (Some(y), t) = (demo.columns.get(up), &demo.t_s) else {
+        return Vec::new();
+    };
+    let n = y.len().min(t.len());
+    if n < 3 {
+        return Vec::new();
+    }
+    let mut sorted: Vec<f64> = y[..n].to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let top = sorted[n / 2];
+    let bottom = sorted[0];
+    if !(top - bottom >= min_depth) {
+        return Vec::new();
+    }
+    let half = 0.5 * (top + bottom);
+    let t0 = t[0];
+    let cross = |i: usize| {
+        // Between rows i-1 and i.
+        let (a, b) = (y[i - 1], y[i]);
+        let w = if b != a { (half - a) / (b - a) } else { 0.5 };
+        t[i - 1] + w.clamp(0.0, 1.0) * (t[i] - t[i - 1]) - t0
+    };
+    let mut out = Vec::new();
+    let mut i = 1;
+    while i < n {
+        if y[i] < half && y[i - 1] >= half {
+            let start = i;
+            let mut j = i;
+            while j < n && y[j] < half {
+                j += 1;
+            }
+            if j < n {
+                let across = (0..demo.columns.len())
+                    .filter(|&c| c != up)
+                    .map(|c| demo.columns[c][start..j].iter().sum::<f64>() / (j - start) as f64)
+                    .collect();
+                out.push(Dip {
+                    down_s: cross(start),
+                    up_s: cross(j),
+                    across,
+                });
+            }
+            i = j + 1;
+        } else {
+            i += 1;
+        }
+    }
+    out
+}
+
+/// How well the estimated phases of a learn report line up the takes' dips with the
+/// reference's.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LandmarkError {
+    /// RMS over the matched dips of the non-reference takes of the phase error of the dip's
+    /// bottom, rad.
+    pub bottom_rms_rad: f64,
+    /// Largest absolute bottom error, rad.
+    pub bottom_max_rad: f64,
+    /// RMS of the errors at the half-depth crossings themselves (both edges), rad.
+    pub edge_rms_rad: f64,
+    /// Dips compared.
+    pub dips: usize,
+}
+
+/// The landmark metric of a rhythmic learn report: every complete dip of every non-reference
+/// take ([`dips`]) is matched to the reference's dip nearest across (the same hole, at most
+/// `match_radius` away); a dip's bottom is placed, in estimated phase, midway between the phases
+/// of its two half-depth crossings (so it does not depend on how long the tip stayed down), and
+/// its error is the wrapped difference to the reference dip's bottom phase. Every model group's
+/// estimate counts. `None` when no dip could be compared.
+pub fn landmark_phase_error(
+    demos: &[Demonstration],
+    report: &crate::learn::LearnReport,
+    reference: usize,
+    up: usize,
+    min_depth: f64,
+    match_radius: f64,
+) -> Option<LandmarkError> {
+    use crate::circular::wrap_pi;
+    let phase = |take: &crate::learn::TakeReport, g: usize, t: f64| -> Option<f64> {
+        let p = take.progress.get(g)?;
+        Some(TAU * crate::preprocess::interp(&take.t_s, p, t, &mut 0))
+    };
+    let bottom = |take: &crate::learn::TakeReport, g: usize, d: &Dip| -> Option<(f64, f64, f64)> {
+        let a = phase(take, g, d.down_s)?;
+        let b = phase(take, g, d.up_s)?;
+        Some((a + 0.5 * wrap_pi(b - a), a, b))
+    };
+    let rrep = report.takes.get(reference)?;
+    let rdips = dips(demos.get(reference)?, up, min_depth);
+    let (mut s2, mut e2, mut max, mut n) = (0.0, 0.0, 0.0f64, 0usize);
+    for (j, (demo, rep)) in demos.iter().zip(&report.takes).enumerate() {
+        if j == reference {
+            continue;
+        }
+        for d in dips(demo, up, min_depth) {
+            let nearest = rdips
+                .iter()
+                .map(|r| {
+                    let dist2: f64 = r
+                        .across
+                        .iter()
+                        .zip(&d.across)
+                        .map(|(a, b)| (a - b).powi(2))
+                        .sum();
+                    (dist2, r)
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0));
+            let Some((dist2, rd)) = nearest else { continue };
+            if dist2.sqrt() > match_radius {
+                continue;
+            }
+            for g in 0..rep.progress.len() {
+                let gr = g.min(rrep.progress.len().saturating_sub(1));
+                let (Some((bt, at, ut)), Some((br, ar, ur))) =
+                    (bottom(rep, g, &d), bottom(rrep, gr, rd))
+                else {
+                    continue;
+                };
+                let e = wrap_pi(bt - br);
+                s2 += e * e;
+                e2 += 0.5 * (wrap_pi(at - ar).powi(2) + wrap_pi(ut - ur).powi(2));
+                max = max.max(e.abs());
+                n += 1;
+            }
+        }
+    }
+    (n > 0).then(|| LandmarkError {
+        bottom_rms_rad: (s2 / n as f64).sqrt(),
+        bottom_max_rad: max,
+        edge_rms_rad: (e2 / n as f64).sqrt(),
+        dips: n,
+    })
+}

@@ -17,7 +17,10 @@ use std::path::PathBuf;
 /// DIR/results.json, DIR/table.md and the figures of the first seed under DIR/figures/.
 ///
 /// Experiments: 1 = temporal and spatial variation; 2 = each take starts and ends above a
-/// different hole; 3 = the takes of 1 with all but the reference clipped to 40–70 %.
+/// different hole; 3 = the takes of 1 with all but the reference clipped to 40–70 %;
+/// 4 = realistic mix: 4–6 takes from random holes, segments timed independently (±40 %),
+/// insertions held 0.25–1 s, uneven hovers and pauses, 2–5 mm wander, 1–3 takes clipped to
+/// 30–80 %, timestamp jitter.
 ///
 /// Example:
 ///
@@ -27,8 +30,8 @@ use std::path::PathBuf;
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct Args {
-    /// Experiments to run, comma-separated (1, 2, 3).
-    #[arg(long, value_delimiter = ',', default_values_t = [1u8, 2, 3])]
+    /// Experiments to run, comma-separated (1, 2, 3, 4).
+    #[arg(long, value_delimiter = ',', default_values_t = [1u8, 2, 3, 4])]
     pub experiments: Vec<u8>,
     /// Methods, comma-separated (em-dmp, em-dmp-paper, dtw-gmr, dtw-dmp).
     #[arg(
