@@ -854,6 +854,11 @@ pub fn table_markdown(report: &ExperimentReport) -> String {
         o.cycle_period_s,
         o.takes - 1
     ));
+    if o.experiments.contains(&4) {
+        s.push_str(
+            "Experiment 4 draws its own 4–6 takes per seed (reference: the last, a full take).\n",
+        );
+    }
     s
 }
 

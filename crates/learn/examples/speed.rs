@@ -1,6 +1,7 @@
-//! Learning time on four 15-second rhythmic takes recorded at 1 kHz, default settings.
+//! Learning time on 15-second rhythmic takes recorded at 1 kHz (six by default), default
+//! settings.
 //!
-//! `cargo run --release -p reprise-learn --example speed`
+//! `cargo run --release -p reprise-learn --example speed [-- TAKES]`
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
@@ -8,7 +9,12 @@ use reprise_learn::{learn, Demonstration, LearnOptions};
 use std::time::Instant;
 
 fn main() {
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(6);
     let so = SynthOptions {
+        takes: n,
         clipped: vec![false],
         speed_range: (10.0 / 15.0, 10.0 / 15.0),
         ..SynthOptions::default()

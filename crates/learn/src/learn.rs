@@ -192,11 +192,17 @@ pub struct Learned {
     pub report: LearnReport,
 }
 
+/// Window of the Savitzky–Golay derivative of a take's estimated progress in
+/// [`retimed_rows`], as a fraction of the reference period: short enough to follow segments
+/// timed independently (a descent lasts about 5 % of a cycle), long enough to smooth the
+/// path's grid steps.
+const RETIME_WINDOW: f64 = 0.03;
+
 /// Rows `[F_dofs.., x_dofs..]` of one take with its derivatives re-expressed at the reference's
 /// phase rate. With `U(t)` the take's estimated progress in seconds of reference time and
 /// `σ = dU/dt` its speed relative to the reference, the path `X(U)` has
 /// `X' = ẋ/σ` and `X'' = (ẍ − X' σ̇)/σ²`; the forcing target is computed from `(X, X', X'')`.
-/// `σ` comes from a Savitzky–Golay derivative of `U` over a tenth of the period and is clamped
+/// `σ` comes from a Savitzky–Golay derivative of `U` over [`RETIME_WINDOW`] of the period and is clamped
 /// to `[1/3, 3]`.
 #[allow(clippy::too_many_arguments)]
 fn retimed_rows(
@@ -212,7 +218,7 @@ fn retimed_rows(
     let n = p.len().min(progress.len());
     let dt = if n > 1 { p.t_s[1] - p.t_s[0] } else { 1.0 };
     let u: Vec<f64> = progress[..n].iter().map(|v| v * period).collect();
-    let mut m = ((0.1 * period / dt) / 2.0).round().max(2.0) as usize;
+    let mut m = ((RETIME_WINDOW * period / dt) / 2.0).round().max(2.0) as usize;
     if 2 * m + 1 > n {
         m = n.saturating_sub(1) / 2;
     }
@@ -368,16 +374,18 @@ pub fn learn(
                     .collect()
             })
             .collect();
+        let nd = dofs.len();
+        let positions: Vec<usize> = (nd..2 * nd).collect();
         let mut res = phase_em(
             &takes,
             cols.len(),
+            &positions,
             r,
             canonical,
             &opts.em,
             (gi, n_groups),
             progress,
         )?;
-        let nd = dofs.len();
         if opts.retime_forcing && demos.len() > 1 {
             // Forcing terms of every take re-timed to the reference's phase rate, then a final
             // M-step on them (docs/method.md, "Re-timed forcing terms").

@@ -61,7 +61,7 @@ pub use gmm::{fit, fit_from, FitOptions, FitReport, Gmm};
 pub use gmr::GmrQuery;
 pub use learn::{learn, Amplitude, LearnOptions, LearnReport, Learned, Method, TakeReport};
 pub use phase_em::{
-    ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
+    AlignOn, ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
     PhaseEmOptions, PhaseSpan, PhaseUpdate, Stage,
 };
 pub use preprocess::{SmoothOptions, TimeBase};

@@ -64,6 +64,22 @@ pub enum PhaseUpdate {
     },
 }
 
+/// Which observed dimensions the phase update's likelihood uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AlignOn {
+    /// Every observed dimension, forcing terms included (default: measured better, see
+    /// docs/method.md).
+    Everything,
+    /// Only the positions. The forcing term of a take performed `k×` faster is about `k²`
+    /// larger, so aligning on it could confuse speed with phase; measured, dropping it loses
+    /// more (the forcing term is what tells a descent from an ascent through the same point).
+    Positions,
+}
+
+fn align_on_before_option() -> AlignOn {
+    AlignOn::Everything
+}
+
 /// How many components.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ComponentChoice {
@@ -99,6 +115,9 @@ pub struct PhaseEmOptions {
     pub alignment: GlobalAlignment,
     /// Phase update.
     pub update: PhaseUpdate,
+    /// Dimensions the monotone-path update and the global alignment align on.
+    #[serde(default = "align_on_before_option")]
+    pub align_on: AlignOn,
     /// Number of components.
     pub components: ComponentChoice,
     /// GMM initialisation.
@@ -127,6 +146,7 @@ impl Default for PhaseEmOptions {
                 grid: 256,
                 max_speed: 3.0,
             },
+            align_on: AlignOn::Everything,
             components: ComponentChoice::Bic {
                 min: 20,
                 max: 60,
@@ -239,10 +259,13 @@ pub enum Stage {
 }
 
 /// Runs phase-EM for one model group. `takes[j]` is `n_j × d_o` row-major; the reference's
-/// phase is known.
+/// phase is known. `positions`: which observed dimensions are positions (for
+/// [`AlignOn::Positions`]; empty means every dimension).
+#[allow(clippy::too_many_arguments)]
 pub fn phase_em(
     takes: &[Vec<f64>],
     d_o: usize,
+    positions: &[usize],
     reference: usize,
     canonical: CanonicalSystem,
     opts: &PhaseEmOptions,
@@ -286,6 +309,34 @@ pub fn phase_em(
         }
     };
 
+    // The dimensions the path search aligns on, and every take restricted to them.
+    let align_dims: Vec<usize> = match opts.align_on {
+        AlignOn::Positions if !positions.is_empty() && positions.iter().all(|&p| p < d_o) => {
+            positions.to_vec()
+        }
+        _ => (0..d_o).collect(),
+    };
+    let mut marginal_dims = align_dims.clone();
+    marginal_dims.push(d_o);
+    let align_obs: Vec<Vec<f64>> = if align_dims.len() == d_o {
+        takes.to_vec()
+    } else {
+        takes
+            .iter()
+            .map(|t| {
+                t.chunks_exact(d_o)
+                    .flat_map(|row| align_dims.iter().map(move |&c| row[c]))
+                    .collect()
+            })
+            .collect()
+    };
+    let path_model = |g: &Gmm, grid: usize| -> Result<PathModel> {
+        if align_dims.len() == d_o {
+            PathModel::new(g, canonical, grid)
+        } else {
+            PathModel::new(&g.marginal(&marginal_dims)?, canonical, grid)
+        }
+    };
     let path_settings = |grid: usize, clip_nats: f64, max_speed: f64| {
         let nominal = grid as f64 / (n_ref - 1) as f64;
         PathSettings {
@@ -333,11 +384,11 @@ pub fn phase_em(
             opts,
             &prog[reference..=reference],
         )?;
-        let pm = PathModel::new(&gmm, canonical, grid)?;
+        let pm = path_model(&gmm, grid)?;
         let st = path_settings(grid, clip, speed);
         for j in 0..takes.len() {
             if j != reference {
-                prog[j] = pm.best_path(&takes[j], &st).progress;
+                prog[j] = pm.best_path(&align_obs[j], &st).progress;
             }
         }
     }
@@ -387,14 +438,14 @@ pub fn phase_em(
                     clip_nats,
                     max_speed,
                 } => {
-                    let pm = PathModel::new(&model, canonical, grid)?;
+                    let pm = path_model(&model, grid)?;
                     let st = path_settings(grid, clip_nats, max_speed);
                     (0..takes.len())
                         .map(|j| {
                             if j == reference {
                                 prog[j].clone()
                             } else {
-                                pm.best_path(&takes[j], &st).progress
+                                pm.best_path(&align_obs[j], &st).progress
                             }
                         })
                         .collect()
@@ -465,25 +516,47 @@ pub fn phase_em(
         };
         let data = assemble(takes, d_o, &prog, canonical);
         let n = data.len() / d;
+        // Candidates are independent: fit them in parallel, then pick in candidate order (the
+        // result does not depend on the number of threads).
+        let cands: Vec<usize> = (min.max(1)..=max).step_by(step.max(1)).collect();
+        let fitted: Vec<Result<(usize, f64, Gmm)>> = std::thread::scope(|scope| {
+            let handles: Vec<_> = cands
+                .iter()
+                .map(|&cand| {
+                    let (data, circ, prog) = (&data, &circ, &prog);
+                    scope.spawn(move || -> Result<(usize, f64, Gmm)> {
+                        let m = fit_group_capped(
+                            data,
+                            d,
+                            circ,
+                            cand,
+                            opts,
+                            prog,
+                            opts.inner_iterations.max(1),
+                        )?;
+                        let ll = m.log_likelihood(data)?;
+                        Ok((cand, bic(ll, m.k(), d, n), m))
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| {
+                    h.join().unwrap_or_else(|_| {
+                        Err(LearnError::Numerical(
+                            "a component-count fit panicked".into(),
+                        ))
+                    })
+                })
+                .collect()
+        });
         let mut best: Option<(usize, f64, Gmm)> = None;
-        let mut cand = min.max(1);
-        while cand <= max {
-            let m = fit_group_capped(
-                &data,
-                d,
-                &circ,
-                cand,
-                opts,
-                &prog,
-                opts.inner_iterations.max(1),
-            )?;
-            let ll = m.log_likelihood(&data)?;
-            let b = bic(ll, m.k(), d, n);
+        for f in fitted {
+            let (cand, b, m) = f?;
             bic_table.push((cand, b));
             if best.as_ref().map(|(_, bb, _)| b < *bb).unwrap_or(true) {
                 best = Some((cand, b, m));
             }
-            cand += step.max(1);
         }
         match best {
             Some((kb, _, m)) if kb != k => {

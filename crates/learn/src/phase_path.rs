@@ -245,6 +245,7 @@ impl PathModel {
         let mut cur = vec![f64::NEG_INFINITY; nu];
         let mut back = vec![0u8; n * nu];
         let step = step.min(255);
+        let mut window = std::collections::VecDeque::with_capacity(step + 2);
         if n == 0 {
             return Path {
                 progress: Vec::new(),
@@ -264,20 +265,21 @@ impl PathModel {
             for v in cur[reach..].iter_mut() {
                 *v = f64::NEG_INFINITY;
             }
+            // Sliding-window maximum of `prev` over `[j − step, j]` (a monotone deque: O(1)
+            // per grid point instead of O(step)); on ties the latest index, i.e. the smallest
+            // advance, wins.
+            window.clear();
             for j in 0..reach {
-                let mut best = f64::NEG_INFINITY;
-                let mut arg = 0u8;
-                let lo = j.saturating_sub(step);
-                // Prefer the smallest advance on ties (the order below visits it first).
-                for (off, jp) in (lo..=j).rev().enumerate() {
-                    let v = prev[jp];
-                    if v > best {
-                        best = v;
-                        arg = off as u8;
-                    }
+                while window.back().is_some_and(|&q| prev[q] <= prev[j]) {
+                    window.pop_back();
                 }
-                cur[j] = best + row[j % ng];
-                b[j] = arg;
+                window.push_back(j);
+                while window.front().is_some_and(|&q| q + step < j) {
+                    window.pop_front();
+                }
+                let arg = window.front().map_or(0, |&q| j - q);
+                cur[j] = prev[j - arg] + row[j % ng];
+                b[j] = arg as u8;
             }
             std::mem::swap(&mut prev, &mut cur);
         }

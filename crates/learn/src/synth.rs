@@ -82,9 +82,76 @@ pub struct Take {
     pub wander: [Vec<(f64, f64, f64)>; 3],
     /// White sensor noise standard deviation, m.
     pub noise_m: f64,
+    /// Duration factor of each segment the take passes through, from its start phase on
+    /// ([`SEGMENT_BOUNDS`] per quarter; empty: every segment at the same pace). The phase is
+    /// piecewise linear in the (warped) time with these relative durations.
+    pub segment_factors: Vec<f64>,
+}
+
+/// Where the segments of a quarter begin, as fractions of the quarter: hover, descent, ascent,
+/// hover, traverse. The nominal cycle is at rest or at its dip bottom at every boundary, so a
+/// change of pace there keeps the motion continuous.
+pub const SEGMENT_BOUNDS: [f64; 5] = [0.0, 0.05, 0.25, 0.45, 0.5];
+
+/// Segment boundary `i` (counting from the start of quarter 0 over every cycle), rad.
+fn segment_boundary(i: i64) -> f64 {
+    let q = i.div_euclid(5);
+    FRAC_PI_2 * (q as f64 + SEGMENT_BOUNDS[i.rem_euclid(5) as usize])
 }
 
 impl Take {
+    /// The phase reached after the fraction `w ∈ [0, 1]` of the take's (warped) time: linear
+    /// without segment factors, else piecewise linear with the segments' relative durations.
+    fn phase_of_warped(&self, w: f64) -> f64 {
+        let total = TAU * self.span;
+        if self.segment_factors.is_empty() || !(total > 0.0) {
+            return self.start_phase + total * w;
+        }
+        let end = self.start_phase + total;
+        // Pieces: (phase from, phase to, factor).
+        // Factor k belongs to segment `quarter_first + k` (as drawn).
+        let quarter_first = ((self.start_phase / FRAC_PI_2).floor() as i64) * 5;
+        let mut i = quarter_first;
+        while segment_boundary(i + 1) <= self.start_phase {
+            i += 1;
+        }
+        let mut pieces = Vec::new();
+        let mut from = self.start_phase;
+        while from < end {
+            let to = segment_boundary(i + 1).min(end);
+            let k = (i - quarter_first).max(0) as usize;
+            let f = self.segment_factors[k.min(self.segment_factors.len() - 1)];
+            pieces.push((from, to, f.max(1e-3)));
+            from = to;
+            i += 1;
+        }
+        let cost: f64 = pieces.iter().map(|(a, b, f)| (b - a) * f).sum();
+        let mut left = w.clamp(0.0, 1.0) * cost;
+        for &(a, b, f) in &pieces {
+            let c = (b - a) * f;
+            if left <= c {
+                return a + left / f;
+            }
+            left -= c;
+        }
+        end
+    }
+
+    /// Fraction of the take's duration at which it reaches phase `phi` (its start phase plus
+    /// `[0, 2π·span]`), by bisection: the inverse of [`Take::phase_at`] in normalised time.
+    pub fn time_fraction_of_phase(&self, phi: f64) -> f64 {
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if self.phase_of_warped(self.warp_fn(mid)) < phi {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        0.5 * (lo + hi)
+    }
+
     /// Monotone warp `w: [0,1] → [0,1]`.
     pub fn warp_fn(&self, tau: f64) -> f64 {
         let mut w = tau;
@@ -111,7 +178,7 @@ impl Take {
 
     /// True (unwrapped) phase at time `t_s` from the take's start.
     pub fn phase_at(&self, t_s: f64) -> f64 {
-        self.start_phase + TAU * self.span * self.warp_fn((t_s / self.duration_s).clamp(0.0, 1.0))
+        self.phase_of_warped(self.warp_fn((t_s / self.duration_s).clamp(0.0, 1.0)))
     }
 
     /// Position at `t_s` without the white noise.
@@ -166,6 +233,12 @@ pub struct SynthOptions {
     pub wander_m: f64,
     /// White sensor noise, m.
     pub noise_m: f64,
+    /// Segment durations drawn independently in `[1 − spread, 1 + spread]` × their nominal
+    /// (0: none; [`Take::segment_factors`]).
+    pub segment_spread: f64,
+    /// Hover segments (at rest above a hole) drawn up to this many times their nominal length
+    /// instead (1: like the others).
+    pub hover_factor_max: f64,
 }
 
 impl Default for SynthOptions {
@@ -179,6 +252,24 @@ impl Default for SynthOptions {
             speed_range: (0.85, 1.2),
             wander_m: 0.0007,
             noise_m: 0.00005,
+            segment_spread: 0.0,
+            hover_factor_max: 1.0,
+        }
+    }
+}
+
+impl SynthOptions {
+    /// A harder set: six takes, segments timed independently (±40 %), hovers up to 4× their
+    /// nominal length, 2 mm wander, starts above other holes, three of five clipped.
+    pub fn realistic() -> Self {
+        Self {
+            takes: 6,
+            clip_range: (0.3, 0.8),
+            clipped: vec![true, false, true, false, true],
+            segment_spread: 0.4,
+            hover_factor_max: 4.0,
+            wander_m: 0.002,
+            ..Self::default()
         }
     }
 }
@@ -227,6 +318,23 @@ pub fn draw_takes(opts: &SynthOptions, seed: u64) -> Vec<Take> {
                     ));
                 }
             }
+            let segment_factors: Vec<f64> =
+                if opts.segment_spread > 0.0 || opts.hover_factor_max > 1.0 {
+                    // Five segments per quarter, at most 5 cycles' worth from the start.
+                    let first = (start_phase / FRAC_PI_2).floor() as i64 * 5;
+                    (0..25)
+                        .map(|k| {
+                            let seg = (first + k).rem_euclid(5);
+                            if (seg == 0 || seg == 3) && opts.hover_factor_max > 1.0 {
+                                1.0 + (opts.hover_factor_max - 1.0) * rng.random::<f64>()
+                            } else {
+                                1.0 + opts.segment_spread * (2.0 * rng.random::<f64>() - 1.0)
+                            }
+                        })
+                        .collect()
+                } else {
+                    Vec::new()
+                };
             Take {
                 start_phase,
                 span,
@@ -234,6 +342,7 @@ pub fn draw_takes(opts: &SynthOptions, seed: u64) -> Vec<Take> {
                 warp,
                 wander,
                 noise_m: opts.noise_m,
+                segment_factors,
             }
         })
         .collect()
@@ -269,6 +378,106 @@ mod tests {
             let (hx, hz) = hole(q);
             assert!((p[0] - hx).abs() < 1e-12 && (p[2] - hz).abs() < 1e-12);
         }
+    }
+
+    /// A learn report whose progress is the ground truth mapped to the reference's phase
+    /// (plus `offset` cycles on the non-reference takes).
+    fn truth_report(
+        takes: &[Take],
+        demos: &[Demonstration],
+        offset: f64,
+    ) -> crate::learn::LearnReport {
+        let r = &takes[0];
+        let takes_rep = takes
+            .iter()
+            .zip(demos)
+            .enumerate()
+            .map(|(j, (t, d))| {
+                let progress = d
+                    .t_s
+                    .iter()
+                    .map(|&ts| {
+                        let phi = t.phase_at(ts);
+                        let k = (phi / TAU).floor();
+                        k + r.time_fraction_of_phase(phi - k * TAU)
+                            + if j == 0 { 0.0 } else { offset }
+                    })
+                    .collect();
+                crate::learn::TakeReport {
+                    name: d.name.clone(),
+                    t_s: d.t_s.clone(),
+                    progress: vec![progress],
+                    spans: Vec::new(),
+                }
+            })
+            .collect();
+        crate::learn::LearnReport {
+            iterations: Vec::new(),
+            bic: Vec::new(),
+            components: Vec::new(),
+            converged: Vec::new(),
+            takes: takes_rep,
+        }
+    }
+
+    #[test]
+    fn a_full_take_has_four_dips_at_the_holes_and_the_landmark_error_of_the_truth_is_zero() {
+        let opts = SynthOptions::realistic();
+        let takes = draw_takes(&opts, 4);
+        let demos = sample_takes(&takes, 200.0, 4).unwrap();
+        let ds = dips(&demos[0], 1, 0.3 * DIP_DEPTH_M);
+        assert_eq!(ds.len(), 4, "{ds:?}");
+        for (q, d) in ds.iter().enumerate() {
+            let (hx, hz) = hole(q);
+            assert!((d.across[0] - hx).abs() < 0.006 && (d.across[1] - hz).abs() < 0.006);
+            assert!(
+                (d.bottom + DIP_DEPTH_M).abs() < 0.006,
+                "bottom {}",
+                d.bottom
+            );
+            assert!(d.up_s > d.down_s);
+        }
+        let e = landmark_phase_error(
+            &demos,
+            &truth_report(&takes, &demos, 0.0),
+            0,
+            1,
+            0.009,
+            0.015,
+        )
+        .unwrap();
+        assert!(e.dips >= 8, "{e:?}");
+        assert!(e.bottom_rms_rad < 0.01, "{e:?}");
+        // A constant lag of 1 % of a cycle shows as 2π/100 at every dip.
+        let e = landmark_phase_error(
+            &demos,
+            &truth_report(&takes, &demos, 0.01),
+            0,
+            1,
+            0.009,
+            0.015,
+        )
+        .unwrap();
+        assert!((e.bottom_rms_rad - 0.01 * TAU).abs() < 0.01, "{e:?}");
+    }
+
+    #[test]
+    fn segment_factors_time_the_segments_independently() {
+        let mut opts = SynthOptions::realistic();
+        opts.clipped = vec![false];
+        let take = &draw_takes(&opts, 1)[0];
+        assert!(!take.segment_factors.is_empty());
+        // Phase is monotone, covers the span, and inverts.
+        let mut prev = -1.0;
+        for i in 0..=2000 {
+            let p = take.phase_at(take.duration_s * i as f64 / 2000.0);
+            assert!(p >= prev);
+            prev = p;
+        }
+        assert!((prev - (take.start_phase + TAU * take.span)).abs() < 1e-9);
+        let phi = take.start_phase + 1.3;
+        let f = take.time_fraction_of_phase(phi);
+        assert!((take.phase_at(f * take.duration_s) - phi).abs() < 1e-6);
     }
 
     #[test]
@@ -309,7 +518,7 @@ pub fn evaluate(
 ) -> Result<Recovery> {
     let r = skill.provenance.reference;
     let refr = &takes[r.min(takes.len() - 1)];
-    let psi = |phi: f64| TAU * refr.warp_inv(phi.rem_euclid(TAU) / TAU);
+    let psi = |phi: f64| TAU * refr.time_fraction_of_phase(phi.rem_euclid(TAU));
     let mut per_take = Vec::new();
     let (mut sum, mut count, mut max) = (0.0, 0usize, 0.0f64);
     for (j, (take, tr)) in takes.iter().zip(&report.takes).enumerate() {
@@ -332,7 +541,7 @@ pub fn evaluate(
     let traj = skill.rollout(None, crate::skill::RolloutLength::Cycles(1.0), 100.0)?;
     let mut se = 0.0;
     for (x, &s) in traj.x.iter().zip(&traj.phase) {
-        let phi = TAU * refr.warp_fn(s / TAU);
+        let phi = refr.phase_of_warped(refr.warp_fn(s / TAU));
         let n = nominal(phi);
         se += (0..3).map(|i| (x[i] - n[i]).powi(2)).sum::<f64>();
     }
@@ -354,6 +563,8 @@ pub struct Dip {
     /// Mean position of the other axes between the two crossings (which hole), in the take's
     /// units.
     pub across: Vec<f64>,
+    /// Lowest value of the vertical axis in the dip.
+    pub bottom: f64,
 }
 
 /// The complete dips of a take along the axis `up` (higher values are up): maximal runs of rows
@@ -401,6 +612,7 @@ pub fn dips(demo: &Demonstration, up: usize, min_depth: f64) -> Vec<Dip> {
                     down_s: cross(start),
                     up_s: cross(j),
                     across,
+                    bottom: y[start..j].iter().copied().fold(f64::INFINITY, f64::min),
                 });
             }
             i = j + 1;
@@ -495,4 +707,157 @@ pub fn landmark_phase_error(
         edge_rms_rad: (e2 / n as f64).sqrt(),
         dips: n,
     })
+}
+
+/// How closely a reproduced cycle follows the takes it was learned from.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Fidelity {
+    /// RMS distance of the reproduced cycle to the phase-aligned median of the takes, in the
+    /// takes' units.
+    pub rms: f64,
+    /// Per dip of the reproduced cycle: its depth error against the median bottom of the takes'
+    /// dips at the same hole (positive: deeper than the takes).
+    pub dip_errors: Vec<f64>,
+}
+
+impl Fidelity {
+    /// The largest dip error in magnitude (0 without dips).
+    pub fn worst_dip(&self) -> f64 {
+        self.dip_errors.iter().fold(0.0f64, |m, e| m.max(e.abs()))
+    }
+}
+
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    Some(if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    })
+}
+
+/// Reproduction fidelity of a rhythmic skill (definition in docs/method.md):
+/// the skill is rolled out for `1 + cycles` cycles from the reference's start at `rate_hz`, the
+/// first cycle (the start transient) is dropped, and the rest is compared
+/// - sample by sample with the **phase-aligned median of the takes**: every row of every take
+///   put at its estimated phase (the learn report), binned into `bins` equal phase bins, the
+///   per-axis median of each bin; the rollout sample's distance to its bin's median;
+/// - dip by dip ([`dips`] along axis `up`, deeper than `min_depth`): each reproduced dip's lowest
+///   point against the median of the lowest points of the takes' dips at the same hole (nearest
+///   across within `match_radius`).
+#[allow(clippy::too_many_arguments)]
+pub fn reproduction_fidelity(
+    demos: &[Demonstration],
+    report: &crate::learn::LearnReport,
+    skill: &crate::skill::Skill,
+    cycles: f64,
+    rate_hz: f64,
+    bins: usize,
+    up: usize,
+    min_depth: f64,
+    match_radius: f64,
+) -> Result<Fidelity> {
+    use crate::error::LearnError;
+    let dof = skill.dof_names.len();
+    let bins = bins.max(8);
+    let mut binned: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); dof]; bins];
+    let bin_of = |u: f64| ((u.rem_euclid(1.0) * bins as f64) as usize).min(bins - 1);
+    for (demo, rep) in demos.iter().zip(&report.takes) {
+        let Some(prog) = rep.progress.first() else {
+            continue;
+        };
+        let t0 = demo.t_s.first().copied().unwrap_or(0.0);
+        let mut hint = 0;
+        for (i, &t) in demo.t_s.iter().enumerate() {
+            if t - t0 > rep.t_s.last().copied().unwrap_or(0.0) + 1e-9 {
+                break;
+            }
+            let u = crate::preprocess::interp(&rep.t_s, prog, t - t0, &mut hint);
+            let b = bin_of(u);
+            for (d, col) in demo.columns.iter().enumerate().take(dof) {
+                binned[b][d].push(col[i]);
+            }
+        }
+    }
+    let med: Vec<Option<Vec<f64>>> = binned
+        .iter_mut()
+        .map(|b| b.iter_mut().map(|v| median(v)).collect())
+        .collect();
+    let traj = skill.rollout(
+        None,
+        crate::skill::RolloutLength::Cycles(1.0 + cycles),
+        rate_hz,
+    )?;
+    let skip = traj.t_s.partition_point(|t| *t < skill.reference_period_s);
+    let (mut se, mut n) = (0.0, 0usize);
+    for (x, &s) in traj.x.iter().zip(&traj.phase).skip(skip) {
+        if let Some(m) = &med[bin_of(s / TAU)] {
+            se += x.iter().zip(m).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return Err(LearnError::Numerical(
+            "no reproduced sample had a median to compare with".into(),
+        ));
+    }
+    let rolled = Demonstration::new(
+        "rollout",
+        skill.dof_names.clone(),
+        traj.t_s[skip..].to_vec(),
+        (0..dof)
+            .map(|d| traj.x[skip..].iter().map(|x| x[d]).collect())
+            .collect(),
+    )?;
+    let take_dips: Vec<Dip> = demos.iter().flat_map(|d| dips(d, up, min_depth)).collect();
+    let dip_errors = dips(&rolled, up, min_depth)
+        .iter()
+        .filter_map(|rd| {
+            let mut bottoms: Vec<f64> = take_dips
+                .iter()
+                .filter(|td| {
+                    td.across
+                        .iter()
+                        .zip(&rd.across)
+                        .map(|(a, b)| (a - b).powi(2))
+                        .sum::<f64>()
+                        .sqrt()
+                        <= match_radius
+                })
+                .map(|td| td.bottom)
+                .collect();
+            median(&mut bottoms).map(|m| m - rd.bottom)
+        })
+        .collect();
+    Ok(Fidelity {
+        rms: (se / n as f64).sqrt(),
+        dip_errors,
+    })
+}
+
+/// [`landmark_phase_error`] and [`reproduction_fidelity`] with the settings for the synthetic
+/// cycle: `y` up, dips deeper than 30 % of [`DIP_DEPTH_M`], holes matched within 15 mm, two
+/// cycles after the start transient at 100 Hz, 400 phase bins. The reference is take 0.
+pub fn landmarks_and_fidelity(
+    demos: &[Demonstration],
+    learned: &crate::learn::Learned,
+) -> Result<(Option<LandmarkError>, Fidelity)> {
+    let (up, depth, radius) = (1, 0.3 * DIP_DEPTH_M, 0.015);
+    let lm = landmark_phase_error(demos, &learned.report, 0, up, depth, radius);
+    let f = reproduction_fidelity(
+        demos,
+        &learned.report,
+        &learned.skill,
+        2.0,
+        100.0,
+        400,
+        up,
+        depth,
+        radius,
+    )?;
+    Ok((lm, f))
 }

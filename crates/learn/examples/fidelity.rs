@@ -1,0 +1,103 @@
+//! Alignment at landmarks and reproduction fidelity on the harder synthetic takes
+//! ([`SynthOptions::realistic`]: segments timed independently, uneven hovers, clipped takes from
+//! other holes), for the alignment variants (the table in docs/method.md).
+//!
+//! `cargo run --release -p reprise-learn --example fidelity [-- SEEDS [RATE_HZ]]`; the set is
+//! chosen by `SYNTH=default` (the recovery set), `plain`, `nohover`, `noseg` (parts of the
+//! harder set) or `one` (the reference alone); unset: the harder set.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use reprise_learn::synth::{
+    draw_takes, evaluate, landmarks_and_fidelity, sample_takes, SynthOptions,
+};
+use reprise_learn::{learn, AlignOn, ComponentChoice, LearnOptions, PhaseUpdate};
+
+fn variants() -> Vec<(&'static str, LearnOptions)> {
+    let ours = LearnOptions::default();
+    let mut positions = ours.clone();
+    positions.em.align_on = AlignOn::Positions;
+    let mut retime = ours.clone();
+    retime.retime_forcing = true;
+    let mut retime_k = retime.clone();
+    retime_k.em.components = ComponentChoice::Bic {
+        min: 40,
+        max: 80,
+        step: 20,
+    };
+    let with_update = |o: &LearnOptions, g: usize, v: f64| {
+        let mut o = o.clone();
+        if let PhaseUpdate::MonotonePath {
+            grid, max_speed, ..
+        } = &mut o.em.update
+        {
+            *grid = g;
+            *max_speed = v;
+        }
+        o
+    };
+    let mut k100 = retime_k.clone();
+    k100.em.components = ComponentChoice::Fixed(100);
+    vec![
+        ("default", ours.clone()),
+        ("align on positions only", positions),
+        ("re-timed forcing terms", retime),
+        ("re-timed, BIC over 40..80", retime_k.clone()),
+        ("+ K = 100", k100),
+        ("+ speed bound 10x", with_update(&retime_k, 256, 10.0)),
+        ("+ grid 1024", with_update(&retime_k, 1024, 3.0)),
+        ("paper", LearnOptions::paper()),
+    ]
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let seeds: u64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(5);
+    let rate: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(100.0);
+    println!("| variant | dip-bottom phase RMS, rad (median, worst) | phase RMS, rad (median) | reproduction vs median of takes, mm (median, worst) | worst dip error, mm (median, worst) |");
+    println!("|---|---|---|---|---|");
+    for (name, opts) in variants() {
+        let (mut lm, mut ph, mut rms, mut dip) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for seed in 0..seeds {
+            let mut so = SynthOptions::realistic();
+            match std::env::var("SYNTH").as_deref() {
+                Ok("nohover") => so.hover_factor_max = 1.0,
+                Ok("noseg") => so.segment_spread = 0.0,
+                Ok("plain") => {
+                    so.hover_factor_max = 1.0;
+                    so.segment_spread = 0.0;
+                }
+                Ok("one") => so.takes = 1,
+                Ok("default") => so = SynthOptions::default(),
+                _ => {}
+            }
+            let takes = draw_takes(&so, seed);
+            let demos = sample_takes(&takes, rate, seed).unwrap();
+            let started = std::time::Instant::now();
+            let l = learn(&demos, &opts, &mut |_| {}).unwrap();
+            let secs = started.elapsed().as_secs_f64();
+            let r = evaluate(&takes, &l.skill, &l.report).unwrap();
+            let (e, f) = landmarks_and_fidelity(&demos, &l).unwrap();
+            eprintln!(
+                "{name} seed {seed}: landmark {:?} phase {:.3} fidelity {:.2} mm dips {:?} mm K {:?} ({secs:.2} s)",
+                e.map(|e| (e.bottom_rms_rad, e.dips)),
+                r.phase_rms_rad,
+                f.rms * 1e3,
+                f.dip_errors.iter().map(|d| (d * 1e4).round() / 10.0).collect::<Vec<_>>(),
+                l.report.components
+            );
+            lm.push(e.map_or(f64::NAN, |e| e.bottom_rms_rad));
+            ph.push(r.phase_rms_rad);
+            rms.push(f.rms * 1e3);
+            dip.push(f.worst_dip() * 1e3);
+        }
+        let stat = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            (v[v.len() / 2], v[v.len() - 1])
+        };
+        let (a, b) = stat(&mut lm);
+        let (c, _) = stat(&mut ph);
+        let (d, e) = stat(&mut rms);
+        let (f, g) = stat(&mut dip);
+        println!("| {name} | {a:.3}, {b:.3} | {c:.3} | {d:.2}, {e:.2} | {f:.2}, {g:.2} |");
+    }
+}

@@ -1,0 +1,34 @@
+//! Alignment at landmarks and reproduction fidelity on synthetic takes (shifted starts, clipped
+//! takes, smooth warps): every take's dip bottoms must land on the reference's phase within
+//! 0.02 rad RMS, and the reproduced cycle (after its start transient) must follow the
+//! phase-aligned median of the takes. Full table over seeds and the harder set:
+//! `cargo run --release -p reprise-learn --example fidelity` (docs/method.md).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use reprise_learn::synth::{draw_takes, landmarks_and_fidelity, sample_takes, SynthOptions};
+use reprise_learn::{learn, LearnOptions};
+
+#[test]
+fn dips_of_every_take_land_on_the_reference_phase_and_the_reproduction_follows_the_takes() {
+    let seed = 2;
+    let takes = draw_takes(&SynthOptions::default(), seed);
+    let demos = sample_takes(&takes, 100.0, seed).unwrap();
+    let l = learn(&demos, &LearnOptions::default(), &mut |_| {}).unwrap();
+    let (e, f) = landmarks_and_fidelity(&demos, &l).unwrap();
+    let e = e.unwrap();
+    println!(
+        "landmark {e:?}; reproduction vs median {:.2} mm, dips {:?} mm, K {:?}",
+        f.rms * 1e3,
+        f.dip_errors.iter().map(|v| v * 1e3).collect::<Vec<_>>(),
+        l.report.components
+    );
+    assert!(e.dips >= 6, "too few dips compared: {e:?}");
+    assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
+    assert!(f.dip_errors.len() >= 8, "two cycles of four dips");
+    assert!(f.rms <= 0.002, "reproduction RMS {} m", f.rms);
+    assert!(
+        f.worst_dip() <= 0.003,
+        "dip depth error {} m",
+        f.worst_dip()
+    );
+}
