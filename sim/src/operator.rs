@@ -662,6 +662,7 @@ impl SimOperator {
         if run.phi >= run.phi_end {
             done = true;
         } else if holding {
+            // Holding still (timing habits): the phase waits.
         } else if run.phi >= run.next_gate {
             // At the top of a descent: wait until the peg is seen over the hole.
             let (hole, _, _) = self.path.locate(run.next_gate);
