@@ -71,7 +71,7 @@ impl MixPlan {
 /// Adds logging jitter to evenly taken timestamps: `t_i + e_i`, `e_i` uniform in `±jitter_s`,
 /// seeded. Rows stay strictly increasing as long as `2 jitter_s` is below the spacing.
 pub fn jitter_timestamps(t: &mut [f64], jitter_s: f64, seed: u64) {
-    if !(jitter_s > 0.0) {
+    if jitter_s.is_nan() || jitter_s <= 0.0 {
         return;
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6a69_7474_6572);

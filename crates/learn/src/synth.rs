@@ -104,7 +104,7 @@ impl Take {
     /// without segment factors, else piecewise linear with the segments' relative durations.
     fn phase_of_warped(&self, w: f64) -> f64 {
         let total = TAU * self.span;
-        if self.segment_factors.is_empty() || !(total > 0.0) {
+        if self.segment_factors.is_empty() || total.is_nan() || total <= 0.0 {
             return self.start_phase + total * w;
         }
         let end = self.start_phase + total;
@@ -583,7 +583,7 @@ pub fn dips(demo: &Demonstration, up: usize, min_depth: f64) -> Vec<Dip> {
     sorted.sort_by(f64::total_cmp);
     let top = sorted[n / 2];
     let bottom = sorted[0];
-    if !(top - bottom >= min_depth) {
+    if (top - bottom).is_nan() || top - bottom < min_depth {
         return Vec::new();
     }
     let half = 0.5 * (top + bottom);
