@@ -115,8 +115,10 @@ pub struct PhaseEmOptions {
     pub alignment: GlobalAlignment,
     /// Phase update.
     pub update: PhaseUpdate,
-    /// Dimensions the monotone-path update and the global alignment align on.
-    #[serde(default = "align_on_before_option")]
+    /// Dimensions the monotone-path update and the global alignment align on. Not written to
+    /// skill files (their binary layout stays readable); reads back as
+    /// [`AlignOn::Everything`], the default.
+    #[serde(skip, default = "align_on_before_option")]
     pub align_on: AlignOn,
     /// Number of components.
     pub components: ComponentChoice,
