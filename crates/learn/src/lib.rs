@@ -67,7 +67,7 @@ pub use gmr::GmrQuery;
 pub use learn::learn;
 pub use options::{Amplitude, LearnOptions, Method, StartPhaseMethod};
 pub use phase_em::{
-    ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
+    AlignOn, ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
     PhaseEmOptions, PhaseSpan, PhaseUpdate, Stage,
 };
 pub use prepare::{LearnReport, Learned, TakeReport};
