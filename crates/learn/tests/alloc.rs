@@ -5,31 +5,10 @@ use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
 use reprise_learn::{
     learn, ComponentChoice, LearnOptions, SkillKind, SkillStepper, StartPhaseMethod,
 };
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: forwarded to the system allocator with the caller's layout.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: `p` was allocated by `System` with layout `l`.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::SeqCst);
-        // SAFETY: as above.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use reprise_test_support::{count_allocations, CountingAlloc};
 
 #[global_allocator]
-static GLOBAL: Counting = Counting;
+static GLOBAL: CountingAlloc = CountingAlloc;
 
 #[test]
 fn stepping_reset_and_start_phase_inference_do_not_allocate() {
@@ -47,23 +26,24 @@ fn stepping_reset_and_start_phase_inference_do_not_allocate() {
     let mut st = SkillStepper::new(&skill).unwrap();
     let x = skill.reference_start.clone();
     let v = vec![0.0; 3];
-    let before = ALLOCS.load(Ordering::SeqCst);
-    let s0 = st.infer_start_phase(&x, None, StartPhaseMethod::Posterior);
-    let s1 = st.infer_start_phase(&x, Some(&v), StartPhaseMethod::LeastAcceleration);
-    st.reset(s0, &x, &v).unwrap();
-    let mut sum = s1;
-    for i in 0..5000 {
-        let measured = if i % 2 == 0 {
-            Some((x.as_slice(), v.as_slice()))
-        } else {
-            None
-        };
-        let out = st.step(1e-3, measured);
-        sum += out.x[0] + out.phase;
-    }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let (sum, n) = count_allocations(|| {
+        let s0 = st.infer_start_phase(&x, None, StartPhaseMethod::Posterior);
+        let s1 = st.infer_start_phase(&x, Some(&v), StartPhaseMethod::LeastAcceleration);
+        st.reset(s0, &x, &v).unwrap();
+        let mut sum = s1;
+        for i in 0..5000 {
+            let measured = if i % 2 == 0 {
+                Some((x.as_slice(), v.as_slice()))
+            } else {
+                None
+            };
+            let out = st.step(1e-3, measured);
+            sum += out.x[0] + out.phase;
+        }
+        sum
+    });
     assert!(sum.is_finite());
-    assert_eq!(after - before, 0, "allocations on the hot path");
+    assert_eq!(n, 0, "allocations on the hot path");
 
     // A discrete skill moved to a new start and goal: the rotation and its inverse are
     // computed in place, and stepping with the full scaling matrix allocates nothing either.
@@ -73,15 +53,16 @@ fn stepping_reset_and_start_phase_inference_do_not_allocate() {
     let mut ds = SkillStepper::new(&dskill).unwrap();
     let start: Vec<f64> = dskill.reference_start.iter().map(|x| x + 0.01).collect();
     let goal: Vec<f64> = dskill.dmp.goal.iter().rev().copied().collect();
-    let before = ALLOCS.load(Ordering::SeqCst);
-    ds.set_goal(&goal, Some(&start)).unwrap();
-    let s0 = ds.infer_start_phase(&start, None, StartPhaseMethod::Posterior);
-    ds.reset(s0.max(0.5), &start, &v).unwrap();
-    let mut sum = 0.0;
-    for _ in 0..2000 {
-        sum += ds.step(1e-3, None).x[0];
-    }
-    let after = ALLOCS.load(Ordering::SeqCst);
+    let (sum, n) = count_allocations(|| {
+        ds.set_goal(&goal, Some(&start)).unwrap();
+        let s0 = ds.infer_start_phase(&start, None, StartPhaseMethod::Posterior);
+        ds.reset(s0.max(0.5), &start, &v).unwrap();
+        let mut sum = 0.0;
+        for _ in 0..2000 {
+            sum += ds.step(1e-3, None).x[0];
+        }
+        sum
+    });
     assert!(sum.is_finite());
-    assert_eq!(after - before, 0, "allocations moving the goal or stepping");
+    assert_eq!(n, 0, "allocations moving the goal or stepping");
 }
