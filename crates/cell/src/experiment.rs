@@ -48,7 +48,6 @@ use crate::error::{bail, Context, Result};
 use crate::plot;
 use crate::session::{self, RecordedTake, SimCell, SkillRun};
 use reprise_hal::Vec3;
-use reprise_learn::circular::wrap_pi;
 use reprise_learn::dtw::{DtwOptions, DtwWorkspace, Series};
 use reprise_learn::preprocess::resample_linear;
 use reprise_learn::{
@@ -385,26 +384,30 @@ pub fn phase_recovery_rms(
     let r_t0 = r_t.first().copied().unwrap_or(0.0);
     let r_time: Vec<f64> = r_t.iter().map(|t| t - r_t0).collect();
     let phi_r0 = rt.truth_phase_rad.first().copied()?;
+    let times: Vec<Vec<f64>> = takes
+        .iter()
+        .map(|take| {
+            let t0 = take.demo.t_s.first().copied().unwrap_or(0.0);
+            take.demo.t_s.iter().map(|t| t - t0).collect()
+        })
+        .collect();
     let (mut sum, mut count) = (0.0, 0usize);
-    for (j, (take, rep)) in takes.iter().zip(&report.takes).enumerate() {
-        if j == reference {
-            continue;
-        }
-        let t0 = take.demo.t_s.first().copied().unwrap_or(0.0);
-        let time: Vec<f64> = take.demo.t_s.iter().map(|t| t - t0).collect();
-        for (g, prog) in rep.progress.iter().enumerate() {
+    reprise_learn::synth::visit_phase_errors(
+        report,
+        reference,
+        |j, g, t| {
+            let take = takes.get(j)?;
             let rprog = rrep.progress.get(g).or_else(|| rrep.progress.first())?;
-            for (&t, &u) in rep.t_s.iter().zip(prog) {
-                let phi = interp(&time, &take.truth_phase_rad, t);
-                let v = (phi - phi_r0).rem_euclid(TAU);
-                let t_r = time_of_progress(&r_time, &rt.truth_progress_rad, v);
-                let psi = TAU * interp(&rrep.t_s, rprog, t_r);
-                let e = wrap_pi(TAU * u - psi);
-                sum += e * e;
-                count += 1;
-            }
-        }
-    }
+            let phi = interp(times.get(j)?, &take.truth_phase_rad, t);
+            let v = (phi - phi_r0).rem_euclid(TAU);
+            let t_r = time_of_progress(&r_time, &rt.truth_progress_rad, v);
+            Some(TAU * interp(&rrep.t_s, rprog, t_r))
+        },
+        |_, e| {
+            sum += e * e;
+            count += 1;
+        },
+    )?;
     (count > 0).then(|| (sum / count as f64).sqrt())
 }
 

@@ -508,6 +508,33 @@ pub struct Recovery {
     pub reproduction_rms_m: f64,
 }
 
+/// Visits the phase error of every sample of every non-reference take of a learn report:
+/// `e = wrap(2π u − ψ)`, where `u` is the estimated progress of the sample (take `j`, model group
+/// `g`, time `t` s from the take's start) and `ψ = truth(j, g, t)` the phase the method should
+/// have found (the reference's phase of the take's true state at `t`). `visit(j, e)` receives
+/// each error in order: takes, then groups, then samples. A `None` from `truth` stops the visit
+/// and is returned. This is the one phase-recovery measure: [`evaluate`] (synthetic takes) and
+/// the cell's experiment (simulated takes) differ only in where the truth comes from.
+pub fn visit_phase_errors(
+    report: &crate::learn::LearnReport,
+    reference: usize,
+    mut truth: impl FnMut(usize, usize, f64) -> Option<f64>,
+    mut visit: impl FnMut(usize, f64),
+) -> Option<()> {
+    for (j, tr) in report.takes.iter().enumerate() {
+        if j == reference {
+            continue;
+        }
+        for (g, prog) in tr.progress.iter().enumerate() {
+            for (&t, &u) in tr.t_s.iter().zip(prog) {
+                let psi = truth(j, g, t)?;
+                visit(j, crate::circular::wrap_pi(TAU * u - psi));
+            }
+        }
+    }
+    Some(())
+}
+
 /// Compares estimated phases and one reproduced cycle with the ground truth. The phase the
 /// method can recover is the reference's: a true phase `φ` corresponds to
 /// `ψ(φ) = 2π w_ref⁻¹(φ/2π)` (the reference's phase is linear in its time).
@@ -517,22 +544,37 @@ pub fn evaluate(
     report: &crate::learn::LearnReport,
 ) -> Result<Recovery> {
     let r = skill.provenance.reference;
-    let refr = &takes[r.min(takes.len() - 1)];
+    let refr = takes.get(r).or(takes.last()).ok_or_else(|| {
+        crate::error::LearnError::Inconsistent("no synthetic takes to evaluate against".into())
+    })?;
     let psi = |phi: f64| TAU * refr.time_fraction_of_phase(phi.rem_euclid(TAU));
-    let mut per_take = Vec::new();
-    let (mut sum, mut count, mut max) = (0.0, 0usize, 0.0f64);
-    for (j, (take, tr)) in takes.iter().zip(&report.takes).enumerate() {
-        if j == r {
-            continue;
-        }
-        let (mut s, mut c) = (0.0, 0usize);
-        for prog in &tr.progress {
-            for (&t, &u) in tr.t_s.iter().zip(prog) {
-                let e = crate::circular::wrap_pi(TAU * u - psi(take.phase_at(t)));
-                s += e * e;
-                c += 1;
-                max = max.max(e.abs());
+    // Per take: sum of squares and count, in the order the samples are visited.
+    let mut acc: Vec<(f64, usize)> = vec![(0.0, 0); report.takes.len()];
+    let mut max = 0.0f64;
+    visit_phase_errors(
+        report,
+        r,
+        |j, _, t| takes.get(j).map(|take| psi(take.phase_at(t))),
+        |j, e| {
+            if let Some(a) = acc.get_mut(j) {
+                a.0 += e * e;
+                a.1 += 1;
             }
+            max = max.max(e.abs());
+        },
+    )
+    .ok_or_else(|| {
+        crate::error::LearnError::Inconsistent(format!(
+            "a learn report of {} takes evaluated against {} synthetic takes",
+            report.takes.len(),
+            takes.len()
+        ))
+    })?;
+    let mut per_take = Vec::new();
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (j, &(s, c)) in acc.iter().enumerate() {
+        if j == r || j >= takes.len() {
+            continue;
         }
         per_take.push((s / c.max(1) as f64).sqrt());
         sum += s;
