@@ -56,17 +56,17 @@ pub enum ConfigError {
     /// A value is out of range.
     #[error("invalid configuration: {0}")]
     Invalid(String),
-    /// A numeric setting is outside its documented range.
-    #[error("invalid configuration: {0}")]
+    /// A numeric setting is outside its documented range (the message names the key).
+    #[error(transparent)]
     Range(#[from] RangeError),
-    /// The `[safety]` section is inconsistent.
-    #[error("invalid configuration: {0}")]
+    /// The `[safety]` section is inconsistent (the message names the key).
+    #[error(transparent)]
     Safety(#[from] crate::safety::SafetyError),
 }
 
 /// A numeric setting outside its documented range, named by its key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{key} = {value} is outside its range {range}")]
+#[error("invalid configuration: {key} = {} is outside its range {range}", shown(*.value))]
 pub struct RangeError {
     /// The key, `section.name`.
     pub key: &'static str,
@@ -74,6 +74,16 @@ pub struct RangeError {
     pub value: f64,
     /// The documented range, e.g. `(0, 5]`.
     pub range: &'static str,
+}
+
+/// `v` as the message shows it: plain for ordinary magnitudes, in exponent form beyond, so an
+/// absurd value never prints hundreds of digits.
+fn shown(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) || !v.is_finite() {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
 }
 
 /// Check that `value` is finite and in `[lo, hi]` (or `(lo, hi]` when `open_low`); the error
@@ -143,6 +153,8 @@ impl Config {
         self.control_loop.validate()?;
         self.recording.validate()?;
         self.safety.validate()?;
+        self.teleop.validate()?;
+        self.supervisor.validate()?;
         self.supervisor
             .socket
             .validate()
@@ -458,6 +470,31 @@ mod range_tests {
                 "[supervisor.socket]\nstatus_interval_ms = 0\n",
                 "status_interval_ms",
             ),
+            (
+                "[teleop]\nalign_speed_mps = 1e300\n",
+                "teleop.align_speed_mps",
+            ),
+            ("[teleop]\nscale = 0.0\n", "teleop.scale"),
+            (
+                "[teleop]\nstiffness_n_per_m = [1.0, nan, 1.0]\n",
+                "teleop.stiffness_n_per_m",
+            ),
+            (
+                "[supervisor]\ninbox_capacity = 10000000000\n",
+                "supervisor.inbox_capacity",
+            ),
+            (
+                "[supervisor]\ntakeover_ticks = 0\n",
+                "supervisor.takeover_ticks",
+            ),
+            (
+                "[supervisor]\ntakeover_distance_m = -1.0\n",
+                "supervisor.takeover_distance_m",
+            ),
+            (
+                "[supervisor.hold]\ndamping_ns_per_m = [1e9, 1.0, 1.0]\n",
+                "supervisor.hold.damping_ns_per_m",
+            ),
         ] {
             let e = Config::from_toml_str(toml).unwrap_err().to_string();
             assert!(e.contains(key), "{toml}: {e}");
@@ -477,7 +514,7 @@ mod range_tests {
         assert!(e.contains("max_force_n") && e.contains("8.5"), "{e}");
     }
 
-    const KEYS: [(&str, &str); 16] = [
+    const KEYS: [(&str, &str); 24] = [
         ("safety", "workspace_margin_m"),
         ("safety", "workspace_trip_m"),
         ("safety", "max_speed_mps"),
@@ -494,6 +531,14 @@ mod range_tests {
         ("recording", "flush_interval_ms"),
         ("recording", "queue_capacity"),
         ("safety", "stale_ticks"),
+        ("teleop", "scale"),
+        ("teleop", "align_speed_mps"),
+        ("teleop", "align_time_s"),
+        ("teleop", "force_feedback_gain"),
+        ("supervisor", "takeover_distance_m"),
+        ("supervisor", "takeover_ticks"),
+        ("supervisor", "inbox_capacity"),
+        ("supervisor", "transfer_blend_s"),
     ];
 
     fn value() -> impl Strategy<Value = String> {

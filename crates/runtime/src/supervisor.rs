@@ -128,6 +128,78 @@ pub struct SupervisorConfig {
     pub socket: crate::command_socket::CommandSocketConfig,
 }
 
+impl SupervisorConfig {
+    /// Check every device-independent setting against its documented range, naming the key
+    /// (the gains are checked again against the slave's maximum in [`Supervisor::new`]):
+    /// `transfer_blend_s` [0, 10] s, `takeover_distance_m` (0, 1] m, `takeover_ticks`
+    /// [1, 10 000], `inbox_capacity` [1, 65 536], `status_every_ticks` [1, 10⁶],
+    /// `hold.stiffness_n_per_m` each in [0, 10⁵], `hold.damping_ns_per_m` each in [0, 10⁴].
+    pub fn validate(&self) -> Result<(), crate::config::RangeError> {
+        use crate::config::check_range as r;
+        r(
+            "supervisor.transfer_blend_s",
+            self.transfer_blend_s,
+            0.0,
+            10.0,
+            false,
+            "[0, 10] s",
+        )?;
+        r(
+            "supervisor.takeover_distance_m",
+            self.takeover_distance_m,
+            0.0,
+            1.0,
+            true,
+            "(0, 1] m",
+        )?;
+        r(
+            "supervisor.takeover_ticks",
+            f64::from(self.takeover_ticks),
+            1.0,
+            1e4,
+            false,
+            "[1, 10000]",
+        )?;
+        r(
+            "supervisor.inbox_capacity",
+            self.inbox_capacity as f64,
+            1.0,
+            65_536.0,
+            false,
+            "[1, 65536]",
+        )?;
+        r(
+            "supervisor.status_every_ticks",
+            self.status_every_ticks as f64,
+            1.0,
+            1e6,
+            false,
+            "[1, 1e6]",
+        )?;
+        for v in self.hold.stiffness_n_per_m {
+            r(
+                "supervisor.hold.stiffness_n_per_m",
+                v,
+                0.0,
+                1e5,
+                false,
+                "[0, 1e5] N/m per axis",
+            )?;
+        }
+        for v in self.hold.damping_ns_per_m {
+            r(
+                "supervisor.hold.damping_ns_per_m",
+                v,
+                0.0,
+                1e4,
+                false,
+                "[0, 1e4] N·s/m per axis",
+            )?;
+        }
+        Ok(())
+    }
+}
+
 impl Default for SupervisorConfig {
     fn default() -> Self {
         Self {

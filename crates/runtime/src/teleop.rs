@@ -63,6 +63,101 @@ pub struct TeleopConfig {
     pub align_time_s: f64,
 }
 
+impl TeleopConfig {
+    /// Check every setting against its documented range, naming the key (the devices' own limits
+    /// are checked again when the coupling is built for them, [`TeleopCoupling::new`]):
+    /// `rotation_rpy_rad` each in [−2π, 2π], `scale` (0, 100], `offset_m` each in [−2, 2] m,
+    /// `stiffness_n_per_m` each in [0, 10⁵], `damping_ns_per_m` each in [0, 10⁴],
+    /// `force_feedback_gain` [0, 10], `tracking_feedback_n_per_m` [0, 10⁴],
+    /// `master_damping_ns_per_m` [0, 100], `align_speed_mps` (0, 5], `align_time_s` (0, 60].
+    pub fn validate(&self) -> Result<(), crate::config::RangeError> {
+        use crate::config::check_range as r;
+        use std::f64::consts::TAU;
+        for v in self.rotation_rpy_rad {
+            r(
+                "teleop.rotation_rpy_rad",
+                v,
+                -TAU,
+                TAU,
+                false,
+                "[-2π, 2π] per angle",
+            )?;
+        }
+        r("teleop.scale", self.scale, 0.0, 100.0, true, "(0, 100]")?;
+        for v in self.offset_m {
+            r(
+                "teleop.offset_m",
+                v,
+                -2.0,
+                2.0,
+                false,
+                "[-2, 2] m per coordinate",
+            )?;
+        }
+        for v in self.stiffness_n_per_m {
+            r(
+                "teleop.stiffness_n_per_m",
+                v,
+                0.0,
+                1e5,
+                false,
+                "[0, 1e5] N/m per axis",
+            )?;
+        }
+        for v in self.damping_ns_per_m {
+            r(
+                "teleop.damping_ns_per_m",
+                v,
+                0.0,
+                1e4,
+                false,
+                "[0, 1e4] N·s/m per axis",
+            )?;
+        }
+        r(
+            "teleop.force_feedback_gain",
+            self.force_feedback_gain,
+            0.0,
+            10.0,
+            false,
+            "[0, 10]",
+        )?;
+        r(
+            "teleop.tracking_feedback_n_per_m",
+            self.tracking_feedback_n_per_m,
+            0.0,
+            1e4,
+            false,
+            "[0, 1e4] N/m",
+        )?;
+        r(
+            "teleop.master_damping_ns_per_m",
+            self.master_damping_ns_per_m,
+            0.0,
+            100.0,
+            false,
+            "[0, 100] N·s/m",
+        )?;
+        r(
+            "teleop.align_speed_mps",
+            self.align_speed_mps,
+            0.0,
+            5.0,
+            true,
+            "(0, 5] m/s",
+        )?;
+        r(
+            "teleop.align_time_s",
+            self.align_time_s,
+            0.0,
+            60.0,
+            true,
+            "(0, 60] s",
+        )?;
+        Ok(())
+    }
+}
+
 impl Default for TeleopConfig {
     fn default() -> Self {
         let m = MasterToSlave::default();

@@ -31,14 +31,15 @@ pub fn run(args: Args) -> Result<()> {
     };
     let cfg = Config::load(&path)?;
     // The device-dependent checks (force limit within the slave's rating, safety box inside its
-    // workspace) against the simulated devices' descriptions when they are configured; with
-    // other backends they run when the devices are opened.
+    // workspace, gains within its maximum) against the simulated devices' descriptions when
+    // they are configured; with other backends they run when the devices are opened.
     if matches!(cfg.slave, reprise_cell::config::DeviceConfig::Sim(_)) {
-        reprise_runtime::safety::Safety::new(
-            &cfg.safety,
-            &reprise_hal::DeviceInfo::phantom_premium_15a("sim", "sim"),
+        reprise_runtime::supervisor::Supervisor::new(
+            cfg.sections(),
             &reprise_hal::DeviceInfo::phantom_omni("sim", "sim"),
+            &reprise_hal::DeviceInfo::phantom_premium_15a("sim", "sim"),
         )
+        .map(drop)
         .with_context(|| format!("{}", path.display()))?;
     }
     print!("{}", toml::to_string(&cfg)?);
