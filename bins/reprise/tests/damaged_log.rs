@@ -4,11 +4,8 @@
 //! and every verb exited 0 as if the log were whole).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::Command;
-
-fn reprise() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reprise"))
-}
+mod common;
+use common::{assert_ok, reprise};
 
 #[test]
 fn inspect_and_export_warn_about_a_damaged_log_and_keep_its_rest() {
@@ -18,11 +15,7 @@ fn inspect_and_export_warn_about_a_damaged_log_and_keep_its_rest() {
         .arg(dir.path())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let log = std::fs::read_dir(dir.path())
         .unwrap()
         .map(|e| e.unwrap().path())

@@ -2,16 +2,14 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::path::PathBuf;
-use std::process::Command;
 
 fn demos() -> Vec<PathBuf> {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../examples/demos");
     (1..=4).map(|i| root.join(format!("take{i}.csv"))).collect()
 }
 
-fn reprise() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_reprise"))
-}
+mod common;
+use common::{assert_ok, reprise};
 
 #[test]
 fn learn_then_reproduce_writes_a_skill_and_a_trajectory() {
@@ -31,11 +29,7 @@ fn learn_then_reproduce_writes_a_skill_and_a_trajectory() {
         .args(demos())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["components"][0], 30);
     assert_eq!(v["demonstrations"].as_array().unwrap().len(), 4);
@@ -173,11 +167,7 @@ fn a_discrete_skill_reproduced_towards_a_new_goal_ends_there() {
         .arg(&traj)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_ok(&out);
     let text = std::fs::read_to_string(&traj).unwrap();
     let last: Vec<f64> = text
         .lines()
