@@ -1,9 +1,11 @@
 //! The decoder is fuzzed: arbitrary bytes, and arbitrary payloads behind a valid header and tag
-//! (what a holder of the key could send), never make it panic.
+//! (what a holder of the key could send), never make it panic; and authenticated Hellos with a
+//! cookie the server did not issue never open a session nor earn an answer larger than themselves.
 //!
 //! Default run: 256 cases per property (`PROPTEST_CASES=N` changes it). A million cases:
 //! `PROPTEST_CASES=1000000 cargo test -p reprise-hal --release --test net_fuzz -- --ignored`
-//! (about a minute in release on one core).
+//! (a few minutes in release on one core; the third million are forged-cookie Hellos sent to one
+//! server on loopback).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use proptest::prelude::*;
@@ -62,64 +64,94 @@ use reprise_hal::TimeSource;
 
 mod net_support;
 
-/// An authenticated Hello with an arbitrary nonce, roles, name and cookie (what a key holder, or
-/// a replay, could send from another address) and arbitrary trailing bytes, to a server on
-/// loopback: it never opens a session, and nothing sent back is larger than what was received.
-fn hello_with_a_forged_cookie(nonce: u64, roles: u8, name: &str, cookie: [u8; 24], extra: &[u8]) {
-    use reprise_hal::net::codec::seal;
-    use reprise_hal::net::ServerConfig;
-    let vt = reprise_hal::VirtualTime::new();
-    vt.advance_to(5_000_000_000);
-    let mut server = net_support::Server::bind(
-        ServerConfig::new(net_support::test_key()),
-        None,
-        Some(net_support::FakeSlave::new(vt.shared())),
+/// A device server on loopback, on a virtual clock, that forged Hellos are sent to.
+struct HelloProbe {
+    vt: reprise_hal::VirtualTime,
+    server: net_support::Server,
+    /// Microseconds to wait between polls (0: none; Linux loopback delivers within `send_to`).
+    wait_us: u64,
+}
+
+impl HelloProbe {
+    fn new(wait_us: u64) -> Self {
+        use reprise_hal::net::ServerConfig;
+        let vt = reprise_hal::VirtualTime::new();
+        vt.advance_to(5_000_000_000);
+        let server = net_support::Server::bind(
+            ServerConfig::new(net_support::test_key()),
+            None,
+            Some(net_support::FakeSlave::new(vt.shared())),
+        )
+        .unwrap();
+        Self {
+            vt,
+            server,
+            wait_us,
+        }
+    }
+
+    /// An authenticated Hello with an arbitrary nonce, roles, name and cookie (what a key holder,
+    /// or a replay, could send from another address) and arbitrary trailing bytes, from a fresh
+    /// socket: it never opens a session, and nothing sent back is larger than what was received.
+    fn forged_hello(&mut self, nonce: u64, roles: u8, name: &str, cookie: [u8; 24], extra: &[u8]) {
+        use reprise_hal::net::codec::seal;
+        let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        sock.set_nonblocking(true).unwrap();
+        let roles = match roles % 3 {
+            0 => Roles::Master,
+            1 => Roles::Slave,
+            _ => Roles::Both,
+        };
+        let hello = Hello {
+            nonce,
+            roles,
+            watchdog_ns: 20_000_000,
+            client_name: name.to_string(),
+            cookie,
+        };
+        let mut buf = [0u8; MAX_DATAGRAM];
+        let mut h = Header::new(MessageKind::Hello, 0, 1, 1);
+        let n = seal(&net_support::test_key(), &mut h, &hello, &mut buf).unwrap();
+        let mut sent = Vec::new();
+        sent.push(buf[..n].to_vec());
+        // The same Hello with trailing bytes after the payload (malformed once re-sealed).
+        if !extra.is_empty() && n + extra.len() <= MAX_DATAGRAM {
+            let mut raw = buf[..n - TAG_LEN].to_vec();
+            raw.extend_from_slice(extra);
+            let len = (raw.len() - HEADER_LEN) as u16;
+            raw[6..8].copy_from_slice(&len.to_le_bytes());
+            let t = tag(&net_support::test_key(), &raw);
+            raw.extend_from_slice(&t);
+            sent.push(raw);
+        }
+        for d in &sent {
+            sock.send_to(d, self.server.local_addr()).unwrap();
+        }
+        let smallest = sent.iter().map(Vec::len).min().unwrap_or(0);
+        for _ in 0..5 {
+            if self.wait_us > 0 {
+                std::thread::sleep(std::time::Duration::from_micros(self.wait_us));
+            }
+            self.vt.advance_by(1_000_000);
+            self.server.poll_once(self.vt.now_ns());
+        }
+        assert_eq!(self.server.stats().sessions_opened, 0);
+        let mut rx = [0u8; 2048];
+        while let Ok((len, _)) = sock.recv_from(&mut rx) {
+            assert!(len <= smallest, "{len} B answered a {smallest} B Hello");
+            assert_eq!(rx[5], MessageKind::Challenge as u8);
+        }
+    }
+}
+
+fn forged_hello_strategy() -> impl Strategy<Value = (u64, u8, String, [u8; 24], Vec<u8>)> {
+    (
+        any::<u64>(),
+        any::<u8>(),
+        "[ -~]{0,40}",
+        any::<[u8; 24]>(),
+        proptest::collection::vec(any::<u8>(), 0..8),
     )
-    .unwrap();
-    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    sock.set_nonblocking(true).unwrap();
-    let roles = match roles % 3 {
-        0 => Roles::Master,
-        1 => Roles::Slave,
-        _ => Roles::Both,
-    };
-    let hello = Hello {
-        nonce,
-        roles,
-        watchdog_ns: 20_000_000,
-        client_name: name.to_string(),
-        cookie,
-    };
-    let mut buf = [0u8; MAX_DATAGRAM];
-    let mut h = Header::new(MessageKind::Hello, 0, 1, 1);
-    let n = seal(&net_support::test_key(), &mut h, &hello, &mut buf).unwrap();
-    let mut sent = Vec::new();
-    sent.push(buf[..n].to_vec());
-    // The same Hello with trailing bytes after the payload (malformed once re-sealed).
-    if !extra.is_empty() && n + extra.len() <= MAX_DATAGRAM {
-        let mut raw = buf[..n - TAG_LEN].to_vec();
-        raw.extend_from_slice(extra);
-        let len = (raw.len() - HEADER_LEN) as u16;
-        raw[6..8].copy_from_slice(&len.to_le_bytes());
-        let t = tag(&net_support::test_key(), &raw);
-        raw.extend_from_slice(&t);
-        sent.push(raw);
-    }
-    for d in &sent {
-        sock.send_to(d, server.local_addr()).unwrap();
-    }
-    let smallest = sent.iter().map(Vec::len).min().unwrap_or(0);
-    for _ in 0..5 {
-        std::thread::sleep(std::time::Duration::from_micros(200));
-        vt.advance_by(1_000_000);
-        server.poll_once(vt.now_ns());
-    }
-    assert_eq!(server.stats().sessions_opened, 0);
-    let mut rx = [0u8; 2048];
-    while let Ok((len, _)) = sock.recv_from(&mut rx) {
-        assert!(len <= smallest, "{len} B answered a {smallest} B Hello");
-        assert_eq!(rx[5], MessageKind::Challenge as u8);
-    }
 }
 
 proptest! {
@@ -130,10 +162,10 @@ proptest! {
 
     #[test]
     fn an_authenticated_hello_with_a_cookie_the_server_did_not_issue_opens_nothing(
-        nonce in any::<u64>(), roles in any::<u8>(), name in "[ -~]{0,40}",
-        cookie in any::<[u8; 24]>(), extra in proptest::collection::vec(any::<u8>(), 0..8),
+        (nonce, roles, name, cookie, extra) in forged_hello_strategy(),
     ) {
-        hello_with_a_forged_cookie(nonce, roles, &name, cookie, &extra);
+        // A fresh server per case, waiting between polls: nothing carries over between cases.
+        HelloProbe::new(200).forged_hello(nonce, roles, &name, cookie, &extra);
     }
 
     #[test]
@@ -172,5 +204,33 @@ fn a_million_fuzz_cases_never_panic_the_decoder() {
             },
         )
         .unwrap();
+    // One server for all the cases (a fresh one per case would dominate the run), a fresh client
+    // socket per case so that no answer is taken for another case's.
+    let probe = std::cell::RefCell::new(HelloProbe::new(0));
+    let mut runner = TestRunner::new(Config {
+        cases,
+        ..Config::default()
+    });
+    runner
+        .run(
+            &forged_hello_strategy(),
+            |(nonce, roles, name, cookie, extra)| {
+                probe
+                    .borrow_mut()
+                    .forged_hello(nonce, roles, &name, cookie, &extra);
+                Ok(())
+            },
+        )
+        .unwrap();
+    // Every forged Hello reached the server and was turned down (not silently lost on the way).
+    let st = probe.borrow().server.stats();
+    println!(
+        "forged Hellos: {} bad cookies, {} challenges, {} too short to answer, {} rejected",
+        st.bad_cookies,
+        st.challenges_sent,
+        st.hellos_too_short,
+        st.link.rejected.total()
+    );
+    assert!(st.bad_cookies >= u64::from(cases), "{st:?}");
     println!("{cases} cases of each property passed");
 }
