@@ -48,6 +48,8 @@ pub struct PathModel {
     c: Vec<f64>,
     /// Per grid point and active component: (component, A, δ, −½δ²|c|²).
     active: Vec<Vec<(usize, f64, f64, f64)>>,
+    /// `ln` of the number of active components per grid point.
+    ln_count: Vec<f64>,
 }
 
 /// A found path.
@@ -151,6 +153,7 @@ impl PathModel {
             }
             active.push(list);
         }
+        let ln_count = active.iter().map(|l| (l.len() as f64).ln()).collect();
         Ok(Self {
             k,
             d_o,
@@ -160,6 +163,7 @@ impl PathModel {
             chol,
             c: cvec,
             active,
+            ln_count,
         })
     }
 
@@ -168,7 +172,33 @@ impl PathModel {
         self.active.len()
     }
 
+    /// `|u|²` and `u·c` of every component for one observation `o`, with
+    /// `u = L⁻¹(o − μ_o)` (`z` is scratch of length `d_o`).
+    fn whiten(&self, o: &[f64], z: &mut [f64], uu: &mut [f64], uc: &mut [f64]) {
+        let d_o = self.d_o;
+        for c in 0..self.k {
+            for a in 0..d_o {
+                z[a] = o[a] - self.mu_o[c * d_o + a];
+            }
+            forward_solve(&self.chol[c * d_o * d_o..(c + 1) * d_o * d_o], d_o, z);
+            uu[c] = z.iter().map(|v| v * v).sum();
+            uc[c] = z
+                .iter()
+                .zip(&self.c[c * d_o..(c + 1) * d_o])
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+    }
+
     /// Clipped log-likelihood table `n × n_grid` of a take (row-major `n × d_o` observations).
+    ///
+    /// Each entry is `max(ℓ(t, g) − max_g ℓ(t, g), −clip)`. The log-sum-exp over a grid point's
+    /// active components is evaluated only where it can land above the clip: with `m_g` the
+    /// largest term at `g` and `n_g` the number of terms, `ℓ(t, g) ≤ m_g + ln n_g`, and
+    /// `max_g ℓ ≥ max_g m_g`, so a grid point with `m_g + ln n_g + 1 < max_g m_g − clip` is
+    /// clipped whatever its sum (the one nat of margin covers rounding). Terms more than 746
+    /// nats below `m_g` are skipped: their `exp` is exactly zero. The table is the same, to the
+    /// bit, as the one evaluated everywhere.
     pub fn loglik_table(&self, obs: &[f64], clip_nats: f64) -> Vec<f64> {
         let (k, d_o) = (self.k, self.d_o);
         let n = obs.len() / d_o;
@@ -177,25 +207,14 @@ impl PathModel {
         let mut uu = vec![0.0; k];
         let mut uc = vec![0.0; k];
         let mut z = vec![0.0; d_o];
-        let mut terms: Vec<f64> = Vec::with_capacity(k);
+        let mut terms: Vec<f64> = Vec::with_capacity(self.active.iter().map(Vec::len).sum());
+        let mut maxima = vec![0.0; ng];
         for t in 0..n {
-            let o = &obs[t * d_o..(t + 1) * d_o];
-            for c in 0..k {
-                for a in 0..d_o {
-                    z[a] = o[a] - self.mu_o[c * d_o + a];
-                }
-                forward_solve(&self.chol[c * d_o * d_o..(c + 1) * d_o * d_o], d_o, &mut z);
-                uu[c] = z.iter().map(|v| v * v).sum();
-                uc[c] = z
-                    .iter()
-                    .zip(&self.c[c * d_o..(c + 1) * d_o])
-                    .map(|(a, b)| a * b)
-                    .sum();
-            }
-            let row = &mut table[t * ng..(t + 1) * ng];
-            let mut best = f64::NEG_INFINITY;
-            for (g, list) in self.active.iter().enumerate() {
-                terms.clear();
+            self.whiten(&obs[t * d_o..(t + 1) * d_o], &mut z, &mut uu, &mut uc);
+            // Every term, and each grid point's largest.
+            terms.clear();
+            let mut top = f64::NEG_INFINITY;
+            for (list, mg) in self.active.iter().zip(maxima.iter_mut()) {
                 let mut m = f64::NEG_INFINITY;
                 for &(c, a, dl, q) in list {
                     let v = a - 0.5 * uu[c] + dl * uc[c] + q;
@@ -204,10 +223,38 @@ impl PathModel {
                     }
                     terms.push(v);
                 }
-                let ll = if m.is_finite() {
-                    m + terms.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
-                } else {
+                *mg = m;
+                if m > top {
+                    top = m;
+                }
+            }
+            let row = &mut table[t * ng..(t + 1) * ng];
+            if top == f64::NEG_INFINITY {
+                // No grid point has a finite likelihood: the row carries no information.
+                continue;
+            }
+            let floor = if top.is_finite() {
+                top - clip_nats - 1.0
+            } else {
+                f64::NEG_INFINITY
+            };
+            let mut best = f64::NEG_INFINITY;
+            let mut at = 0usize;
+            for ((g, list), &m) in self.active.iter().enumerate().zip(maxima.iter()) {
+                let these = &terms[at..at + list.len()];
+                at += list.len();
+                let ll = if !m.is_finite() {
                     f64::NEG_INFINITY
+                } else if m + self.ln_count[g] < floor {
+                    // Clipped below whatever the sum (see above).
+                    f64::NEG_INFINITY
+                } else {
+                    let sum: f64 = these
+                        .iter()
+                        .filter(|&&v| v - m >= -746.0 || v.is_nan())
+                        .map(|v| (v - m).exp())
+                        .sum();
+                    m + sum.ln()
                 };
                 row[g] = ll;
                 if ll > best {
@@ -263,21 +310,23 @@ impl PathModel {
             for v in cur[reach..].iter_mut() {
                 *v = f64::NEG_INFINITY;
             }
-            // Sliding-window maximum of `prev` over `[j − step, j]` (a monotone deque: O(1)
-            // per grid point instead of O(step)); on ties the latest index, i.e. the smallest
-            // advance, wins.
-            window.clear();
-            for j in 0..reach {
-                while window.back().is_some_and(|&q| prev[q] <= prev[j]) {
-                    window.pop_back();
+            // The maximum of `prev` over `[j − step, j]`; on ties the smallest advance wins.
+            if step <= DIRECT_SCAN_MAX_STEP {
+                best_advances_direct(&prev[..reach], &mut cur[..reach], &mut b[..reach], step);
+            } else {
+                best_advances_deque(
+                    &prev[..reach],
+                    &mut cur[..reach],
+                    &mut b[..reach],
+                    step,
+                    &mut window,
+                );
+            }
+            // Add the row: grid point `j` of the unwrapped grid is `j mod n_grid`.
+            for (cycle, ngrid) in cur[..reach].chunks_mut(ng).zip(std::iter::repeat(row)) {
+                for (v, &l) in cycle.iter_mut().zip(ngrid) {
+                    *v += l;
                 }
-                window.push_back(j);
-                while window.front().is_some_and(|&q| q + step < j) {
-                    window.pop_front();
-                }
-                let arg = window.front().map_or(0, |&q| j - q);
-                cur[j] = prev[j - arg] + row[j % ng];
-                b[j] = arg as u8;
             }
             std::mem::swap(&mut prev, &mut cur);
         }
@@ -318,6 +367,51 @@ impl PathModel {
     }
 }
 
+/// Up to this largest advance per sample, [`best_advances_direct`] is faster than the deque.
+const DIRECT_SCAN_MAX_STEP: usize = 8;
+
+/// `cur[j] = max_{0 ≤ a ≤ min(step, j)} prev[j − a]` and `back[j]` the smallest `a` attaining
+/// it, by scanning the `step + 1` candidates (for small `step`).
+fn best_advances_direct(prev: &[f64], cur: &mut [f64], back: &mut [u8], step: usize) {
+    for (j, (c, b)) in cur.iter_mut().zip(back.iter_mut()).enumerate() {
+        let window = &prev[j.saturating_sub(step)..=j];
+        let mut best = window[window.len() - 1];
+        let mut arg = 0usize;
+        for (a, &v) in window.iter().rev().enumerate().skip(1) {
+            if v > best {
+                best = v;
+                arg = a;
+            }
+        }
+        *c = best;
+        *b = arg as u8;
+    }
+}
+
+/// As [`best_advances_direct`], with a sliding-window maximum (a monotone deque: O(1) per grid
+/// point instead of O(step)); on ties the latest index, i.e. the smallest advance, wins.
+fn best_advances_deque(
+    prev: &[f64],
+    cur: &mut [f64],
+    back: &mut [u8],
+    step: usize,
+    window: &mut std::collections::VecDeque<usize>,
+) {
+    window.clear();
+    for (j, (c, b)) in cur.iter_mut().zip(back.iter_mut()).enumerate() {
+        while window.back().is_some_and(|&q| prev[q] <= prev[j]) {
+            window.pop_back();
+        }
+        window.push_back(j);
+        while window.front().is_some_and(|&q| q + step < j) {
+            window.pop_front();
+        }
+        let arg = window.front().map_or(0, |&q| j - q);
+        *c = prev[j - arg];
+        *b = arg as u8;
+    }
+}
+
 /// Phase of grid point `g` (progress `g/grid`).
 fn phase_of_grid(canonical: CanonicalSystem, grid: usize, g: usize) -> f64 {
     phase_of_progress(canonical, g as f64 / grid as f64)
@@ -328,5 +422,132 @@ pub fn phase_of_progress(canonical: CanonicalSystem, u: f64) -> f64 {
     match canonical {
         CanonicalSystem::Rhythmic { .. } => crate::circular::wrap_2pi(std::f64::consts::TAU * u),
         CanonicalSystem::Discrete { .. } => canonical.phase_of_progress(u.clamp(0.0, 1.0)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::TAU;
+
+    /// A circular model over `[o_1, o_2, s]` whose components follow a closed curve, each with
+    /// its own correlated covariance, and observations near the curve plus a few far outliers.
+    fn curve_model_and_takes(seed: u64) -> (Gmm, Vec<f64>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let k = 12;
+        let d = 3;
+        let mut means = Vec::new();
+        let mut covs = Vec::new();
+        for c in 0..k {
+            let s = TAU * (c as f64 + 0.5) / k as f64;
+            means.extend_from_slice(&[s.cos(), (2.0 * s).sin(), s]);
+            let (a, b): (f64, f64) = (rng.random_range(0.01..0.05), rng.random_range(0.01..0.05));
+            let r = rng.random_range(-0.5..0.5) * (a * b).sqrt();
+            let vs: f64 = rng.random_range(0.05..0.2);
+            let (ca, cb) = (rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+            let (xa, xb) = (ca * (a * vs).sqrt(), cb * (b * vs).sqrt());
+            covs.extend_from_slice(&[a, r, xa, r, b, xb, xa, xb, vs]);
+        }
+        let gmm = Gmm::new(
+            d,
+            vec![1.0 / k as f64; k],
+            means,
+            covs,
+            vec![false, false, true],
+        )
+        .expect("a valid model");
+        let mut obs = Vec::new();
+        for t in 0..300 {
+            let s = TAU * 1.3 * t as f64 / 300.0 + 0.7;
+            let far = if t % 97 == 13 { 40.0 } else { 0.0 };
+            obs.push(s.cos() + rng.random_range(-0.1..0.1) + far);
+            obs.push((2.0 * s).sin() + rng.random_range(-0.1..0.1));
+        }
+        (gmm, obs)
+    }
+
+    /// The table evaluated at every grid point, without the clip bound (what `loglik_table`
+    /// must reproduce to the bit).
+    fn dense_table(pm: &PathModel, obs: &[f64], clip_nats: f64) -> Vec<f64> {
+        let (k, d_o) = (pm.k, pm.d_o);
+        let n = obs.len() / d_o;
+        let ng = pm.n_grid();
+        let mut table = vec![0.0; n * ng];
+        let (mut uu, mut uc, mut z) = (vec![0.0; k], vec![0.0; k], vec![0.0; d_o]);
+        for t in 0..n {
+            pm.whiten(&obs[t * d_o..(t + 1) * d_o], &mut z, &mut uu, &mut uc);
+            let row = &mut table[t * ng..(t + 1) * ng];
+            let mut best = f64::NEG_INFINITY;
+            for (g, list) in pm.active.iter().enumerate() {
+                let terms: Vec<f64> = list
+                    .iter()
+                    .map(|&(c, a, dl, q)| a - 0.5 * uu[c] + dl * uc[c] + q)
+                    .collect();
+                let m = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                row[g] = m + terms.iter().map(|v| (v - m).exp()).sum::<f64>().ln();
+                best = best.max(row[g]);
+            }
+            for v in row.iter_mut() {
+                *v = (*v - best).max(-clip_nats);
+            }
+        }
+        table
+    }
+
+    #[test]
+    fn clip_bound_skips_only_entries_that_are_clipped_anyway() {
+        let canonical = CanonicalSystem::Rhythmic { omega: 1.0 };
+        for seed in 0..3 {
+            let (gmm, obs) = curve_model_and_takes(seed);
+            for grid in [16, 64, 256] {
+                let pm = PathModel::new(&gmm, canonical, grid).expect("path model");
+                for clip in [0.5, 8.0, 1e4] {
+                    let fast = pm.loglik_table(&obs, clip);
+                    let dense = dense_table(&pm, &obs, clip);
+                    let same = fast
+                        .iter()
+                        .zip(&dense)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "seed {seed}, grid {grid}, clip {clip}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn direct_scan_and_deque_pick_the_same_advance_on_ties_and_unreachable_points() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut window = std::collections::VecDeque::new();
+        for step in 1..=DIRECT_SCAN_MAX_STEP + 3 {
+            // Few distinct values, so ties are common; −∞ marks unreachable points.
+            let prev: Vec<f64> = (0..500)
+                .map(|i| {
+                    if i % 37 < 3 {
+                        f64::NEG_INFINITY
+                    } else {
+                        f64::from(rng.random_range(0..4u8))
+                    }
+                })
+                .collect();
+            let (mut c1, mut b1) = (vec![0.0; 500], vec![0u8; 500]);
+            let (mut c2, mut b2) = (vec![0.0; 500], vec![0u8; 500]);
+            best_advances_direct(&prev, &mut c1, &mut b1, step);
+            best_advances_deque(&prev, &mut c2, &mut b2, step, &mut window);
+            assert_eq!(b1, b2, "step {step}");
+            assert!(c1.iter().zip(&c2).all(|(a, b)| a.to_bits() == b.to_bits()));
+            for j in 0..500usize {
+                let lo = j.saturating_sub(step);
+                let m = prev[lo..=j]
+                    .iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, f64::max);
+                assert_eq!(c1[j].to_bits(), m.to_bits(), "max at {j}, step {step}");
+                let a = usize::from(b1[j]);
+                assert!(a <= step && prev[j - a].to_bits() == m.to_bits());
+                assert!((0..a).all(|s| prev[j - s] < m), "smallest advance at {j}");
+            }
+        }
     }
 }
