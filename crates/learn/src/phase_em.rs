@@ -388,10 +388,8 @@ pub fn phase_em(
         )?;
         let pm = path_model(&gmm, grid)?;
         let st = path_settings(grid, clip, speed);
-        for j in 0..takes.len() {
-            if j != reference {
-                prog[j] = pm.best_path(&align_obs[j], &st).progress;
-            }
+        for (j, p) in incomplete_paths(&pm, &align_obs, reference, &st) {
+            prog[j] = p;
         }
     }
 
@@ -442,15 +440,11 @@ pub fn phase_em(
                 } => {
                     let pm = path_model(&model, grid)?;
                     let st = path_settings(grid, clip_nats, max_speed);
-                    (0..takes.len())
-                        .map(|j| {
-                            if j == reference {
-                                prog[j].clone()
-                            } else {
-                                pm.best_path(&align_obs[j], &st).progress
-                            }
-                        })
-                        .collect()
+                    let mut next = prog.clone();
+                    for (j, p) in incomplete_paths(&pm, &align_obs, reference, &st) {
+                        next[j] = p;
+                    }
+                    next
                 }
                 PhaseUpdate::Expectation {
                     monotone_projection,
@@ -607,6 +601,22 @@ pub fn phase_em(
         bic: bic_table,
         converged,
     })
+}
+
+/// The best path of every take but the reference, as `(take, progress)`.
+fn incomplete_paths(
+    pm: &PathModel,
+    obs: &[Vec<f64>],
+    reference: usize,
+    settings: &PathSettings,
+) -> Vec<(usize, Vec<f64>)> {
+    let which: Vec<usize> = (0..obs.len()).filter(|&j| j != reference).collect();
+    let slices: Vec<&[f64]> = which.iter().map(|&j| obs[j].as_slice()).collect();
+    which
+        .into_iter()
+        .zip(pm.best_paths(&slices, settings))
+        .map(|(j, p)| (j, p.progress))
+        .collect()
 }
 
 /// Distance between two progress values in phase units (rad on the circle for rhythmic).

@@ -48,8 +48,15 @@ pub struct PathModel {
     c: Vec<f64>,
     /// Per grid point and active component: (component, A, δ, −½δ²|c|²).
     active: Vec<Vec<(usize, f64, f64, f64)>>,
-    /// `ln` of the number of active components per grid point.
+    /// `ln` of the number of active components per grid point, and its largest.
     ln_count: Vec<f64>,
+    ln_count_max: f64,
+    /// Per component: `ln π − ½ln(2π σ_ss) − ½(d ln 2π + ln|Σ_c|)`.
+    konst: Vec<f64>,
+    /// Per component: `|c|² + 1/σ_ss`, the curvature of its term in `δ`.
+    curv: Vec<f64>,
+    /// Per component, the grid points where it is active: (grid point, A, δ, −½δ²|c|²).
+    by_component: Vec<Vec<(usize, f64, f64, f64)>>,
 }
 
 /// A found path.
@@ -153,7 +160,15 @@ impl PathModel {
             }
             active.push(list);
         }
-        let ln_count = active.iter().map(|l| (l.len() as f64).ln()).collect();
+        let ln_count: Vec<f64> = active.iter().map(|l| (l.len() as f64).ln()).collect();
+        let ln_count_max = ln_count.iter().copied().fold(0.0, f64::max);
+        let curv = (0..k).map(|c| cc[c] + 1.0 / var_s[c]).collect();
+        let mut by_component = vec![Vec::new(); k];
+        for (g, list) in active.iter().enumerate() {
+            for &(c, a, dl, q) in list {
+                by_component[c].push((g, a, dl, q));
+            }
+        }
         Ok(Self {
             k,
             d_o,
@@ -164,6 +179,10 @@ impl PathModel {
             c: cvec,
             active,
             ln_count,
+            ln_count_max,
+            konst,
+            curv,
+            by_component,
         })
     }
 
@@ -193,12 +212,15 @@ impl PathModel {
     /// Clipped log-likelihood table `n × n_grid` of a take (row-major `n × d_o` observations).
     ///
     /// Each entry is `max(ℓ(t, g) − max_g ℓ(t, g), −clip)`. The log-sum-exp over a grid point's
-    /// active components is evaluated only where it can land above the clip: with `m_g` the
-    /// largest term at `g` and `n_g` the number of terms, `ℓ(t, g) ≤ m_g + ln n_g`, and
-    /// `max_g ℓ ≥ max_g m_g`, so a grid point with `m_g + ln n_g + 1 < max_g m_g − clip` is
-    /// clipped whatever its sum (the one nat of margin covers rounding). Terms more than 746
-    /// nats below `m_g` are skipped: their `exp` is exactly zero. The table is the same, to the
-    /// bit, as the one evaluated everywhere.
+    /// active components is evaluated only where it can land above the clip. With `v_{kg}` the
+    /// term of component `k` at grid point `g`, `n_g` the number of terms there and `L` a lower
+    /// bound of `max_g ℓ`, a grid point whose every term has `v_{kg} + ln n_g + 1 < L − clip` is
+    /// clipped whatever its sum (`ℓ ≤ max_k v + ln n_g`; the nat of margin covers rounding).
+    /// Over `δ` a term is a concave parabola, `v_k ≤ A_k − ½|u|² + ½(u·c)²/(|c|² + 1/σ_ss)`,
+    /// so only the components whose bound comes within the clip of `L` are evaluated before
+    /// the sums: `L` is the best term of the component with the highest bound. Terms more than
+    /// 746 nats below a grid point's largest are skipped: their `exp` is exactly zero. The
+    /// table is the same, to the bit, as the one evaluated everywhere.
     pub fn loglik_table(&self, obs: &[f64], clip_nats: f64) -> Vec<f64> {
         let (k, d_o) = (self.k, self.d_o);
         let n = obs.len() / d_o;
@@ -206,57 +228,75 @@ impl PathModel {
         let mut table = vec![0.0; n * ng];
         let mut uu = vec![0.0; k];
         let mut uc = vec![0.0; k];
+        let mut bound = vec![0.0; k];
         let mut z = vec![0.0; d_o];
-        let mut terms: Vec<f64> = Vec::with_capacity(self.active.iter().map(Vec::len).sum());
-        let mut maxima = vec![0.0; ng];
+        let mut terms: Vec<f64> = Vec::with_capacity(k);
+        let mut wanted = vec![false; ng];
+        let term = |uu: &[f64], uc: &[f64], c: usize, a: f64, dl: f64, q: f64| {
+            a - 0.5 * uu[c] + dl * uc[c] + q
+        };
         for t in 0..n {
             self.whiten(&obs[t * d_o..(t + 1) * d_o], &mut z, &mut uu, &mut uc);
-            // Every term, and each grid point's largest.
-            terms.clear();
-            let mut top = f64::NEG_INFINITY;
-            for (list, mg) in self.active.iter().zip(maxima.iter_mut()) {
-                let mut m = f64::NEG_INFINITY;
-                for &(c, a, dl, q) in list {
-                    let v = a - 0.5 * uu[c] + dl * uc[c] + q;
-                    if v > m {
-                        m = v;
+            // Each component's bound over the phase, and the one with the highest.
+            let mut first = None;
+            let mut highest = f64::NEG_INFINITY;
+            for c in 0..k {
+                bound[c] = self.konst[c] - 0.5 * uu[c] + 0.5 * uc[c] * uc[c] / self.curv[c];
+                if bound[c] > highest {
+                    highest = bound[c];
+                    first = Some(c);
+                }
+            }
+            let lower = first.map_or(f64::NEG_INFINITY, |c1| {
+                self.by_component[c1]
+                    .iter()
+                    .map(|&(_, a, dl, q)| term(&uu, &uc, c1, a, dl, q))
+                    .fold(f64::NEG_INFINITY, f64::max)
+            });
+            if lower.is_finite() {
+                let floor = lower - clip_nats - 1.0;
+                wanted.fill(false);
+                for c in 0..k {
+                    if bound[c] + self.ln_count_max + 1.0 < floor {
+                        continue;
                     }
-                    terms.push(v);
+                    for &(g, a, dl, q) in &self.by_component[c] {
+                        if !(term(&uu, &uc, c, a, dl, q) + self.ln_count[g] < floor) {
+                            wanted[g] = true;
+                        }
+                    }
                 }
-                *mg = m;
-                if m > top {
-                    top = m;
-                }
+            } else {
+                // No usable bound: evaluate everywhere.
+                wanted.fill(true);
             }
             let row = &mut table[t * ng..(t + 1) * ng];
-            if top == f64::NEG_INFINITY {
-                // No grid point has a finite likelihood: the row carries no information.
-                continue;
-            }
-            let floor = if top.is_finite() {
-                top - clip_nats - 1.0
-            } else {
-                f64::NEG_INFINITY
-            };
             let mut best = f64::NEG_INFINITY;
-            let mut at = 0usize;
-            for ((g, list), &m) in self.active.iter().enumerate().zip(maxima.iter()) {
-                let these = &terms[at..at + list.len()];
-                at += list.len();
-                let ll = if !m.is_finite() {
-                    f64::NEG_INFINITY
-                } else if m + self.ln_count[g] < floor {
+            for ((list, v), &want) in self.active.iter().zip(row.iter_mut()).zip(&wanted) {
+                if !want {
                     // Clipped below whatever the sum (see above).
-                    f64::NEG_INFINITY
-                } else {
-                    let sum: f64 = these
+                    *v = f64::NEG_INFINITY;
+                    continue;
+                }
+                terms.clear();
+                terms.extend(
+                    list.iter()
+                        .map(|&(c, a, dl, q)| term(&uu, &uc, c, a, dl, q)),
+                );
+                let m = terms
+                    .iter()
+                    .fold(f64::NEG_INFINITY, |m, &v| if v > m { v } else { m });
+                let ll = if m.is_finite() {
+                    let sum: f64 = terms
                         .iter()
                         .filter(|&&v| v - m >= -746.0 || v.is_nan())
                         .map(|v| (v - m).exp())
                         .sum();
                     m + sum.ln()
+                } else {
+                    f64::NEG_INFINITY
                 };
-                row[g] = ll;
+                *v = ll;
                 if ll > best {
                     best = ll;
                 }
@@ -270,6 +310,45 @@ impl PathModel {
             }
         }
         table
+    }
+
+    /// [`PathModel::best_path`] of every take in `takes`, in order. The takes are independent:
+    /// they are searched on up to `available_parallelism` threads, each path the same as
+    /// searched alone.
+    pub fn best_paths(&self, takes: &[&[f64]], settings: &PathSettings) -> Vec<Path> {
+        let threads = std::thread::available_parallelism()
+            .map_or(1, std::num::NonZeroUsize::get)
+            .min(takes.len());
+        if threads <= 1 {
+            return takes.iter().map(|o| self.best_path(o, settings)).collect();
+        }
+        // Takes dealt round-robin to the threads; the results are put back in take order.
+        let mut out: Vec<Option<Path>> = vec![None; takes.len()];
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|w| {
+                    scope.spawn(move || {
+                        (w..takes.len())
+                            .step_by(threads)
+                            .map(|j| (j, self.best_path(takes[j], settings)))
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            for h in handles {
+                // A search that panicked is searched again here, so the panic surfaces on
+                // the caller's thread.
+                if let Ok(found) = h.join() {
+                    for (j, p) in found {
+                        out[j] = Some(p);
+                    }
+                }
+            }
+        });
+        out.into_iter()
+            .zip(takes)
+            .map(|(p, o)| p.unwrap_or_else(|| self.best_path(o, settings)))
+            .collect()
     }
 
     /// The best non-decreasing path of a take through the model.
