@@ -381,34 +381,38 @@ impl PathModel {
         for (j, p) in prev.iter_mut().enumerate().take(start_span) {
             *p = table[j % ng];
         }
-        for t in 1..n {
-            let row = &table[t * ng..(t + 1) * ng];
-            let b = &mut back[t * nu..(t + 1) * nu];
-            // Only grid points reachable by sample t can hold a finite score.
-            let reach = (start_span + t * step).min(nu);
-            for v in cur[reach..].iter_mut() {
-                *v = f64::NEG_INFINITY;
-            }
-            // The maximum of `prev` over `[j − step, j]`; on ties the smallest advance wins.
-            if step <= DIRECT_SCAN_MAX_STEP {
-                best_advances_direct(&prev[..reach], &mut cur[..reach], &mut b[..reach], step);
-            } else {
-                best_advances_deque(
-                    &prev[..reach],
-                    &mut cur[..reach],
-                    &mut b[..reach],
-                    step,
-                    &mut window,
-                );
-            }
-            // Add the row: grid point `j` of the unwrapped grid is `j mod n_grid`.
-            for (cycle, ngrid) in cur[..reach].chunks_mut(ng).zip(std::iter::repeat(row)) {
-                for (v, &l) in cycle.iter_mut().zip(ngrid) {
-                    *v += l;
+        // The sweep is compiled for the CPU's widest vectors (compare, select and add only, so
+        // every level gives the same path).
+        crate::simd::dispatch(|| {
+            for t in 1..n {
+                let row = &table[t * ng..(t + 1) * ng];
+                let b = &mut back[t * nu..(t + 1) * nu];
+                // Only grid points reachable by sample t can hold a finite score.
+                let reach = (start_span + t * step).min(nu);
+                for v in cur[reach..].iter_mut() {
+                    *v = f64::NEG_INFINITY;
                 }
+                // The maximum of `prev` over `[j − step, j]`; on ties the smallest advance wins.
+                if step <= DIRECT_SCAN_MAX_STEP {
+                    best_advances_direct(&prev[..reach], &mut cur[..reach], &mut b[..reach], step);
+                } else {
+                    best_advances_deque(
+                        &prev[..reach],
+                        &mut cur[..reach],
+                        &mut b[..reach],
+                        step,
+                        &mut window,
+                    );
+                }
+                // Add the row: grid point `j` of the unwrapped grid is `j mod n_grid`.
+                for (cycle, ngrid) in cur[..reach].chunks_mut(ng).zip(std::iter::repeat(row)) {
+                    for (v, &l) in cycle.iter_mut().zip(ngrid) {
+                        *v += l;
+                    }
+                }
+                std::mem::swap(&mut prev, &mut cur);
             }
-            std::mem::swap(&mut prev, &mut cur);
-        }
+        });
         let (mut j, score) =
             prev.iter()
                 .enumerate()
@@ -450,20 +454,25 @@ impl PathModel {
 const DIRECT_SCAN_MAX_STEP: usize = 8;
 
 /// `cur[j] = max_{0 ≤ a ≤ min(step, j)} prev[j − a]` and `back[j]` the smallest `a` attaining
-/// it, by scanning the `step + 1` candidates (for small `step`).
+/// it, by one pass over the grid per advance (for small `step`; each pass vectorises). Passes
+/// run in increasing `a` and replace only on a strictly larger value, so ties keep the smallest
+/// advance.
+#[inline(always)]
 fn best_advances_direct(prev: &[f64], cur: &mut [f64], back: &mut [u8], step: usize) {
-    for (j, (c, b)) in cur.iter_mut().zip(back.iter_mut()).enumerate() {
-        let window = &prev[j.saturating_sub(step)..=j];
-        let mut best = window[window.len() - 1];
-        let mut arg = 0usize;
-        for (a, &v) in window.iter().rev().enumerate().skip(1) {
-            if v > best {
-                best = v;
-                arg = a;
+    cur.copy_from_slice(prev);
+    back.fill(0);
+    for a in 1..=step.min(prev.len().saturating_sub(1)) {
+        let shifted = &prev[..prev.len() - a];
+        let (c, b) = (&mut cur[a..], &mut back[a..]);
+        // Compare, select and store only: compiled for the CPU's widest vectors, every level
+        // gives the same result.
+        crate::simd::dispatch(|| {
+            for ((c, b), &v) in c.iter_mut().zip(b.iter_mut()).zip(shifted) {
+                let better = v > *c;
+                *c = if better { v } else { *c };
+                *b = if better { a as u8 } else { *b };
             }
-        }
-        *c = best;
-        *b = arg as u8;
+        });
     }
 }
 
