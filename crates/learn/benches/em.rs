@@ -8,13 +8,11 @@
 //! E-step's bound (which works on blocks of 64 consecutive points) prunes next to nothing: the
 //! cost of the dense kernels.
 //!
-//! Also the whole phase-EM fit: default `learn` on four synthetic 15 s rhythmic takes at 1 kHz
-//! (`reprise_learn::synth`, the `speed` example's set). Target: under one second.
+//! The whole `learn` is measured in `benches/learn.rs`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use reprise_learn::synth::{draw_takes, sample_takes, SynthOptions};
-use reprise_learn::{fit, fit_from, learn, FitOptions, LearnOptions};
+use reprise_learn::{fit, fit_from, FitOptions};
 use std::hint::black_box;
 
 fn curve_data(n: usize, d: usize) -> Vec<f64> {
@@ -81,20 +79,5 @@ fn bench_order(c: &mut Criterion, name: &str, sizes: &[usize], shuffle: bool) {
     group.finish();
 }
 
-fn bench_learn(c: &mut Criterion) {
-    let so = SynthOptions {
-        clipped: vec![false],
-        speed_range: (10.0 / 15.0, 10.0 / 15.0),
-        ..SynthOptions::default()
-    };
-    let demos = sample_takes(&draw_takes(&so, 1), 1000.0, 1).unwrap();
-    let mut group = c.benchmark_group("phase_em_fit");
-    group.sample_size(10);
-    group.bench_function("learn_default_4_takes_15s_1khz", |b| {
-        b.iter(|| black_box(learn(&demos, &LearnOptions::default(), &mut |_| {}).unwrap()))
-    });
-    group.finish();
-}
-
-criterion_group!(benches, bench, bench_learn);
+criterion_group!(benches, bench);
 criterion_main!(benches);

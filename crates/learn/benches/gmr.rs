@@ -57,12 +57,7 @@ fn bench(c: &mut Criterion) {
         })
     });
 
-    let so = SynthOptions {
-        clipped: vec![false],
-        speed_range: (10.0 / 15.0, 10.0 / 15.0),
-        ..SynthOptions::default()
-    };
-    let demos = sample_takes(&draw_takes(&so, 1), 1000.0, 1).unwrap();
+    let demos = sample_takes(&draw_takes(&SynthOptions::full_takes_15s(4), 1), 1000.0, 1).unwrap();
     let skill = learn(&demos, &LearnOptions::default(), &mut |_| {})
         .unwrap()
         .skill;

@@ -128,12 +128,7 @@ fn main() -> Result<()> {
         );
     }
     // Four 15 s takes at 1 kHz.
-    let so = SynthOptions {
-        clipped: vec![false],
-        speed_range: (10.0 / 15.0, 10.0 / 15.0),
-        ..SynthOptions::default()
-    };
-    let takes = draw_takes(&so, 1);
+    let takes = draw_takes(&SynthOptions::full_takes_15s(4), 1);
     let demos = sample_takes(&takes, 1000.0, 1)?;
     let mut take_files = Vec::new();
     for (i, d) in demos.iter().enumerate() {

@@ -13,13 +13,7 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(6);
-    let so = SynthOptions {
-        takes: n,
-        clipped: vec![false],
-        speed_range: (10.0 / 15.0, 10.0 / 15.0),
-        ..SynthOptions::default()
-    };
-    let takes = draw_takes(&so, 1);
+    let takes = draw_takes(&SynthOptions::full_takes_15s(n), 1);
     let demos = sample_takes(&takes, 1000.0, 1).unwrap();
     let csv: Vec<String> = demos.iter().map(Demonstration::to_csv).collect();
     println!(

@@ -370,6 +370,7 @@ impl PathModel {
         let mut back = vec![0u8; n * nu];
         let step = step.min(255);
         let mut window = std::collections::VecDeque::with_capacity(step + 2);
+        let mut scratch = Vec::with_capacity(nu);
         if n == 0 {
             return Path {
                 progress: Vec::new(),
@@ -394,7 +395,13 @@ impl PathModel {
                 }
                 // The maximum of `prev` over `[j − step, j]`; on ties the smallest advance wins.
                 if step <= DIRECT_SCAN_MAX_STEP {
-                    best_advances_direct(&prev[..reach], &mut cur[..reach], &mut b[..reach], step);
+                    best_advances_direct(
+                        &prev[..reach],
+                        &mut cur[..reach],
+                        &mut b[..reach],
+                        step,
+                        &mut scratch,
+                    );
                 } else {
                     best_advances_deque(
                         &prev[..reach],
@@ -454,25 +461,44 @@ impl PathModel {
 const DIRECT_SCAN_MAX_STEP: usize = 8;
 
 /// `cur[j] = max_{0 ≤ a ≤ min(step, j)} prev[j − a]` and `back[j]` the smallest `a` attaining
-/// it, by one pass over the grid per advance (for small `step`; each pass vectorises). Passes
-/// run in increasing `a` and replace only on a strictly larger value, so ties keep the smallest
-/// advance.
+/// it, by one pass over the grid per advance (for small `step`). Passes run in increasing `a`
+/// and replace only on a strictly larger value, so ties keep the smallest advance. The advance
+/// is selected in `scratch` (64-bit lanes like the scores, so that a pass vectorises) and
+/// narrowed to `back` at the end.
 #[inline(always)]
-fn best_advances_direct(prev: &[f64], cur: &mut [f64], back: &mut [u8], step: usize) {
+fn best_advances_direct(
+    prev: &[f64],
+    cur: &mut [f64],
+    back: &mut [u8],
+    step: usize,
+    scratch: &mut Vec<u64>,
+) {
     cur.copy_from_slice(prev);
-    back.fill(0);
+    scratch.clear();
+    scratch.resize(prev.len(), 0);
     for a in 1..=step.min(prev.len().saturating_sub(1)) {
         let shifted = &prev[..prev.len() - a];
-        let (c, b) = (&mut cur[a..], &mut back[a..]);
-        // Compare, select and store only: compiled for the CPU's widest vectors, every level
-        // gives the same result.
-        crate::simd::dispatch(|| {
-            for ((c, b), &v) in c.iter_mut().zip(b.iter_mut()).zip(shifted) {
-                let better = v > *c;
-                *c = if better { v } else { *c };
-                *b = if better { a as u8 } else { *b };
-            }
-        });
+        let (c, b) = (&mut cur[a..], &mut scratch[a..]);
+        let a = a as u64;
+        // Compare and select only: compiled for the CPU's widest vectors, every level gives
+        // the same result.
+        crate::simd::dispatch(move || select_larger(c, b, shifted, a));
+    }
+    for (b, &s) in back.iter_mut().zip(scratch.iter()) {
+        *b = s as u8;
+    }
+}
+
+/// Where `shifted[i] > cur[i]`: `cur[i] = shifted[i]`, `arg[i] = a`.
+#[inline(always)]
+fn select_larger(cur: &mut [f64], arg: &mut [u64], shifted: &[f64], a: u64) {
+    let n = cur.len().min(arg.len()).min(shifted.len());
+    let (cur, arg, shifted) = (&mut cur[..n], &mut arg[..n], &shifted[..n]);
+    for i in 0..n {
+        let (v, old) = (shifted[i], cur[i]);
+        let better = v > old;
+        cur[i] = if better { v } else { old };
+        arg[i] = if better { a } else { arg[i] };
     }
 }
 
@@ -621,7 +647,7 @@ mod tests {
                 .collect();
             let (mut c1, mut b1) = (vec![0.0; 500], vec![0u8; 500]);
             let (mut c2, mut b2) = (vec![0.0; 500], vec![0u8; 500]);
-            best_advances_direct(&prev, &mut c1, &mut b1, step);
+            best_advances_direct(&prev, &mut c1, &mut b1, step, &mut Vec::new());
             best_advances_deque(&prev, &mut c2, &mut b2, step, &mut window);
             assert_eq!(b1, b2, "step {step}");
             assert!(c1.iter().zip(&c2).all(|(a, b)| a.to_bits() == b.to_bits()));

@@ -259,6 +259,18 @@ impl Default for SynthOptions {
 }
 
 impl SynthOptions {
+    /// `takes` full one-cycle takes of 15 s (the nominal 10-s cycle at 2/3 speed), the others
+    /// starting above other holes: the data of the learning-speed figures (the `speed` example
+    /// and the `learn` benchmark).
+    pub fn full_takes_15s(takes: usize) -> Self {
+        Self {
+            takes,
+            clipped: vec![false],
+            speed_range: (10.0 / 15.0, 10.0 / 15.0),
+            ..Self::default()
+        }
+    }
+
     /// A harder set: six takes, segments timed independently (±40 %), hovers up to 4× their
     /// nominal length, 2 mm wander, starts above other holes, three of five clipped.
     pub fn realistic() -> Self {
