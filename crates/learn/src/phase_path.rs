@@ -48,6 +48,15 @@ pub struct PathModel {
     c: Vec<f64>,
     /// Per grid point and active component: (component, A, δ, −½δ²|c|²).
     active: Vec<Vec<(usize, f64, f64, f64)>>,
+    /// `ln` of the number of active components per grid point, and its largest.
+    ln_count: Vec<f64>,
+    ln_count_max: f64,
+    /// Per component: `ln π − ½ln(2π σ_ss) − ½(d ln 2π + ln|Σ_c|)`.
+    konst: Vec<f64>,
+    /// Per component: `|c|² + 1/σ_ss`, the curvature of its term in `δ`.
+    curv: Vec<f64>,
+    /// Per component, the grid points where it is active: (grid point, A, δ, −½δ²|c|²).
+    by_component: Vec<Vec<(usize, f64, f64, f64)>>,
 }
 
 /// A found path.
@@ -151,6 +160,15 @@ impl PathModel {
             }
             active.push(list);
         }
+        let ln_count: Vec<f64> = active.iter().map(|l| (l.len() as f64).ln()).collect();
+        let ln_count_max = ln_count.iter().copied().fold(0.0, f64::max);
+        let curv = (0..k).map(|c| cc[c] + 1.0 / var_s[c]).collect();
+        let mut by_component = vec![Vec::new(); k];
+        for (g, list) in active.iter().enumerate() {
+            for &(c, a, dl, q) in list {
+                by_component[c].push((g, a, dl, q));
+            }
+        }
         Ok(Self {
             k,
             d_o,
@@ -160,6 +178,11 @@ impl PathModel {
             chol,
             c: cvec,
             active,
+            ln_count,
+            ln_count_max,
+            konst,
+            curv,
+            by_component,
         })
     }
 
@@ -168,7 +191,36 @@ impl PathModel {
         self.active.len()
     }
 
+    /// `|u|²` and `u·c` of every component for one observation `o`, with
+    /// `u = L⁻¹(o − μ_o)` (`z` is scratch of length `d_o`).
+    fn whiten(&self, o: &[f64], z: &mut [f64], uu: &mut [f64], uc: &mut [f64]) {
+        let d_o = self.d_o;
+        for c in 0..self.k {
+            for a in 0..d_o {
+                z[a] = o[a] - self.mu_o[c * d_o + a];
+            }
+            forward_solve(&self.chol[c * d_o * d_o..(c + 1) * d_o * d_o], d_o, z);
+            uu[c] = z.iter().map(|v| v * v).sum();
+            uc[c] = z
+                .iter()
+                .zip(&self.c[c * d_o..(c + 1) * d_o])
+                .map(|(a, b)| a * b)
+                .sum();
+        }
+    }
+
     /// Clipped log-likelihood table `n × n_grid` of a take (row-major `n × d_o` observations).
+    ///
+    /// Each entry is `max(ℓ(t, g) − max_g ℓ(t, g), −clip)`. The log-sum-exp over a grid point's
+    /// active components is evaluated only where it can land above the clip. With `v_{kg}` the
+    /// term of component `k` at grid point `g`, `n_g` the number of terms there and `L` a lower
+    /// bound of `max_g ℓ`, a grid point whose every term has `v_{kg} + ln n_g + 1 < L − clip` is
+    /// clipped whatever its sum (`ℓ ≤ max_k v + ln n_g`; the nat of margin covers rounding).
+    /// Over `δ` a term is a concave parabola, `v_k ≤ A_k − ½|u|² + ½(u·c)²/(|c|² + 1/σ_ss)`,
+    /// so only the components whose bound comes within the clip of `L` are evaluated before
+    /// the sums: `L` is the best term of the component with the highest bound. Terms more than
+    /// 746 nats below a grid point's largest are skipped: their `exp` is exactly zero. The
+    /// table is the same, to the bit, as the one evaluated everywhere.
     pub fn loglik_table(&self, obs: &[f64], clip_nats: f64) -> Vec<f64> {
         let (k, d_o) = (self.k, self.d_o);
         let n = obs.len() / d_o;
@@ -176,40 +228,75 @@ impl PathModel {
         let mut table = vec![0.0; n * ng];
         let mut uu = vec![0.0; k];
         let mut uc = vec![0.0; k];
+        let mut bound = vec![0.0; k];
         let mut z = vec![0.0; d_o];
         let mut terms: Vec<f64> = Vec::with_capacity(k);
+        let mut wanted = vec![false; ng];
+        let term = |uu: &[f64], uc: &[f64], c: usize, a: f64, dl: f64, q: f64| {
+            a - 0.5 * uu[c] + dl * uc[c] + q
+        };
         for t in 0..n {
-            let o = &obs[t * d_o..(t + 1) * d_o];
+            self.whiten(&obs[t * d_o..(t + 1) * d_o], &mut z, &mut uu, &mut uc);
+            // Each component's bound over the phase, and the one with the highest.
+            let mut first = None;
+            let mut highest = f64::NEG_INFINITY;
             for c in 0..k {
-                for a in 0..d_o {
-                    z[a] = o[a] - self.mu_o[c * d_o + a];
+                bound[c] = self.konst[c] - 0.5 * uu[c] + 0.5 * uc[c] * uc[c] / self.curv[c];
+                if bound[c] > highest {
+                    highest = bound[c];
+                    first = Some(c);
                 }
-                forward_solve(&self.chol[c * d_o * d_o..(c + 1) * d_o * d_o], d_o, &mut z);
-                uu[c] = z.iter().map(|v| v * v).sum();
-                uc[c] = z
+            }
+            let lower = first.map_or(f64::NEG_INFINITY, |c1| {
+                self.by_component[c1]
                     .iter()
-                    .zip(&self.c[c * d_o..(c + 1) * d_o])
-                    .map(|(a, b)| a * b)
-                    .sum();
+                    .map(|&(_, a, dl, q)| term(&uu, &uc, c1, a, dl, q))
+                    .fold(f64::NEG_INFINITY, f64::max)
+            });
+            if lower.is_finite() {
+                let floor = lower - clip_nats - 1.0;
+                wanted.fill(false);
+                for c in 0..k {
+                    if bound[c] + self.ln_count_max + 1.0 < floor {
+                        continue;
+                    }
+                    for &(g, a, dl, q) in &self.by_component[c] {
+                        if !(term(&uu, &uc, c, a, dl, q) + self.ln_count[g] < floor) {
+                            wanted[g] = true;
+                        }
+                    }
+                }
+            } else {
+                // No usable bound: evaluate everywhere.
+                wanted.fill(true);
             }
             let row = &mut table[t * ng..(t + 1) * ng];
             let mut best = f64::NEG_INFINITY;
-            for (g, list) in self.active.iter().enumerate() {
-                terms.clear();
-                let mut m = f64::NEG_INFINITY;
-                for &(c, a, dl, q) in list {
-                    let v = a - 0.5 * uu[c] + dl * uc[c] + q;
-                    if v > m {
-                        m = v;
-                    }
-                    terms.push(v);
+            for ((list, v), &want) in self.active.iter().zip(row.iter_mut()).zip(&wanted) {
+                if !want {
+                    // Clipped below whatever the sum (see above).
+                    *v = f64::NEG_INFINITY;
+                    continue;
                 }
+                terms.clear();
+                terms.extend(
+                    list.iter()
+                        .map(|&(c, a, dl, q)| term(&uu, &uc, c, a, dl, q)),
+                );
+                let m = terms
+                    .iter()
+                    .fold(f64::NEG_INFINITY, |m, &v| if v > m { v } else { m });
                 let ll = if m.is_finite() {
-                    m + terms.iter().map(|v| (v - m).exp()).sum::<f64>().ln()
+                    let sum: f64 = terms
+                        .iter()
+                        .filter(|&&v| v - m >= -746.0 || v.is_nan())
+                        .map(|v| (v - m).exp())
+                        .sum();
+                    m + sum.ln()
                 } else {
                     f64::NEG_INFINITY
                 };
-                row[g] = ll;
+                *v = ll;
                 if ll > best {
                     best = ll;
                 }
@@ -223,6 +310,45 @@ impl PathModel {
             }
         }
         table
+    }
+
+    /// [`PathModel::best_path`] of every take in `takes`, in order. The takes are independent:
+    /// they are searched on up to `available_parallelism` threads, each path the same as
+    /// searched alone.
+    pub fn best_paths(&self, takes: &[&[f64]], settings: &PathSettings) -> Vec<Path> {
+        let threads = std::thread::available_parallelism()
+            .map_or(1, std::num::NonZeroUsize::get)
+            .min(takes.len());
+        if threads <= 1 {
+            return takes.iter().map(|o| self.best_path(o, settings)).collect();
+        }
+        // Takes dealt round-robin to the threads; the results are put back in take order.
+        let mut out: Vec<Option<Path>> = vec![None; takes.len()];
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|w| {
+                    scope.spawn(move || {
+                        (w..takes.len())
+                            .step_by(threads)
+                            .map(|j| (j, self.best_path(takes[j], settings)))
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            for h in handles {
+                // A search that panicked is searched again here, so the panic surfaces on
+                // the caller's thread.
+                if let Ok(found) = h.join() {
+                    for (j, p) in found {
+                        out[j] = Some(p);
+                    }
+                }
+            }
+        });
+        out.into_iter()
+            .zip(takes)
+            .map(|(p, o)| p.unwrap_or_else(|| self.best_path(o, settings)))
+            .collect()
     }
 
     /// The best non-decreasing path of a take through the model.
@@ -244,6 +370,7 @@ impl PathModel {
         let mut back = vec![0u8; n * nu];
         let step = step.min(255);
         let mut window = std::collections::VecDeque::with_capacity(step + 2);
+        let mut scratch = Vec::with_capacity(nu);
         if n == 0 {
             return Path {
                 progress: Vec::new(),
@@ -255,32 +382,44 @@ impl PathModel {
         for (j, p) in prev.iter_mut().enumerate().take(start_span) {
             *p = table[j % ng];
         }
-        for t in 1..n {
-            let row = &table[t * ng..(t + 1) * ng];
-            let b = &mut back[t * nu..(t + 1) * nu];
-            // Only grid points reachable by sample t can hold a finite score.
-            let reach = (start_span + t * step).min(nu);
-            for v in cur[reach..].iter_mut() {
-                *v = f64::NEG_INFINITY;
-            }
-            // Sliding-window maximum of `prev` over `[j − step, j]` (a monotone deque: O(1)
-            // per grid point instead of O(step)); on ties the latest index, i.e. the smallest
-            // advance, wins.
-            window.clear();
-            for j in 0..reach {
-                while window.back().is_some_and(|&q| prev[q] <= prev[j]) {
-                    window.pop_back();
+        // The sweep is compiled for the CPU's widest vectors (compare, select and add only, so
+        // every level gives the same path).
+        crate::simd::dispatch(|| {
+            for t in 1..n {
+                let row = &table[t * ng..(t + 1) * ng];
+                let b = &mut back[t * nu..(t + 1) * nu];
+                // Only grid points reachable by sample t can hold a finite score.
+                let reach = (start_span + t * step).min(nu);
+                for v in cur[reach..].iter_mut() {
+                    *v = f64::NEG_INFINITY;
                 }
-                window.push_back(j);
-                while window.front().is_some_and(|&q| q + step < j) {
-                    window.pop_front();
+                // The maximum of `prev` over `[j − step, j]`; on ties the smallest advance wins.
+                if step <= DIRECT_SCAN_MAX_STEP {
+                    best_advances_direct(
+                        &prev[..reach],
+                        &mut cur[..reach],
+                        &mut b[..reach],
+                        step,
+                        &mut scratch,
+                    );
+                } else {
+                    best_advances_deque(
+                        &prev[..reach],
+                        &mut cur[..reach],
+                        &mut b[..reach],
+                        step,
+                        &mut window,
+                    );
                 }
-                let arg = window.front().map_or(0, |&q| j - q);
-                cur[j] = prev[j - arg] + row[j % ng];
-                b[j] = arg as u8;
+                // Add the row: grid point `j` of the unwrapped grid is `j mod n_grid`.
+                for (cycle, ngrid) in cur[..reach].chunks_mut(ng).zip(std::iter::repeat(row)) {
+                    for (v, &l) in cycle.iter_mut().zip(ngrid) {
+                        *v += l;
+                    }
+                }
+                std::mem::swap(&mut prev, &mut cur);
             }
-            std::mem::swap(&mut prev, &mut cur);
-        }
+        });
         let (mut j, score) =
             prev.iter()
                 .enumerate()
@@ -318,6 +457,75 @@ impl PathModel {
     }
 }
 
+/// Up to this largest advance per sample, [`best_advances_direct`] is faster than the deque.
+const DIRECT_SCAN_MAX_STEP: usize = 8;
+
+/// `cur[j] = max_{0 ≤ a ≤ min(step, j)} prev[j − a]` and `back[j]` the smallest `a` attaining
+/// it, by one pass over the grid per advance (for small `step`). Passes run in increasing `a`
+/// and replace only on a strictly larger value, so ties keep the smallest advance. The advance
+/// is selected in `scratch` (64-bit lanes like the scores, so that a pass vectorises) and
+/// narrowed to `back` at the end.
+#[inline(always)]
+fn best_advances_direct(
+    prev: &[f64],
+    cur: &mut [f64],
+    back: &mut [u8],
+    step: usize,
+    scratch: &mut Vec<u64>,
+) {
+    cur.copy_from_slice(prev);
+    scratch.clear();
+    scratch.resize(prev.len(), 0);
+    for a in 1..=step.min(prev.len().saturating_sub(1)) {
+        let shifted = &prev[..prev.len() - a];
+        let (c, b) = (&mut cur[a..], &mut scratch[a..]);
+        let a = a as u64;
+        // Compare and select only: compiled for the CPU's widest vectors, every level gives
+        // the same result.
+        crate::simd::dispatch(move || select_larger(c, b, shifted, a));
+    }
+    for (b, &s) in back.iter_mut().zip(scratch.iter()) {
+        *b = s as u8;
+    }
+}
+
+/// Where `shifted[i] > cur[i]`: `cur[i] = shifted[i]`, `arg[i] = a`.
+#[inline(always)]
+fn select_larger(cur: &mut [f64], arg: &mut [u64], shifted: &[f64], a: u64) {
+    let n = cur.len().min(arg.len()).min(shifted.len());
+    let (cur, arg, shifted) = (&mut cur[..n], &mut arg[..n], &shifted[..n]);
+    for i in 0..n {
+        let (v, old) = (shifted[i], cur[i]);
+        let better = v > old;
+        cur[i] = if better { v } else { old };
+        arg[i] = if better { a } else { arg[i] };
+    }
+}
+
+/// As [`best_advances_direct`], with a sliding-window maximum (a monotone deque: O(1) per grid
+/// point instead of O(step)); on ties the latest index, i.e. the smallest advance, wins.
+fn best_advances_deque(
+    prev: &[f64],
+    cur: &mut [f64],
+    back: &mut [u8],
+    step: usize,
+    window: &mut std::collections::VecDeque<usize>,
+) {
+    window.clear();
+    for (j, (c, b)) in cur.iter_mut().zip(back.iter_mut()).enumerate() {
+        while window.back().is_some_and(|&q| prev[q] <= prev[j]) {
+            window.pop_back();
+        }
+        window.push_back(j);
+        while window.front().is_some_and(|&q| q + step < j) {
+            window.pop_front();
+        }
+        let arg = window.front().map_or(0, |&q| j - q);
+        *c = prev[j - arg];
+        *b = arg as u8;
+    }
+}
+
 /// Phase of grid point `g` (progress `g/grid`).
 fn phase_of_grid(canonical: CanonicalSystem, grid: usize, g: usize) -> f64 {
     phase_of_progress(canonical, g as f64 / grid as f64)
@@ -328,5 +536,132 @@ pub fn phase_of_progress(canonical: CanonicalSystem, u: f64) -> f64 {
     match canonical {
         CanonicalSystem::Rhythmic { .. } => crate::circular::wrap_2pi(std::f64::consts::TAU * u),
         CanonicalSystem::Discrete { .. } => canonical.phase_of_progress(u.clamp(0.0, 1.0)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use std::f64::consts::TAU;
+
+    /// A circular model over `[o_1, o_2, s]` whose components follow a closed curve, each with
+    /// its own correlated covariance, and observations near the curve plus a few far outliers.
+    fn curve_model_and_takes(seed: u64) -> (Gmm, Vec<f64>) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let k = 12;
+        let d = 3;
+        let mut means = Vec::new();
+        let mut covs = Vec::new();
+        for c in 0..k {
+            let s = TAU * (c as f64 + 0.5) / k as f64;
+            means.extend_from_slice(&[s.cos(), (2.0 * s).sin(), s]);
+            let (a, b): (f64, f64) = (rng.random_range(0.01..0.05), rng.random_range(0.01..0.05));
+            let r = rng.random_range(-0.5..0.5) * (a * b).sqrt();
+            let vs: f64 = rng.random_range(0.05..0.2);
+            let (ca, cb) = (rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+            let (xa, xb) = (ca * (a * vs).sqrt(), cb * (b * vs).sqrt());
+            covs.extend_from_slice(&[a, r, xa, r, b, xb, xa, xb, vs]);
+        }
+        let gmm = Gmm::new(
+            d,
+            vec![1.0 / k as f64; k],
+            means,
+            covs,
+            vec![false, false, true],
+        )
+        .expect("a valid model");
+        let mut obs = Vec::new();
+        for t in 0..300 {
+            let s = TAU * 1.3 * t as f64 / 300.0 + 0.7;
+            let far = if t % 97 == 13 { 40.0 } else { 0.0 };
+            obs.push(s.cos() + rng.random_range(-0.1..0.1) + far);
+            obs.push((2.0 * s).sin() + rng.random_range(-0.1..0.1));
+        }
+        (gmm, obs)
+    }
+
+    /// The table evaluated at every grid point, without the clip bound (what `loglik_table`
+    /// must reproduce to the bit).
+    fn dense_table(pm: &PathModel, obs: &[f64], clip_nats: f64) -> Vec<f64> {
+        let (k, d_o) = (pm.k, pm.d_o);
+        let n = obs.len() / d_o;
+        let ng = pm.n_grid();
+        let mut table = vec![0.0; n * ng];
+        let (mut uu, mut uc, mut z) = (vec![0.0; k], vec![0.0; k], vec![0.0; d_o]);
+        for t in 0..n {
+            pm.whiten(&obs[t * d_o..(t + 1) * d_o], &mut z, &mut uu, &mut uc);
+            let row = &mut table[t * ng..(t + 1) * ng];
+            let mut best = f64::NEG_INFINITY;
+            for (g, list) in pm.active.iter().enumerate() {
+                let terms: Vec<f64> = list
+                    .iter()
+                    .map(|&(c, a, dl, q)| a - 0.5 * uu[c] + dl * uc[c] + q)
+                    .collect();
+                let m = terms.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                row[g] = m + terms.iter().map(|v| (v - m).exp()).sum::<f64>().ln();
+                best = best.max(row[g]);
+            }
+            for v in row.iter_mut() {
+                *v = (*v - best).max(-clip_nats);
+            }
+        }
+        table
+    }
+
+    #[test]
+    fn clip_bound_skips_only_entries_that_are_clipped_anyway() {
+        let canonical = CanonicalSystem::Rhythmic { omega: 1.0 };
+        for seed in 0..3 {
+            let (gmm, obs) = curve_model_and_takes(seed);
+            for grid in [16, 64, 256] {
+                let pm = PathModel::new(&gmm, canonical, grid).expect("path model");
+                for clip in [0.5, 8.0, 1e4] {
+                    let fast = pm.loglik_table(&obs, clip);
+                    let dense = dense_table(&pm, &obs, clip);
+                    let same = fast
+                        .iter()
+                        .zip(&dense)
+                        .all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "seed {seed}, grid {grid}, clip {clip}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn direct_scan_and_deque_pick_the_same_advance_on_ties_and_unreachable_points() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut window = std::collections::VecDeque::new();
+        for step in 1..=DIRECT_SCAN_MAX_STEP + 3 {
+            // Few distinct values, so ties are common; −∞ marks unreachable points.
+            let prev: Vec<f64> = (0..500)
+                .map(|i| {
+                    if i % 37 < 3 {
+                        f64::NEG_INFINITY
+                    } else {
+                        f64::from(rng.random_range(0..4u8))
+                    }
+                })
+                .collect();
+            let (mut c1, mut b1) = (vec![0.0; 500], vec![0u8; 500]);
+            let (mut c2, mut b2) = (vec![0.0; 500], vec![0u8; 500]);
+            best_advances_direct(&prev, &mut c1, &mut b1, step, &mut Vec::new());
+            best_advances_deque(&prev, &mut c2, &mut b2, step, &mut window);
+            assert_eq!(b1, b2, "step {step}");
+            assert!(c1.iter().zip(&c2).all(|(a, b)| a.to_bits() == b.to_bits()));
+            for j in 0..500usize {
+                let lo = j.saturating_sub(step);
+                let m = prev[lo..=j]
+                    .iter()
+                    .copied()
+                    .fold(f64::NEG_INFINITY, f64::max);
+                assert_eq!(c1[j].to_bits(), m.to_bits(), "max at {j}, step {step}");
+                let a = usize::from(b1[j]);
+                assert!(a <= step && prev[j - a].to_bits() == m.to_bits());
+                assert!((0..a).all(|s| prev[j - s] < m), "smallest advance at {j}");
+            }
+        }
     }
 }
