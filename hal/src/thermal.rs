@@ -13,6 +13,14 @@
 //! render its peak from cold. A cold device renders up to `F_p`; under a sustained demand the
 //! limit derates smoothly to `F_c`, where heating and cooling balance (`dH/dt = 0`), and it
 //! recovers at the rate `F_c² − |F|²` when the demand drops.
+//!
+//! The limit ramps: it never steps from the peak to the continuous force in one period. This is
+//! the one thermal model of Reprise: the OpenHaptics backend's servo callback, the simulated
+//! devices, the network server's envelope and the runtime's safety layer all use it, so a
+//! simulated run derates exactly as the hardware backend does. A device that reports its own
+//! motor temperature (OpenHaptics' `HD_MOTOR_TEMPERATURE`, 0 ambient to 1 overheated) sets a
+//! floor under the model's heat with [`ThermalBudget::warm_to`], and a budget carried over from
+//! a previous session keeps its heat ([`ThermalBudget::heat_n2s`], [`ThermalBudget::set_heat_n2s`]).
 
 use crate::types::Vec3;
 
@@ -55,6 +63,47 @@ impl ThermalBudget {
         } else {
             (self.heat_n2s / self.capacity_n2s).clamp(0.0, 1.0)
         }
+    }
+
+    /// The heat `H`, N²·s.
+    pub fn heat_n2s(&self) -> f64 {
+        self.heat_n2s
+    }
+
+    /// `H_max`, N²·s.
+    pub fn capacity_n2s(&self) -> f64 {
+        self.capacity_n2s
+    }
+
+    /// Set the heat (clamped to `[0, H_max]`; a non-finite value is taken as fully warm).
+    pub fn set_heat_n2s(&mut self, heat_n2s: f64) {
+        let cap = self.capacity_n2s.max(0.0);
+        self.heat_n2s = if heat_n2s.is_finite() {
+            heat_n2s.clamp(0.0, cap)
+        } else {
+            cap
+        };
+    }
+
+    /// Raise the heat to at least `fraction` of the budget (a measured temperature, 0 ambient to 1
+    /// derated to the continuous force); never lowers it.
+    pub fn warm_to(&mut self, fraction: f64) {
+        let f = if fraction.is_finite() {
+            fraction.clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        self.heat_n2s = self.heat_n2s.max(f * self.capacity_n2s.max(0.0));
+    }
+
+    /// The peak force, N.
+    pub fn peak_n(&self) -> f64 {
+        self.peak_n
+    }
+
+    /// The continuous force, N.
+    pub fn continuous_n(&self) -> f64 {
+        self.continuous_n
     }
 
     /// Account for rendering a force of magnitude `force_n` for `dt_s` (the slave's force is
@@ -101,6 +150,39 @@ mod tests {
         // Fixed point of dH/dt = |F|² − F_c² with |F| = F_lim(H): F_lim = F_c.
         assert!((f.norm() - 0.88).abs() < 1e-2, "{}", f.norm());
         assert!(b.used_fraction() > 0.99);
+    }
+
+    #[test]
+    fn the_limit_ramps_from_peak_to_continuous_without_a_step() {
+        // The old limiter jumped 8.5 N → 1.4 N in one period; this one moves by at most
+        // (F_p − F_c) · (F_p² − F_c²) dt / H_max per period under a peak demand.
+        let (p, c, t) = (8.5, 1.4, 2.0);
+        let mut b = ThermalBudget::new(p, c, t);
+        let mut prev = b.limit_n();
+        let bound = (p - c) * (p * p - c * c) * 1e-3 / b.capacity_n2s();
+        for _ in 0..10_000 {
+            b.apply(Vec3::new(0.0, 0.0, 20.0), 1e-3);
+            let now = b.limit_n();
+            assert!(prev - now <= bound * (1.0 + 1e-9), "{prev} -> {now}");
+            prev = now;
+        }
+    }
+
+    #[test]
+    fn a_reported_temperature_is_a_floor_and_carried_heat_is_kept() {
+        let mut b = ThermalBudget::new(3.3, 0.88, 2.0);
+        b.warm_to(0.5);
+        assert!((b.used_fraction() - 0.5).abs() < 1e-12);
+        b.warm_to(0.2);
+        assert!(
+            (b.used_fraction() - 0.5).abs() < 1e-12,
+            "a floor never cools"
+        );
+        let mut c = ThermalBudget::new(3.3, 0.88, 2.0);
+        c.set_heat_n2s(b.heat_n2s());
+        assert_eq!(c.limit_n(), b.limit_n());
+        c.set_heat_n2s(f64::NAN);
+        assert_eq!(c.limit_n(), 0.88);
     }
 
     #[test]

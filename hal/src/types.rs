@@ -227,6 +227,22 @@ pub struct SlaveState {
     pub saturated: bool,
 }
 
+/// The contact force estimated from the force an impedance-controlled slave rendered, N:
+///
+/// ```text
+/// F̂_contact = −F_applied,    F_applied = sat(K (x_d − x) + D (v_d − v) + F_ff)
+/// ```
+///
+/// A slave without a force sensor (the Premium 1.5A) knows only what its motors push. At rest in
+/// contact the environment balances that push, so its reaction is the opposite of the rendered
+/// force; in free motion the estimate also carries the force that accelerates the arm and
+/// overcomes friction, so it **over**states contact (never understates it while the arm is held
+/// still against an obstacle). The OpenHaptics slave reports it, and the simulated slave reports
+/// it by default so that simulated runs see what the hardware sees.
+pub fn contact_estimate_n(applied_force_n: &Vec3) -> Vec3 {
+    -applied_force_n
+}
+
 /// The force the master renders, master base frame.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct MasterCommand {

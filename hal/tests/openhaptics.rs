@@ -1,5 +1,5 @@
 //! The OpenHaptics backend against a stand-in HD library (`tests/fake_hd/fake_hd.c`), built from C
-//! by this test with the system C compiler. Each test loads its own copy of the library, so the
+//! with the system C compiler (`reprise_test_support::fake_hd`). Each test loads its own copy of the library, so the
 //! tests (and their scheduler threads) are independent.
 //!
 //! Timing: the fake scheduler runs on wall-clock time, so the tests only assert what holds however
@@ -15,185 +15,26 @@ use reprise_hal::{
     Device, DeviceModel, DeviceStatus, Error, ErrorKind, ImpedanceCommand, Master, MasterCommand,
     Slave, SlaveCommand, Vec3,
 };
-use std::ffi::{c_char, c_double, c_int, c_long, c_uint, CString};
+use reprise_test_support::fake_hd::{
+    Fake, HD_CALIBRATION_ENCODER_RESET, HD_CALIBRATION_NEEDS_MANUAL_INPUT, HD_CALIBRATION_OK, OMNI,
+    PREMIUM,
+};
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-const OMNI: &str = "omni";
-const PREMIUM: &str = "premium";
-const HD_CALIBRATION_ENCODER_RESET: c_int = 1;
-const HD_CALIBRATION_INKWELL: c_int = 4;
-const HD_CALIBRATION_OK: c_uint = 0x5000;
-const HD_CALIBRATION_NEEDS_MANUAL_INPUT: c_uint = 0x5002;
-
-/// Compile the fake library once per test binary.
-fn built() -> &'static Path {
-    static LIB: OnceLock<PathBuf> = OnceLock::new();
-    LIB.get_or_init(|| {
-        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fake_hd/fake_hd.c");
-        let dir =
-            Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("fake_hd-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let out = dir.join("libfakehd.so");
-        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_owned());
-        let status = std::process::Command::new(&cc)
-            .args(["-shared", "-fPIC", "-O1", "-pthread", "-Wall", "-o"])
-            .arg(&out)
-            .arg(&src)
-            .arg("-lm")
-            .status()
-            .unwrap_or_else(|e| {
-                panic!("cannot run the C compiler `{cc}` to build the fake HD library: {e}")
-            });
-        assert!(status.success(), "building {} failed", src.display());
-        out
-    })
+/// This test's copy of the stand-in library.
+fn fake(test: &str) -> Fake {
+    Fake::new(Path::new(env!("CARGO_TARGET_TMPDIR")), test)
 }
 
-/// One test's private copy of the fake library, with its control functions.
-struct Fake {
-    path: PathBuf,
-    lib: libloading::Library,
-}
-
-impl Fake {
-    fn new(test: &str) -> Self {
-        let path = built().with_file_name(format!("libfakehd-{test}.so"));
-        std::fs::copy(built(), &path).unwrap();
-        // SAFETY: the fake library's initialisers are the C runtime's only.
-        let lib = unsafe { libloading::Library::new(&path) }.unwrap();
-        let fake = Self { path, lib };
-        fake.add(
-            OMNI,
-            "PHANTOM Omni",
-            3.3,
-            0.88,
-            HD_CALIBRATION_INKWELL,
-            0.05,
-        );
-        fake.add(
-            PREMIUM,
-            "PHANTOM Premium 1.5",
-            8.5,
-            1.4,
-            HD_CALIBRATION_ENCODER_RESET,
-            0.1,
-        );
-        fake
-    }
-
-    fn config(&self) -> OhConfig {
-        OhConfig {
-            library_path: Some(self.path.clone()),
-            // Generous: a loaded 2-core machine stalls threads for tens of ms.
-            watchdog_s: 0.5,
-            handshake_timeout_s: 3.0,
-            ..OhConfig::default()
-        }
-    }
-
-    fn sym<T: Copy>(&self, name: &str) -> T {
-        // SAFETY: every caller names a fakehd_* function with the C prototype given as `T`
-        // (see fake_hd.c); the library outlives the call since `self` owns it.
-        unsafe { *self.lib.get::<T>(name.as_bytes()).unwrap() }
-    }
-
-    fn add(&self, name: &str, model: &str, max: f64, cont: f64, styles: c_int, mass: f64) {
-        let f: unsafe extern "C" fn(
-            *const c_char,
-            *const c_char,
-            c_double,
-            c_double,
-            c_int,
-            c_double,
-        ) = self.sym("fakehd_add_device");
-        let (n, m) = (CString::new(name).unwrap(), CString::new(model).unwrap());
-        // SAFETY: NUL-terminated strings alive for the call; the fake copies them.
-        unsafe { f(n.as_ptr(), m.as_ptr(), max, cont, styles, mass) }
-    }
-
-    fn set_state(&self, name: &str, pos_mm: [f64; 3], vel_mm_s: [f64; 3], hold: bool) {
-        let f: unsafe extern "C" fn(*const c_char, *const c_double, *const c_double, c_int) =
-            self.sym("fakehd_set_state");
-        let n = CString::new(name).unwrap();
-        // SAFETY: both arrays hold the 3 doubles the fake reads.
-        unsafe {
-            f(
-                n.as_ptr(),
-                pos_mm.as_ptr(),
-                vel_mm_s.as_ptr(),
-                c_int::from(hold),
-            )
-        }
-    }
-
-    fn force(&self, name: &str) -> [f64; 3] {
-        let f: unsafe extern "C" fn(*const c_char, *mut c_double) = self.sym("fakehd_get_force");
-        let n = CString::new(name).unwrap();
-        let mut out = [0.0; 3];
-        // SAFETY: `out` holds the 3 doubles the fake writes.
-        unsafe { f(n.as_ptr(), out.as_mut_ptr()) };
-        out
-    }
-
-    fn int_of(&self, func: &str, name: &str) -> c_int {
-        let f: unsafe extern "C" fn(*const c_char) -> c_int = self.sym(func);
-        let n = CString::new(name).unwrap();
-        // SAFETY: a NUL-terminated string alive for the call.
-        unsafe { f(n.as_ptr()) }
-    }
-
-    fn motors_on(&self, name: &str) -> bool {
-        self.int_of("fakehd_force_enabled", name) == 1
-    }
-
-    fn set_buttons(&self, name: &str, buttons: c_int, inkwell: c_int) {
-        let f: unsafe extern "C" fn(*const c_char, c_int, c_int) = self.sym("fakehd_set_buttons");
-        let n = CString::new(name).unwrap();
-        // SAFETY: a NUL-terminated string alive for the call.
-        unsafe { f(n.as_ptr(), buttons, inkwell) }
-    }
-
-    fn set_calibration(&self, name: &str, status: c_uint) {
-        let f: unsafe extern "C" fn(*const c_char, c_uint) = self.sym("fakehd_set_calibration");
-        let n = CString::new(name).unwrap();
-        // SAFETY: a NUL-terminated string alive for the call.
-        unsafe { f(n.as_ptr(), status) }
-    }
-
-    fn call_u(&self, func: &str, v: c_uint) {
-        let f: unsafe extern "C" fn(c_uint) = self.sym(func);
-        // SAFETY: plain value argument.
-        unsafe { f(v) }
-    }
-
-    fn inject_error(&self, code: c_uint) {
-        self.call_u("fakehd_inject_error", code);
-    }
-
-    fn stall(&self, ms: c_int) {
-        let f: unsafe extern "C" fn(c_int) = self.sym("fakehd_stall_callback");
-        // SAFETY: plain value argument.
-        unsafe { f(ms) }
-    }
-
-    fn global(&self, func: &str) -> c_long {
-        let f: unsafe extern "C" fn() -> c_long = self.sym(func);
-        // SAFETY: no arguments.
-        unsafe { f() }
-    }
-
-    fn scheduler_running(&self) -> bool {
-        let f: unsafe extern "C" fn() -> c_int = self.sym("fakehd_scheduler_running");
-        // SAFETY: no arguments.
-        unsafe { f() == 1 }
-    }
-
-    fn callbacks(&self) -> c_int {
-        let f: unsafe extern "C" fn() -> c_int = self.sym("fakehd_callback_count");
-        // SAFETY: no arguments.
-        unsafe { f() }
+/// The backend's configuration for `fake`.
+fn config(fake: &Fake) -> OhConfig {
+    OhConfig {
+        library_path: Some(fake.path().to_path_buf()),
+        // Generous: a loaded 2-core machine stalls threads for tens of ms.
+        watchdog_s: 0.5,
+        handshake_timeout_s: 3.0,
+        ..OhConfig::default()
     }
 }
 
@@ -217,8 +58,8 @@ fn norm(v: [f64; 3]) -> f64 {
 
 #[test]
 fn the_omni_backend_passes_the_hal_conformance_suite() {
-    let fake = Fake::new("conf-master");
-    let cfg = fake.config();
+    let fake = fake("conf-master");
+    let cfg = config(&fake);
     let r = master_suite(
         &mut || OpenHapticsMaster::new(OMNI, &cfg).unwrap(),
         &mut |ns| std::thread::sleep(Duration::from_nanos(ns)),
@@ -229,8 +70,8 @@ fn the_omni_backend_passes_the_hal_conformance_suite() {
 
 #[test]
 fn the_premium_backend_passes_the_hal_conformance_suite() {
-    let fake = Fake::new("conf-slave");
-    let cfg = fake.config();
+    let fake = fake("conf-slave");
+    let cfg = config(&fake);
     let r = slave_suite(
         &mut || OpenHapticsSlave::new(PREMIUM, &cfg).unwrap(),
         &mut |ns| std::thread::sleep(Duration::from_nanos(ns)),
@@ -241,12 +82,12 @@ fn the_premium_backend_passes_the_hal_conformance_suite() {
 
 #[test]
 fn millimetres_and_device_axes_become_metres_and_hal_axes_and_forces_go_back() {
-    let fake = Fake::new("convert");
+    let fake = fake("convert");
     // HAL x = device −z, HAL y = device +y, HAL z = device +x; device origin at y = 0.1 m.
     let cfg = OhConfig {
         axes: AxisMap([Axis::NegZ, Axis::PosY, Axis::PosX]),
         origin_offset_m: [0.0, 0.1, 0.0],
-        ..fake.config()
+        ..config(&fake)
     };
     fake.set_state(OMNI, [10.0, 20.0, -30.0], [100.0, 0.0, 50.0], true);
     let mut m = OpenHapticsMaster::open_named(OMNI, &cfg).unwrap();
@@ -293,13 +134,13 @@ fn millimetres_and_device_axes_become_metres_and_hal_axes_and_forces_go_back() {
 
 #[test]
 fn the_slave_closes_the_impedance_law_in_the_callback_with_the_measured_state() {
-    let fake = Fake::new("impedance");
+    let fake = fake("impedance");
     fake.set_state(PREMIUM, [10.0, -5.0, 0.0], [20.0, 0.0, 0.0], true);
     let mut s = OpenHapticsSlave::open_named(
         PREMIUM,
         &OhConfig {
             encoder_reset: true,
-            ..fake.config()
+            ..config(&fake)
         },
     )
     .unwrap();
@@ -334,7 +175,7 @@ fn the_slave_closes_the_impedance_law_in_the_callback_with_the_measured_state() 
 
 #[test]
 fn forces_are_clamped_to_the_peak_the_device_reports() {
-    let fake = Fake::new("clamp");
+    let fake = fake("clamp");
     fake.add(
         "small",
         "PHANTOM Premium 1.5",
@@ -348,7 +189,9 @@ fn forces_are_clamped_to_the_peak_the_device_reports() {
         "small",
         &OhConfig {
             encoder_reset: true,
-            ..fake.config()
+            // A long peak time: the thermal ramp moves the limit by < 0.01 N during the test.
+            peak_duration_s: 600.0,
+            ..config(&fake)
         },
     )
     .unwrap();
@@ -371,13 +214,21 @@ fn forces_are_clamped_to_the_peak_the_device_reports() {
     })
     .unwrap();
     assert!(
-        (st.applied_force_n - Vec3::new(5.0, 0.0, 0.0)).norm() < 1e-9,
+        (st.applied_force_n - Vec3::new(5.0, 0.0, 0.0)).norm() < 1e-2
+            && st.applied_force_n.norm() <= 5.0,
         "{:?}",
         st.applied_force_n
     );
     assert!(st.saturated);
+    assert_eq!(
+        st.contact_force_n, -st.applied_force_n,
+        "without a force sensor the contact force is the impedance estimate"
+    );
     let f = fake.force("small");
-    assert!((norm(f) - 5.0).abs() < 1e-9 && f[0] > 0.0, "{f:?}");
+    assert!(
+        (norm(f) - 5.0).abs() < 1e-2 && norm(f) <= 5.0 && f[0] > 0.0,
+        "{f:?}"
+    );
     assert_eq!(
         fake.int_of("fakehd_over_max_count", "small"),
         0,
@@ -385,43 +236,131 @@ fn forces_are_clamped_to_the_peak_the_device_reports() {
     );
 }
 
+/// Command `f_n` along y on an opened master until `until` holds for the rendered force norm;
+/// the norms seen, in order.
+fn push_until(
+    m: &mut OpenHapticsMaster,
+    f_n: f64,
+    secs: f64,
+    until: impl Fn(f64) -> bool,
+) -> Vec<f64> {
+    m.command(&MasterCommand {
+        force_n: Vec3::new(0.0, f_n, 0.0),
+    })
+    .unwrap();
+    let mut seen = Vec::new();
+    let mut last_seq = 0;
+    let done = eventually(secs, || {
+        let s = m.read().ok()?;
+        if s.stamp.seq != last_seq && s.force_n.norm() > 0.0 {
+            last_seq = s.stamp.seq;
+            seen.push(s.force_n.norm());
+        }
+        seen.last().copied().filter(|&n| until(n))
+    });
+    assert!(done.is_some(), "never reached: {:?}", seen.last());
+    seen
+}
+
 #[test]
-fn the_continuous_limit_is_enforced_as_a_thermal_budget() {
-    let fake = Fake::new("thermal");
+fn the_force_limit_ramps_from_peak_to_continuous_as_the_motors_heat() {
+    let fake = fake("thermal");
     fake.set_state(OMNI, [0.0; 3], [0.0; 3], true);
     let cfg = OhConfig {
         peak_duration_s: 0.2,
-        ..fake.config()
+        ..config(&fake)
     };
     let mut m = OpenHapticsMaster::open_named(OMNI, &cfg).unwrap();
     m.start().unwrap();
-    // 3.0 N (peak 3.3, continuous 0.88): allowed for 0.2·(3.3² − 0.88²)/(3.0² − 0.88²) ≈ 0.245 s.
-    m.command(&MasterCommand {
-        force_n: Vec3::new(0.0, 3.0, 0.0),
-    })
-    .unwrap();
-    let first = eventually(3.0, || m.read().ok().filter(|s| s.force_n.norm() > 0.0)).unwrap();
+    // 3.0 N against 3.3 N peak, 0.88 N continuous: full force first, then the limit ramps down
+    // towards 0.88 N and never below it.
+    let seen = push_until(&mut m, 3.0, 10.0, |n| n < 0.88 + 0.05);
     assert!(
-        (first.force_n.norm() - 3.0).abs() < 1e-9,
-        "full force first: {:?}",
-        first.force_n
+        (seen[0] - 3.0).abs() < 1e-9,
+        "full force first: {}",
+        seen[0]
     );
-    let cut = eventually(5.0, || {
-        m.read()
-            .ok()
-            .filter(|s| (s.force_n.norm() - 0.88).abs() < 1e-9)
-    });
+    assert!(seen.iter().all(|&n| n >= 0.88 - 1e-9), "{seen:?}");
+    // No step: between two published samples (a few ticks apart at most under load) the limit
+    // moves by at most (F_p − F_c)(F_p² − F_c²) dt / H_max = (F_p − F_c) dt / t_p per tick.
+    let per_tick = (3.3 - 0.88) * 1e-3 / 0.2;
+    let steepest = seen.windows(2).map(|w| w[0] - w[1]).fold(0.0, f64::max);
+    assert!(steepest < 50.0 * per_tick, "{steepest} N in one sample");
+    // Heat is kept across close and open: the reopened device does not start cold.
+    m.close().unwrap();
+    let mut m = OpenHapticsMaster::open_named(OMNI, &cfg).unwrap();
+    m.start().unwrap();
+    let seen = push_until(&mut m, 3.0, 3.0, |_| true);
     assert!(
-        cut.is_some(),
-        "the force was never cut to the continuous limit"
+        seen[0] < 2.0,
+        "a reopened warm device renders {} N",
+        seen[0]
     );
-    assert!((norm(fake.force(OMNI)) - 0.88).abs() < 1e-9);
+}
+
+#[test]
+fn the_reported_motor_temperature_derates_the_force_from_the_first_tick() {
+    let fake = fake("motortemp");
+    fake.set_state(OMNI, [0.0; 3], [0.0; 3], true);
+    fake.set_motor_temperature(OMNI, 1.0);
+    let mut m = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap();
+    assert_eq!(m.report().unwrap().motor_temperature, vec![1.0; 3]);
+    m.start().unwrap();
+    let seen = push_until(&mut m, 3.0, 3.0, |_| true);
+    assert!((seen[0] - 0.88).abs() < 1e-9, "hot motors: {} N", seen[0]);
+}
+
+#[test]
+fn the_device_limits_are_read_and_missing_optional_parameters_fall_back_with_a_warning() {
+    let fake = fake("identity");
+    fake.set_workspace(PREMIUM, [-100.0, -50.0, -20.0, 120.0, 60.0, 40.0]);
+    fake.set_limits(PREMIUM, 2.0, 0.01, 6, 6);
+    fake.set_missing(PREMIUM, 0x2504); // HD_DEVICE_SERIAL_NUMBER
+    fake.set_missing(PREMIUM, 0x2604); // HD_NOMINAL_MAX_CONTINUOUS_FORCE
+    let s = OpenHapticsSlave::open_named(PREMIUM, &config(&fake)).unwrap();
+    let i = s.info();
+    assert!((i.workspace_min_m - Vec3::new(-0.100, -0.050, -0.020)).norm() < 1e-12);
+    assert!((i.workspace_max_m - Vec3::new(0.120, 0.060, 0.040)).norm() < 1e-12);
+    assert!((i.max_stiffness_n_per_m - 2000.0).abs() < 1e-9);
+    assert!((i.max_damping_ns_per_m - 10.0).abs() < 1e-9);
+    assert!(i.has_gimbal, "6 input DOF sense the orientation");
+    assert_eq!(i.continuous_force_n, 1.4, "the published Premium figure");
+    assert_eq!(i.serial, "");
+    let r = s.report().unwrap();
+    assert_eq!((r.input_dof, r.output_dof), (6, 6));
+    assert_eq!(r.model, "PHANTOM Premium 1.5");
+    assert_eq!(r.calibration_styles, vec!["encoder-reset"]);
+    let w = r.warnings.join("\n");
+    assert!(
+        w.contains("HD_DEVICE_SERIAL_NUMBER")
+            && w.contains("HD_NOMINAL_MAX_CONTINUOUS_FORCE")
+            && w.contains("1.4 N"),
+        "{w}"
+    );
+    assert_eq!(r.warnings.len(), 2, "{w}");
+}
+
+#[test]
+fn the_probe_reports_the_device_and_its_servo_rate_with_the_motors_off() {
+    let fake = fake("probe");
+    let p = reprise_hal::openhaptics::probe(OMNI, &config(&fake), 0.3).unwrap();
+    assert_eq!(p.report.model, "PHANTOM Omni");
+    assert_eq!(p.report.serial, "FAKE-0001");
+    assert_eq!(p.report.calibration_state, "ok");
+    assert!(p.servo_ticks > 0 && p.servo_rate_hz > 0.0, "{p:?}");
+    assert!(p.hd_error.is_none(), "{p:?}");
+    assert!(!fake.motors_on(OMNI));
+    assert_eq!(
+        fake.int_of("fakehd_device_initialized", OMNI),
+        0,
+        "closed again"
+    );
 }
 
 #[test]
 fn every_hd_error_the_callback_sees_is_a_fault_of_the_mapped_kind_until_disabled() {
-    let fake = Fake::new("errors");
-    let mut m = OpenHapticsMaster::open_named(OMNI, &fake.config()).unwrap();
+    let fake = fake("errors");
+    let mut m = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap();
     m.start().unwrap();
     let cases = [
         (0x0302, ErrorKind::CommunicationLost), // HD_COMM_ERROR
@@ -471,10 +410,10 @@ fn every_hd_error_the_callback_sees_is_a_fault_of_the_mapped_kind_until_disabled
 
 #[test]
 fn a_stuck_callback_trips_the_watchdog_and_the_device_recovers_once_it_runs_again() {
-    let fake = Fake::new("watchdog");
+    let fake = fake("watchdog");
     let cfg = OhConfig {
         watchdog_s: 0.05,
-        ..fake.config()
+        ..config(&fake)
     };
     let mut m = OpenHapticsMaster::open_named(OMNI, &cfg).unwrap();
     m.start().unwrap();
@@ -502,8 +441,8 @@ fn a_stuck_callback_trips_the_watchdog_and_the_device_recovers_once_it_runs_agai
 
 #[test]
 fn the_scheduler_starts_with_the_first_device_and_stops_with_the_last() {
-    let fake = Fake::new("scheduler");
-    let cfg = fake.config();
+    let fake = fake("scheduler");
+    let cfg = config(&fake);
     assert!(!fake.scheduler_running());
     let mut m = OpenHapticsMaster::open_named(OMNI, &cfg).unwrap();
     assert!(fake.scheduler_running() && m.scheduler_running());
@@ -543,21 +482,36 @@ fn the_scheduler_starts_with_the_first_device_and_stops_with_the_last() {
 
 #[test]
 fn buttons_and_the_inkwell_switch_are_read() {
-    let fake = Fake::new("buttons");
-    let mut m = OpenHapticsMaster::open_named(OMNI, &fake.config()).unwrap();
+    let fake = fake("buttons");
+    let mut m = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap();
     fake.set_buttons(OMNI, 0b10, 1);
     let s = eventually(3.0, || m.read().ok().filter(|s| s.buttons.0 != 0)).unwrap();
     assert!(s.buttons.secondary() && !s.buttons.primary() && s.in_inkwell);
     fake.set_buttons(OMNI, 0b01, 0);
     let s = eventually(3.0, || m.read().ok().filter(|s| s.buttons.primary())).unwrap();
     assert!(!s.buttons.secondary() && !s.in_inkwell);
+    // Read as a boolean: the stand-in faults an hdGetIntegerv on it with HD_INVALID_INPUT_TYPE.
+    std::thread::sleep(Duration::from_millis(20));
+    assert!(m.read().is_ok() && m.latched_fault().is_none());
+    m.close().unwrap();
+    // Configured the other way round, the same switch reads the other way.
+    let mut m = OpenHapticsMaster::open_named(
+        OMNI,
+        &OhConfig {
+            inkwell_inverted: true,
+            ..config(&fake)
+        },
+    )
+    .unwrap();
+    let s = eventually(3.0, || m.read().ok().filter(|s| s.stamp.seq > 2)).unwrap();
+    assert!(s.in_inkwell, "stylus out, inverted reading");
 }
 
 #[test]
 fn calibration_asks_for_the_inkwell_or_the_reset_position_until_given() {
-    let fake = Fake::new("calibration");
+    let fake = fake("calibration");
     fake.set_calibration(OMNI, HD_CALIBRATION_NEEDS_MANUAL_INPUT);
-    let mut m = OpenHapticsMaster::open_named(OMNI, &fake.config()).unwrap();
+    let mut m = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap();
     let e = m.calibrate().unwrap_err();
     assert_eq!(e.kind(), ErrorKind::NotCalibrated);
     assert!(e.to_string().contains("inkwell"), "{e}");
@@ -572,9 +526,9 @@ fn calibration_asks_for_the_inkwell_or_the_reset_position_until_given() {
     assert!(fake.int_of("fakehd_calibration_updates", OMNI) >= 1);
 
     fake.set_calibration(PREMIUM, HD_CALIBRATION_NEEDS_MANUAL_INPUT);
-    let mut s = OpenHapticsSlave::open_named(PREMIUM, &fake.config()).unwrap();
+    let mut s = OpenHapticsSlave::open_named(PREMIUM, &config(&fake)).unwrap();
     let e = s.calibrate().unwrap_err();
-    assert!(e.to_string().contains("reset position"), "{e}");
+    assert!(e.to_string().contains("reset pose"), "{e}");
     assert_eq!(
         fake.int_of("fakehd_calibration_updates", PREMIUM),
         0,
@@ -585,10 +539,21 @@ fn calibration_asks_for_the_inkwell_or_the_reset_position_until_given() {
         PREMIUM,
         &OhConfig {
             encoder_reset: true,
-            ..fake.config()
+            ..config(&fake)
         },
     )
     .unwrap();
+    assert_eq!(
+        fake.int_of("fakehd_calibration_updates", PREMIUM),
+        1,
+        "the encoder reset runs in open"
+    );
+    assert_eq!(
+        fake.int_of("fakehd_resets_while_running", PREMIUM),
+        0,
+        "before the servo loop runs"
+    );
+    assert_eq!(s.report().unwrap().calibration_state, "ok");
     s.calibrate().unwrap();
     assert_eq!(fake.int_of("fakehd_calibration_updates", PREMIUM), 1);
     let _ = HD_CALIBRATION_OK;
@@ -622,25 +587,25 @@ fn a_library_without_the_hd_functions_is_unavailable() {
 
 #[test]
 fn an_unknown_device_name_is_unavailable_with_a_hint_and_init_failures_keep_their_kind() {
-    let fake = Fake::new("names");
-    let e = OpenHapticsMaster::open_named("no-such-device", &fake.config()).unwrap_err();
+    let fake = fake("names");
+    let e = OpenHapticsMaster::open_named("no-such-device", &config(&fake)).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::Unavailable);
     assert!(e.to_string().contains("Touch Setup"), "{e}");
     fake.call_u("fakehd_fail_next_init", 0x0302); // HD_COMM_ERROR while initialising
-    let e = OpenHapticsMaster::open_named(OMNI, &fake.config()).unwrap_err();
+    let e = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap_err();
     assert_eq!(e.kind(), ErrorKind::CommunicationLost, "{e}");
     assert!(!fake.scheduler_running());
     // The failure left nothing behind: the device opens now.
-    let mut m = OpenHapticsMaster::open_named(OMNI, &fake.config()).unwrap();
+    let mut m = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap();
     m.close().unwrap();
 }
 
 #[test]
 fn a_configuration_with_an_improper_axis_map_is_refused() {
-    let fake = Fake::new("badaxes");
+    let fake = fake("badaxes");
     let cfg = OhConfig {
         axes: AxisMap([Axis::NegX, Axis::PosY, Axis::PosZ]),
-        ..fake.config()
+        ..config(&fake)
     };
     let e = OpenHapticsMaster::new(OMNI, &cfg).unwrap_err();
     assert!(matches!(e, OhError::Config(_)), "{e:?}");

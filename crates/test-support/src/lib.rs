@@ -17,6 +17,12 @@
 //! assert!(n >= 1);
 //! ```
 
+//!
+//! [`fake_hd`] builds the C stand-in for the OpenHaptics HD library and drives it, for the
+//! tests of the OpenHaptics backend, the cell and the `reprise` binary.
+
+pub mod fake_hd;
+
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 

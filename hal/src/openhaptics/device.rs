@@ -8,10 +8,10 @@ use super::ffi::*;
 use super::servo::{
     Command, Role, Sample, Servo, ServoConfig, CALIB_CHECK, CALIB_UPDATE, STATE_WORDS,
 };
-use super::thermal::ThermalBudget;
 use crate::device::{Device, Master, Slave};
 use crate::error::{DeviceError, ErrorKind};
 use crate::lifecycle::Lifecycle;
+use crate::thermal::ThermalBudget;
 use crate::time::{MonotonicTime, SharedTime};
 use crate::types::{
     Buttons, DeviceInfo, DeviceModel, DeviceStatus, MasterCommand, MasterState, SlaveCommand,
@@ -24,9 +24,10 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// Configuration of an OpenHaptics device. Every field has a default (`OhConfig::default()`), and
-/// the struct reads from a configuration file section (`serde`, missing fields default).
+/// the struct reads from a configuration file section (`serde`, missing fields default, unknown
+/// keys are errors); [`OhConfig::validate`] checks the values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default)]
+#[serde(default, deny_unknown_fields)]
 pub struct OhConfig {
     /// The HD library to load. `None`: the `REPRISE_HD_LIBRARY` environment variable, else
     /// `libHD.so` on the loader's path and the SDK's usual install places.
@@ -38,8 +39,9 @@ pub struct OhConfig {
     pub origin_offset_m: [f64; 3],
     /// The callback's heartbeat must be younger than this, s; older is a `Timing` fault.
     pub watchdog_s: f64,
-    /// How long the device may render its peak force from cold before the thermal budget cuts it
-    /// to the continuous force, s.
+    /// How long the device may render its peak force from cold, s: the `t_p` of the thermal
+    /// model ([`crate::thermal`]), under which the limit ramps from the peak down to the
+    /// continuous force.
     pub peak_duration_s: f64,
     /// How long to wait for the servo callback to answer a request (first tick, force on/off,
     /// calibration step), s.
@@ -47,11 +49,49 @@ pub struct OhConfig {
     /// How long `calibrate` waits for the operator (stylus into the inkwell, arm moved through the
     /// workspace), s; 0 checks once.
     pub calibration_timeout_s: f64,
-    /// For devices calibrated by encoder reset (Premium 1.5A): reset the encoders in `calibrate`.
-    /// Only set this when the arm is held at its reset position while calibrating.
+    /// For devices calibrated by encoder reset (Premium 1.5A): reset the encoders when the device
+    /// is opened, before its servo loop runs (as the SDK's calibration example does). Only set
+    /// this when the arm is held at its reset pose at that moment: Reprise's commands prompt for
+    /// it (docs/openhaptics.md).
     pub encoder_reset: bool,
-    /// Read the inkwell switch inverted (some units report 0 with the stylus in the inkwell).
+    /// Read the inkwell switch the other way round. Default (false): the public drivers'
+    /// reading, `HD_CURRENT_INKWELL_SWITCH` is 0 with the stylus in the inkwell; true: non-zero
+    /// is in the inkwell. `reprise devices` shows which way a unit reads.
     pub inkwell_inverted: bool,
+}
+
+impl OhConfig {
+    /// Check the values; the error names the key.
+    pub fn validate(&self) -> Result<(), OhError> {
+        DeviceFrame::new(self.axes, Vec3::from(self.origin_offset_m)).ok_or_else(|| {
+            OhError::Config(format!(
+                "axes {:?} are not a rotation: use each device axis once, keeping a right-handed frame",
+                self.axes
+            ))
+        })?;
+        if !self.origin_offset_m.iter().all(|v| v.is_finite()) {
+            return Err(OhError::Config(format!(
+                "origin_offset_m must be finite metres, is {:?}",
+                self.origin_offset_m
+            )));
+        }
+        for (what, v, max) in [
+            ("watchdog_s", self.watchdog_s, 10.0),
+            ("peak_duration_s", self.peak_duration_s, 600.0),
+            ("handshake_timeout_s", self.handshake_timeout_s, 600.0),
+            ("calibration_timeout_s", self.calibration_timeout_s, 3600.0),
+        ] {
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(OhError::Config(format!(
+                    "{what} must be a number of seconds in [0, {max}], is {v:e}"
+                )));
+            }
+        }
+        if self.watchdog_s <= 0.0 {
+            return Err(OhError::Config("watchdog_s must be positive".to_owned()));
+        }
+        Ok(())
+    }
 }
 
 impl Default for OhConfig {
@@ -78,15 +118,111 @@ struct Live {
     calibration_styles: HdEnum,
 }
 
-/// What `hdInitDevice` and the identification queries told.
-#[derive(Debug, Clone)]
+/// What `hdInitDevice` and the identification queries told. A parameter the device does not
+/// report (an older unit, a driver that lacks it) is `None`, with a warning.
+#[derive(Debug, Clone, Default)]
 struct Identity {
     model: String,
-    serial: String,
-    peak_n: f64,
-    continuous_n: f64,
-    rate_hz: f64,
+    serial: Option<String>,
+    peak_n: Option<f64>,
+    continuous_n: Option<f64>,
+    rate_hz: Option<f64>,
     calibration_styles: HdEnum,
+    input_dof: Option<u32>,
+    output_dof: Option<u32>,
+    workspace_mm: Option<[f64; 6]>,
+    max_stiffness_n_per_mm: Option<f64>,
+    max_damping_ns_per_mm: Option<f64>,
+    motor_temperature: Option<Vec<f64>>,
+    /// `hdCheckCalibration` right after opening (and the encoder reset, when configured).
+    calibration_at_open: HdEnum,
+    encoder_reset_done: bool,
+    warnings: Vec<String>,
+}
+
+/// What an opened OpenHaptics device reported about itself: what `reprise devices` prints.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DeviceReport {
+    /// The configured name (empty: the default device).
+    pub name: String,
+    /// The library it was opened through.
+    pub library: PathBuf,
+    /// `HD_DEVICE_MODEL_TYPE`.
+    pub model: String,
+    /// `HD_DEVICE_SERIAL_NUMBER` (empty when the device does not report it).
+    pub serial: String,
+    /// `HD_INPUT_DOF` (0 when not reported).
+    pub input_dof: u32,
+    /// `HD_OUTPUT_DOF` (0 when not reported).
+    pub output_dof: u32,
+    /// The calibration styles `HD_CALIBRATION_STYLE` lists: "encoder-reset", "auto", "inkwell".
+    pub calibration_styles: Vec<&'static str>,
+    /// `hdCheckCalibration` when opened: "ok", "needs-update", "needs-manual-input".
+    pub calibration_state: &'static str,
+    /// Whether the encoders were reset when opening (`encoder_reset`).
+    pub encoder_reset_done: bool,
+    /// What the backend uses (the device's figures where it reports them, the published ones
+    /// where it does not), HAL frame and units.
+    pub info: DeviceInfo,
+    /// `HD_MOTOR_TEMPERATURE` per motor when opened, 0 ambient to 1 overheated (empty: not
+    /// reported).
+    pub motor_temperature: Vec<f64>,
+    /// The fraction of the thermal budget in use when opened (carried over from a previous
+    /// session of this process, or the reported temperature).
+    pub thermal_used: f64,
+    /// Parameters the device did not report, and what was used instead.
+    pub warnings: Vec<String>,
+}
+
+fn style_names(styles: HdEnum) -> Vec<&'static str> {
+    [
+        (HD_CALIBRATION_ENCODER_RESET, "encoder-reset"),
+        (HD_CALIBRATION_AUTO, "auto"),
+        (HD_CALIBRATION_INKWELL, "inkwell"),
+    ]
+    .into_iter()
+    .filter(|(s, _)| styles & s != 0)
+    .map(|(_, n)| n)
+    .collect()
+}
+
+fn calibration_name(c: HdEnum) -> &'static str {
+    match c {
+        HD_CALIBRATION_OK => "ok",
+        HD_CALIBRATION_NEEDS_UPDATE => "needs-update",
+        HD_CALIBRATION_NEEDS_MANUAL_INPUT => "needs-manual-input",
+        _ => "unknown",
+    }
+}
+
+/// Read one identification parameter: `None` (and a warning naming what is used instead) when
+/// the call raises an HD error or gives a value `valid` refuses.
+fn optional<T>(
+    api: &HdApi,
+    warnings: &mut Vec<String>,
+    what: &str,
+    instead: &str,
+    read: impl FnOnce(&HdApi) -> T,
+    valid: impl FnOnce(&T) -> bool,
+) -> Option<T> {
+    let _ = api.drain_errors();
+    let v = read(api);
+    match api.drain_errors() {
+        Some(e) => {
+            warnings.push(format!(
+                "{what}: not reported ({}); using {instead}",
+                super::errors::name_of(e.error_code)
+            ));
+            None
+        }
+        None if !valid(&v) => {
+            warnings.push(format!(
+                "{what}: reported value is not usable; using {instead}"
+            ));
+            None
+        }
+        None => Some(v),
+    }
 }
 
 struct Core {
@@ -102,6 +238,36 @@ struct Core {
     life: Lifecycle,
     live: Option<Live>,
     last: [u64; STATE_WORDS],
+    identity: Option<Identity>,
+}
+
+/// The thermal budget's heat of each device when it was last closed in this process, and when:
+/// the next open of that device (same library, same name) starts from it, cooled at the
+/// continuous rate for the time in between, instead of cold.
+static CARRIED_HEAT: std::sync::Mutex<Vec<(PathBuf, String, f64, Instant)>> =
+    std::sync::Mutex::new(Vec::new());
+
+fn carried_heat(library: &std::path::Path, name: &str) -> Option<(f64, f64)> {
+    let table = CARRIED_HEAT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    table
+        .iter()
+        .find(|(l, n, _, _)| l == library && n == name)
+        .map(|(_, _, h, at)| (*h, at.elapsed().as_secs_f64()))
+}
+
+fn carry_heat(library: &std::path::Path, name: &str, heat_n2s: f64) {
+    let mut table = CARRIED_HEAT
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    table.retain(|(l, n, _, _)| !(l == library && n == name));
+    table.push((
+        library.to_path_buf(),
+        name.to_owned(),
+        heat_n2s,
+        Instant::now(),
+    ));
 }
 
 const NOT_OPEN: DeviceError = DeviceError::new(ErrorKind::InvalidState, "the device is not open");
@@ -121,27 +287,9 @@ fn template(role: Role, name: &str) -> DeviceInfo {
 
 impl Core {
     fn new(name: &str, role: Role, config: &OhConfig, time: SharedTime) -> Result<Self, OhError> {
-        let frame = DeviceFrame::new(config.axes, Vec3::from(config.origin_offset_m)).ok_or_else(|| {
-            OhError::Config(format!(
-                "axes {:?} are not a rotation: use each device axis once, keeping a right-handed frame",
-                config.axes
-            ))
-        })?;
-        for (what, v) in [
-            ("watchdog_s", config.watchdog_s),
-            ("peak_duration_s", config.peak_duration_s),
-            ("handshake_timeout_s", config.handshake_timeout_s),
-            ("calibration_timeout_s", config.calibration_timeout_s),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(OhError::Config(format!(
-                    "{what} must be a finite, non-negative number of seconds, is {v}"
-                )));
-            }
-        }
-        if config.watchdog_s <= 0.0 {
-            return Err(OhError::Config("watchdog_s must be positive".to_owned()));
-        }
+        config.validate()?;
+        let frame = DeviceFrame::new(config.axes, Vec3::from(config.origin_offset_m))
+            .ok_or_else(|| OhError::Config(format!("axes {:?} are not a rotation", config.axes)))?;
         let ctx = context(config.library_path.as_deref())?;
         Ok(Self {
             name: name.to_owned(),
@@ -154,10 +302,16 @@ impl Core {
             life: Lifecycle::new(),
             live: None,
             last: [0; STATE_WORDS],
+            identity: None,
         })
     }
 
-    fn identify(api: &HdApi, name: &str) -> Result<(Hhd, Identity), OhError> {
+    fn identify(
+        api: &HdApi,
+        name: &str,
+        role: Role,
+        encoder_reset: bool,
+    ) -> Result<(Hhd, Identity), OhError> {
         let _ = api.drain_errors();
         let h = api.init_device(name);
         let err = api.drain_errors();
@@ -179,24 +333,159 @@ impl Core {
         }
         api.make_current_device(h);
         api.disable(HD_FORCE_OUTPUT);
-        let id = Identity {
-            model: api.get_string(HD_DEVICE_MODEL_TYPE),
-            serial: api.get_string(HD_DEVICE_SERIAL_NUMBER),
-            peak_n: api.get_doubles(NOMINAL_MAX_FORCE)[0],
-            continuous_n: api.get_doubles(NOMINAL_MAX_CONTINUOUS_FORCE)[0],
-            rate_hz: f64::from(api.get_integer(HD_UPDATE_RATE)),
-            calibration_styles: api.get_integer(HD_CALIBRATION_STYLE) as HdEnum,
-        };
-        if let Some(e) = api.drain_errors() {
+        let fail = |call: &'static str, e: HdErrorInfo| {
             api.disable_device(h);
-            return Err(OhError::Hd {
-                call: "hdGetDoublev (device limits)",
+            OhError::Hd {
+                call,
                 device: name.to_owned(),
                 code: e.error_code,
                 internal: e.internal_error_code,
-            });
+            }
+        };
+        if let Some(e) = api.drain_errors() {
+            return Err(fail("hdDisable(HD_FORCE_OUTPUT)", e));
         }
-        Ok((h, id))
+        let t = template(role, name);
+        let mut w = Vec::new();
+        let positive = |v: &f64| v.is_finite() && *v > 0.0;
+        let model = optional(
+            api,
+            &mut w,
+            "HD_DEVICE_MODEL_TYPE",
+            "the role's model",
+            |a| a.get_string(HD_DEVICE_MODEL_TYPE),
+            |_| true,
+        )
+        .unwrap_or_default();
+        let serial = optional(
+            api,
+            &mut w,
+            "HD_DEVICE_SERIAL_NUMBER",
+            "no serial number",
+            |a| a.get_string(HD_DEVICE_SERIAL_NUMBER),
+            |_| true,
+        );
+        let peak_n = optional(
+            api,
+            &mut w,
+            "HD_NOMINAL_MAX_FORCE",
+            &format!("the published {} N", t.peak_force_n),
+            |a| a.get_doubles(NOMINAL_MAX_FORCE)[0],
+            positive,
+        );
+        let continuous_n = optional(
+            api,
+            &mut w,
+            "HD_NOMINAL_MAX_CONTINUOUS_FORCE",
+            &format!("the published {} N", t.continuous_force_n),
+            |a| a.get_doubles(NOMINAL_MAX_CONTINUOUS_FORCE)[0],
+            positive,
+        );
+        let rate_hz = optional(
+            api,
+            &mut w,
+            "HD_UPDATE_RATE",
+            &format!("{} Hz", t.servo_rate_hz),
+            |a| f64::from(a.get_integer(HD_UPDATE_RATE)),
+            positive,
+        );
+        let input_dof = optional(
+            api,
+            &mut w,
+            "HD_INPUT_DOF",
+            "the role's figure",
+            |a| a.get_integer(HD_INPUT_DOF),
+            |d| (3..=7).contains(d),
+        )
+        .map(|d| d.unsigned_abs());
+        let output_dof = optional(
+            api,
+            &mut w,
+            "HD_OUTPUT_DOF",
+            "3",
+            |a| a.get_integer(HD_OUTPUT_DOF),
+            |d| (3..=6).contains(d),
+        )
+        .map(|d| d.unsigned_abs());
+        let workspace_mm = optional(
+            api,
+            &mut w,
+            "HD_USABLE_WORKSPACE_DIMENSIONS",
+            "the published workspace",
+            |a| a.get_doubles(USABLE_WORKSPACE_DIMENSIONS),
+            |b| (0..3).all(|i| b[i].is_finite() && b[i + 3].is_finite() && b[i] < b[i + 3]),
+        );
+        let max_stiffness_n_per_mm = optional(
+            api,
+            &mut w,
+            "HD_NOMINAL_MAX_STIFFNESS",
+            &format!("the published {} N/m", t.max_stiffness_n_per_m),
+            |a| a.get_doubles(NOMINAL_MAX_STIFFNESS)[0],
+            positive,
+        );
+        let max_damping_ns_per_mm = optional(
+            api,
+            &mut w,
+            "HD_NOMINAL_MAX_DAMPING",
+            &format!("the published {} N·s/m", t.max_damping_ns_per_m),
+            |a| a.get_doubles(NOMINAL_MAX_DAMPING)[0],
+            positive,
+        );
+        let motors = output_dof.unwrap_or(3) as usize;
+        let motor_temperature = optional(
+            api,
+            &mut w,
+            "HD_MOTOR_TEMPERATURE",
+            "the thermal model alone",
+            |a| a.get_doubles(MOTOR_TEMPERATURE),
+            |v| v.iter().take(motors).all(|t| t.is_finite()),
+        )
+        .map(|v| v.iter().take(motors).copied().collect::<Vec<_>>());
+        let calibration_styles = optional(
+            api,
+            &mut w,
+            "HD_CALIBRATION_STYLE",
+            "no calibration",
+            |a| a.get_integer(HD_CALIBRATION_STYLE),
+            |_| true,
+        )
+        .map_or(0, |s| s as HdEnum);
+        // The encoder reset: before the servo loop runs, with the arm at its reset pose (the
+        // caller has prompted for it), as the SDK's calibration example does.
+        let mut encoder_reset_done = false;
+        if encoder_reset && calibration_styles & HD_CALIBRATION_ENCODER_RESET != 0 {
+            let _ = api.drain_errors();
+            api.update_calibration(HD_CALIBRATION_ENCODER_RESET);
+            if let Some(e) = api.drain_errors() {
+                return Err(fail("hdUpdateCalibration(HD_CALIBRATION_ENCODER_RESET)", e));
+            }
+            encoder_reset_done = true;
+        }
+        let _ = api.drain_errors();
+        let calibration_at_open = api.check_calibration();
+        if let Some(e) = api.drain_errors() {
+            return Err(fail("hdCheckCalibration", e));
+        }
+        Ok((
+            h,
+            Identity {
+                model,
+                serial,
+                peak_n,
+                continuous_n,
+                rate_hz,
+                calibration_styles,
+                input_dof,
+                output_dof,
+                workspace_mm,
+                max_stiffness_n_per_mm,
+                max_damping_ns_per_mm,
+                motor_temperature,
+                calibration_at_open,
+                encoder_reset_done,
+                warnings: w,
+            },
+        ))
     }
 
     /// The HAL description from the template of the role and what the device reports.
@@ -212,25 +501,82 @@ impl Core {
         } else {
             DeviceModel::Other
         };
-        info.serial = id.serial.clone();
-        if id.peak_n.is_finite() && id.peak_n > 0.0 {
-            info.peak_force_n = id.peak_n;
+        info.serial = id.serial.clone().unwrap_or_default();
+        if let Some(p) = id.peak_n {
+            info.peak_force_n = p;
         }
-        if id.continuous_n.is_finite() && id.continuous_n > 0.0 {
-            info.continuous_force_n = id.continuous_n;
+        if let Some(c) = id.continuous_n {
+            info.continuous_force_n = c;
         }
         info.continuous_force_n = info.continuous_force_n.min(info.peak_force_n);
-        if id.rate_hz.is_finite() && id.rate_hz > 0.0 {
-            info.servo_rate_hz = id.rate_hz;
+        if let Some(r) = id.rate_hz {
+            info.servo_rate_hz = r;
         }
-        // The workspace box moves with the configured frame.
-        let (a, b) = (
-            self.frame.rotation * info.workspace_min_m,
-            self.frame.rotation * info.workspace_max_m,
-        );
-        info.workspace_min_m = a.inf(&b) + self.frame.origin_m;
-        info.workspace_max_m = a.sup(&b) + self.frame.origin_m;
+        // N/mm and N·s/mm to N/m and N·s/m.
+        if let Some(k) = id.max_stiffness_n_per_mm {
+            info.max_stiffness_n_per_m = k * 1e3;
+        }
+        if let Some(d) = id.max_damping_ns_per_mm {
+            info.max_damping_ns_per_m = d * 1e3;
+        }
+        if let Some(dof) = id.input_dof {
+            // The 6-DOF variants sense the gimbal's orientation too.
+            info.has_gimbal = dof >= 6;
+        }
+        // The workspace box, in the configured frame.
+        let (a, b) = match id.workspace_mm {
+            Some(w) => (
+                self.frame.position_m(&[w[0], w[1], w[2]]),
+                self.frame.position_m(&[w[3], w[4], w[5]]),
+            ),
+            None => (
+                self.frame.rotation * info.workspace_min_m + self.frame.origin_m,
+                self.frame.rotation * info.workspace_max_m + self.frame.origin_m,
+            ),
+        };
+        info.workspace_min_m = a.inf(&b);
+        info.workspace_max_m = a.sup(&b);
         info
+    }
+
+    /// What the device reported when it was opened (`None` before the first open).
+    fn report(&self) -> Option<DeviceReport> {
+        let id = self.identity.as_ref()?;
+        Some(DeviceReport {
+            name: self.name.clone(),
+            library: self.ctx.path().to_path_buf(),
+            model: id.model.clone(),
+            serial: id.serial.clone().unwrap_or_default(),
+            input_dof: id.input_dof.unwrap_or(0),
+            output_dof: id.output_dof.unwrap_or(0),
+            calibration_styles: style_names(id.calibration_styles),
+            calibration_state: calibration_name(id.calibration_at_open),
+            encoder_reset_done: id.encoder_reset_done,
+            info: self.info.clone(),
+            motor_temperature: id.motor_temperature.clone().unwrap_or_default(),
+            thermal_used: self.live.as_ref().map_or(0.0, |l| {
+                Sample::decode(&l.servo.state.read(64).map_or(self.last, |(w, _)| w)).thermal_used
+            }),
+            warnings: id.warnings.clone(),
+        })
+    }
+
+    /// The budget to start from: the limits of `info`, warmed by the heat carried over from the
+    /// last close (cooled since at the continuous rate) and by the reported motor temperature.
+    fn thermal_start(&self, info: &DeviceInfo, id: &Identity) -> ThermalBudget {
+        let mut b = ThermalBudget::new(
+            info.peak_force_n,
+            info.continuous_force_n,
+            self.config.peak_duration_s,
+        );
+        if let Some((heat, elapsed_s)) = carried_heat(self.ctx.path(), &self.name) {
+            b.set_heat_n2s(heat);
+            b.heat(0.0, elapsed_s);
+        }
+        if let Some(t) = &id.motor_temperature {
+            b.warm_to(t.iter().fold(0.0, |a: f64, &x| a.max(x)));
+        }
+        b
     }
 
     fn open(&mut self) -> Result<(), OhError> {
@@ -239,26 +585,26 @@ impl Core {
         }
         let name = self.name.clone();
         let (role, frame, time) = (self.role, self.frame, self.time.clone());
-        let peak_duration_s = self.config.peak_duration_s;
         let inkwell_inverted = self.config.inkwell_inverted;
+        let encoder_reset = self.config.encoder_reset;
         let ctx = self.ctx.clone();
         let mut info = None;
         let opened = ctx.add_device(
             &name,
-            |api| Self::identify(api, &name),
+            |api| Self::identify(api, &name, role, encoder_reset),
             |h, id| {
                 let i = self.describe(id);
                 let cfg = ServoConfig {
                     handle: h,
                     role,
                     frame,
-                    thermal: ThermalBudget::new(
-                        i.peak_force_n,
-                        i.continuous_force_n,
-                        peak_duration_s,
-                    ),
+                    thermal: self.thermal_start(&i, id),
                     servo_period_s: i.servo_period_s(),
                     inkwell_inverted,
+                    motors: id
+                        .motor_temperature
+                        .as_ref()
+                        .map_or(0, |_| id.output_dof.unwrap_or(3) as usize),
                 };
                 info = Some(i);
                 Servo::new(ctx.api().clone(), cfg, time)
@@ -268,6 +614,7 @@ impl Core {
         if let Some(i) = info {
             self.info = i;
         }
+        self.identity = Some(opened.extra.clone());
         self.live = Some(Live {
             id: opened.id,
             handle: opened.servo.cfg.handle,
@@ -342,6 +689,7 @@ impl Core {
         }
         self.check_fault(live)?;
         let styles = live.calibration_styles;
+        // The encoder reset ran in `open` (or was not asked for): only check here.
         // The order of the OpenHaptics calibration example: auto beats inkwell beats encoder reset.
         let style = [
             HD_CALIBRATION_AUTO,
@@ -351,9 +699,7 @@ impl Core {
         .into_iter()
         .find(|s| styles & s != 0)
         .unwrap_or(0);
-        let op = if (style == HD_CALIBRATION_ENCODER_RESET && !self.config.encoder_reset)
-            || style == 0
-        {
+        let op = if style == HD_CALIBRATION_ENCODER_RESET || style == 0 {
             CALIB_CHECK
         } else {
             CALIB_UPDATE
@@ -381,7 +727,7 @@ impl Core {
                 let what = match (style, answer) {
                     (HD_CALIBRATION_INKWELL, _) => "put the stylus in the inkwell and calibrate again",
                     (HD_CALIBRATION_ENCODER_RESET, _) => {
-                        "hold the arm at its reset position and calibrate with `encoder_reset` set (docs/openhaptics.md)"
+                        "close it, hold the arm at its reset pose and open it again with `encoder_reset = true` (docs/openhaptics.md)"
                     }
                     (HD_CALIBRATION_AUTO, _) => "move the stylus or arm through its whole workspace and calibrate again",
                     _ => "the device reports it needs calibration but supports no calibration style",
@@ -454,6 +800,7 @@ impl Core {
     fn close(&mut self) -> Result<(), OhError> {
         self.disable()?;
         if let Some(live) = self.live.take() {
+            carry_heat(self.ctx.path(), &self.name, live.servo.heat_n2s());
             self.ctx.remove_device(
                 live.id,
                 live.handle,
@@ -525,6 +872,28 @@ macro_rules! device_impl {
             pub fn scheduler_running(&self) -> bool {
                 self.core.ctx.scheduler_running()
             }
+
+            /// What the device reported when it was last opened (`None` before): model, serial,
+            /// DOF, calibration, limits, temperatures, and the parameters it lacked.
+            pub fn report(&self) -> Option<DeviceReport> {
+                self.core.report()
+            }
+
+            /// Servo ticks run so far and HD errors latched (0: none), for a bring-up check.
+            pub fn servo_ticks(&self) -> Option<u64> {
+                self.core
+                    .live
+                    .as_ref()
+                    .map(|l| l.servo.ticks.load(Ordering::Acquire))
+            }
+
+            /// The latched fault, as the HAL kind and the HD error code, if any.
+            pub fn latched_fault(&self) -> Option<(ErrorKind, HdErrorCode)> {
+                self.core
+                    .live
+                    .as_ref()
+                    .and_then(|l| decode_fault(l.servo.fault.load(Ordering::Acquire)))
+            }
         }
 
         impl Device for $t {
@@ -562,8 +931,9 @@ pub struct OpenHapticsMaster {
 
 /// A PHANToM Premium 1.5A (or any HD device used as the slave), driven through OpenHaptics. The
 /// impedance command is closed inside the servo callback. The Premium has no force sensor:
-/// `contact_force_n` is always zero; joint velocities are differences of `HD_CURRENT_JOINT_ANGLES`
-/// over the servo period.
+/// `contact_force_n` is the estimate [`crate::types::contact_estimate_n`] from the force the
+/// impedance law rendered in the same tick; joint velocities are differences of
+/// `HD_CURRENT_JOINT_ANGLES` over the servo period.
 #[derive(Debug)]
 pub struct OpenHapticsSlave {
     core: Core,
@@ -663,7 +1033,7 @@ impl Slave for OpenHapticsSlave {
             velocity_mps: Vec3::from(s.velocity_mps),
             joint_rad: s.joint_rad,
             joint_velocity_radps: s.joint_velocity_radps,
-            contact_force_n: Vec3::zeros(),
+            contact_force_n: crate::types::contact_estimate_n(&Vec3::from(s.force_n)),
             applied_force_n: Vec3::from(s.force_n),
             saturated: s.saturated,
         })

@@ -8,18 +8,25 @@
 //! repository `hhmai/PhantomAPI` (`include/HD/hdDefines.h`, `include/HD/hdDevice.h`, header
 //! version 3.00.66) and the `hdScheduler.h` shipped with the same SDK.
 //!
+//! **Calling convention.** The headers declare every HD function `HDAPI ... HDAPIENTRY`, and
+//! `HDAPIENTRY` / `HDCALLBACK` are `__stdcall` on Windows and empty elsewhere. The prototypes
+//! below are therefore `extern "system"`, which is `__stdcall` on 32-bit Windows and the C
+//! convention everywhere else (on x86-64, Windows included, the two are the same).
+//!
+//! **Loading.** A library is loaded once per file and never unloaded: the HD scheduler thread
+//! and the threads the driver starts belong to it and may still run after the last device is
+//! closed (a scheduler that was never stopped, a driver thread), and unmapping code a thread
+//! still runs is a crash. The cost is one mapping per process.
+//!
 //! `unsafe` in this backend lives here and in the scheduler callback's entry point only: each
 //! wrapper calls a function pointer resolved from the library with the prototype of the header,
 //! passes only pointers to live buffers exactly as large as the HD API writes for that parameter
 //! (`hdGetDoublev` is called only through a [`Doubles`] parameter that names its size), and can
-//! only be called while the library is loaded: the function table (`HdApi`, private to the
-//! OpenHaptics module) holds a reference count on the [`libloading::Library`] it was resolved
-//! from, so the library stays loaded as long as any copy of the table exists. The table is
-//! `Clone`, not `Copy`, and its function pointers never leave it.
+//! only be called while the library is loaded, which is always once it has been (see above). The
+//! function table (`HdApi`, private to the OpenHaptics module) keeps its pointers to itself.
 
 use std::ffi::{c_char, c_int, c_uint, c_ulong, c_void, CStr, CString};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 /// `HHD`: a device handle (`typedef unsigned int HHD`).
 pub type Hhd = c_uint;
@@ -31,9 +38,11 @@ pub type HdErrorCode = c_uint;
 pub type HdCallbackCode = c_uint;
 /// `HDSchedulerHandle` (`typedef unsigned long HDSchedulerHandle`).
 pub type HdSchedulerHandle = c_ulong;
-/// `HDSchedulerCallback`: `HDCallbackCode (HDCALLBACK *)(void *pUserData)`; `HDCALLBACK` is empty
-/// on Linux (it is `__stdcall` only on Windows).
-pub type HdSchedulerCallback = unsafe extern "C" fn(*mut c_void) -> HdCallbackCode;
+/// `HDSchedulerCallback`: `HDCallbackCode (HDCALLBACK *)(void *pUserData)`; `HDCALLBACK` is
+/// `__stdcall` on Windows and empty elsewhere, which `extern "system"` matches.
+pub type HdSchedulerCallback = unsafe extern "system" fn(*mut c_void) -> HdCallbackCode;
+/// `HDboolean` (`typedef unsigned char HDboolean`).
+pub type HdBoolean = u8;
 
 /// `HDErrorInfo`, returned by value from `hdGetError`.
 #[repr(C)]
@@ -96,7 +105,8 @@ pub const HD_INVALID_LICENSE: HdErrorCode = 0x0600;
 // --- hdDefines.h: get/set parameters -----------------------------------------------------------
 /// `HDint` bit mask of the pressed stylus buttons.
 pub const HD_CURRENT_BUTTONS: HdEnum = 0x2000;
-/// `HDint`: the inkwell switch.
+/// `HDboolean`: the inkwell switch. Public drivers read it with `hdGetBooleanv` and take 0 as
+/// "stylus in the inkwell" (the switch is released when the stylus is out).
 pub const HD_CURRENT_INKWELL_SWITCH: HdEnum = 0x2002;
 /// 3 `HDdouble`: tip position, mm.
 pub const HD_CURRENT_POSITION: HdEnum = 0x2050;
@@ -110,10 +120,23 @@ pub const HD_CURRENT_JOINT_ANGLES: HdEnum = 0x2100;
 pub const HD_DEVICE_MODEL_TYPE: HdEnum = 0x2501;
 /// String: the serial number.
 pub const HD_DEVICE_SERIAL_NUMBER: HdEnum = 0x2504;
+/// 6 `HDdouble`: the usable workspace box, `minX, minY, minZ, maxX, maxY, maxZ`, mm.
+pub const HD_USABLE_WORKSPACE_DIMENSIONS: HdEnum = 0x2551;
+/// `HDint`: degrees of freedom sensed (3 or 6).
+pub const HD_INPUT_DOF: HdEnum = 0x2553;
+/// `HDint`: degrees of freedom actuated (3 or 6); also the number of motors.
+pub const HD_OUTPUT_DOF: HdEnum = 0x2554;
 /// `HDint` bit mask of the calibration styles the device supports.
 pub const HD_CALIBRATION_STYLE: HdEnum = 0x2555;
 /// `HDint`: the servo rate, Hz.
 pub const HD_UPDATE_RATE: HdEnum = 0x2600;
+/// `HDdouble`: the highest stiffness the device renders stably, N/mm.
+pub const HD_NOMINAL_MAX_STIFFNESS: HdEnum = 0x2602;
+/// `HDdouble`: the highest damping the device renders stably, N·s/mm.
+pub const HD_NOMINAL_MAX_DAMPING: HdEnum = 0x2609;
+/// `HDdouble` per motor (`HD_OUTPUT_DOF` of them): the motors' modelled temperature, normalised so
+/// that 0 is ambient and 1 is where the device cuts its forces with `HD_WARM_MOTORS`.
+pub const HD_MOTOR_TEMPERATURE: HdEnum = 0x2605;
 /// `HDdouble`: nominal peak force, N.
 pub const HD_NOMINAL_MAX_FORCE: HdEnum = 0x2603;
 /// `HDdouble`: nominal continuous force, N.
@@ -156,30 +179,47 @@ pub const LIBRARY_ENV: &str = "REPRISE_HD_LIBRARY";
 
 /// Where the HD library is looked for when neither the configuration nor [`LIBRARY_ENV`] names
 /// it: the loader's search path first, then the places the OpenHaptics for Linux installers use.
+///
+/// The OpenHaptics 3.0 installer for the legacy PHANToM Device Drivers (FireWire Omni, Premium)
+/// installs `libHD.so.3.0.0`, the 3.4 installer for the Touch driver `libHD.so.3.4.0`; both expect
+/// the `libHD.so` symlink an install step makes (docs/openhaptics.md). On Windows the library is
+/// `hd.dll`, found through `PATH` (the installer's `OH_SDK_BASE\bin`).
+#[cfg(not(windows))]
 pub const DEFAULT_LIBRARY_CANDIDATES: &[&str] = &[
     "libHD.so",
+    "libHD.so.3.4.0",
+    "libHD.so.3.0.0",
     "libHD.so.3.4",
+    "libHD.so.3.0",
     "libHD.so.3",
     "/usr/lib/libHD.so",
+    "/usr/lib/libHD.so.3.4.0",
+    "/usr/lib/libHD.so.3.0.0",
     "/usr/lib64/libHD.so",
+    "/usr/lib64/libHD.so.3.0.0",
     "/usr/lib/x86_64-linux-gnu/libHD.so",
     "/usr/local/lib/libHD.so",
     "/opt/OpenHaptics/Developer/lib/libHD.so",
+    "/opt/OpenHaptics/Developer/3.0/lib/libHD.so.3.0.0",
 ];
+/// See the non-Windows list.
+#[cfg(windows)]
+pub const DEFAULT_LIBRARY_CANDIDATES: &[&str] = &["hd.dll", "HD.dll"];
 
-type FnInitDevice = unsafe extern "C" fn(*const c_char) -> Hhd;
-type FnHandle = unsafe extern "C" fn(Hhd);
-type FnGetDoublev = unsafe extern "C" fn(HdEnum, *mut f64);
-type FnGetIntegerv = unsafe extern "C" fn(HdEnum, *mut c_int);
-type FnGetString = unsafe extern "C" fn(HdEnum) -> *const c_char;
-type FnSetDoublev = unsafe extern "C" fn(HdEnum, *const f64);
-type FnEnum = unsafe extern "C" fn(HdEnum);
-type FnGetError = unsafe extern "C" fn() -> HdErrorInfo;
-type FnCheckCalibration = unsafe extern "C" fn() -> HdEnum;
-type FnVoid = unsafe extern "C" fn();
+type FnInitDevice = unsafe extern "system" fn(*const c_char) -> Hhd;
+type FnHandle = unsafe extern "system" fn(Hhd);
+type FnGetDoublev = unsafe extern "system" fn(HdEnum, *mut f64);
+type FnGetIntegerv = unsafe extern "system" fn(HdEnum, *mut c_int);
+type FnGetBooleanv = unsafe extern "system" fn(HdEnum, *mut HdBoolean);
+type FnGetString = unsafe extern "system" fn(HdEnum) -> *const c_char;
+type FnSetDoublev = unsafe extern "system" fn(HdEnum, *const f64);
+type FnEnum = unsafe extern "system" fn(HdEnum);
+type FnGetError = unsafe extern "system" fn() -> HdErrorInfo;
+type FnCheckCalibration = unsafe extern "system" fn() -> HdEnum;
+type FnVoid = unsafe extern "system" fn();
 type FnScheduleAsync =
-    unsafe extern "C" fn(HdSchedulerCallback, *mut c_void, u16) -> HdSchedulerHandle;
-type FnUnschedule = unsafe extern "C" fn(HdSchedulerHandle);
+    unsafe extern "system" fn(HdSchedulerCallback, *mut c_void, u16) -> HdSchedulerHandle;
+type FnUnschedule = unsafe extern "system" fn(HdSchedulerHandle);
 
 /// The function pointers, valid while the library they came from is loaded (see [`HdApi`]).
 #[derive(Debug, Clone, Copy)]
@@ -191,6 +231,7 @@ struct HdFns {
     end_frame: FnHandle,
     get_doublev: FnGetDoublev,
     get_integerv: FnGetIntegerv,
+    get_booleanv: FnGetBooleanv,
     get_string: FnGetString,
     set_doublev: FnSetDoublev,
     enable: FnEnum,
@@ -204,16 +245,15 @@ struct HdFns {
     unschedule: FnUnschedule,
 }
 
-/// The HD functions Reprise uses, resolved from one loaded library, together with a reference
-/// count on that library: while any clone exists the library stays loaded, so a call through
-/// the table always reaches loaded code.
+/// The HD functions Reprise uses, resolved from one loaded library, which is never unloaded (see
+/// the module docs), so a call through the table always reaches loaded code.
 #[derive(Debug, Clone)]
 pub(super) struct HdApi {
     fns: HdFns,
-    _lib: Arc<libloading::Library>,
+    _lib: &'static libloading::Library,
 }
 
-/// A `hdGetDoublev` parameter and the number of doubles the HD API writes for it.
+/// A `hdGetDoublev` parameter and the most doubles the HD API writes for it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Doubles<const N: usize>(HdEnum);
 
@@ -236,6 +276,14 @@ pub const CURRENT_JOINT_ANGLES: Doubles<3> = Doubles(HD_CURRENT_JOINT_ANGLES);
 pub const NOMINAL_MAX_FORCE: Doubles<1> = Doubles(HD_NOMINAL_MAX_FORCE);
 /// `HD_NOMINAL_MAX_CONTINUOUS_FORCE`: 1 double, N.
 pub const NOMINAL_MAX_CONTINUOUS_FORCE: Doubles<1> = Doubles(HD_NOMINAL_MAX_CONTINUOUS_FORCE);
+/// `HD_USABLE_WORKSPACE_DIMENSIONS`: 6 doubles, mm.
+pub const USABLE_WORKSPACE_DIMENSIONS: Doubles<6> = Doubles(HD_USABLE_WORKSPACE_DIMENSIONS);
+/// `HD_NOMINAL_MAX_STIFFNESS`: 1 double, N/mm.
+pub const NOMINAL_MAX_STIFFNESS: Doubles<1> = Doubles(HD_NOMINAL_MAX_STIFFNESS);
+/// `HD_NOMINAL_MAX_DAMPING`: 1 double, N·s/mm.
+pub const NOMINAL_MAX_DAMPING: Doubles<1> = Doubles(HD_NOMINAL_MAX_DAMPING);
+/// `HD_MOTOR_TEMPERATURE`: one double per motor, `HD_OUTPUT_DOF` ≤ 6 of them.
+pub const MOTOR_TEMPERATURE: Doubles<6> = Doubles(HD_MOTOR_TEMPERATURE);
 
 /// Why the library could not be used.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -295,11 +343,10 @@ impl Loaded {
                             reason,
                         }
                     })?;
+                    // Never unloaded (module docs): its threads may outlive every device.
+                    let lib: &'static libloading::Library = Box::leak(Box::new(lib));
                     return Ok(Self {
-                        api: HdApi {
-                            fns,
-                            _lib: Arc::new(lib),
-                        },
+                        api: HdApi { fns, _lib: lib },
                         path: path.clone(),
                     });
                 }
@@ -312,10 +359,9 @@ impl Loaded {
 
 macro_rules! bind {
     ($lib:expr, $name:literal) => {{
-        // SAFETY: the symbol is declared in hdDevice.h / hdScheduler.h with exactly the C
+        // SAFETY: the symbol is declared in hdDevice.h / hdScheduler.h with exactly the
         // prototype of the field's function-pointer type (see the `Fn*` aliases above); the
-        // pointer is kept in an `HdFns` that only an `HdApi` holds, next to a reference count
-        // on the library, so it is called only while the library is loaded.
+        // library it comes from is never unloaded (module docs).
         match unsafe { $lib.get(concat!($name, "\0").as_bytes()) } {
             Ok(sym) => *sym,
             Err(e) => return Err(($name, e.to_string())),
@@ -333,6 +379,7 @@ impl HdFns {
             end_frame: bind!(lib, "hdEndFrame"),
             get_doublev: bind!(lib, "hdGetDoublev"),
             get_integerv: bind!(lib, "hdGetIntegerv"),
+            get_booleanv: bind!(lib, "hdGetBooleanv"),
             get_string: bind!(lib, "hdGetString"),
             set_doublev: bind!(lib, "hdSetDoublev"),
             enable: bind!(lib, "hdEnable"),
@@ -387,10 +434,11 @@ impl HdApi {
         unsafe { (self.fns.end_frame)(h) }
     }
 
-    /// `hdGetDoublev(param, buf)`: the `N` doubles the HD API writes for `param`.
+    /// `hdGetDoublev(param, buf)`: the (at most) `N` doubles the HD API writes for `param`; the
+    /// ones it does not write stay 0.
     pub(super) fn get_doubles<const N: usize>(&self, param: Doubles<N>) -> [f64; N] {
         let mut buf = [0.0f64; N];
-        // SAFETY: `Doubles<N>` exists only for parameters of which the HD API writes exactly `N`
+        // SAFETY: `Doubles<N>` exists only for parameters of which the HD API writes at most `N`
         // doubles (hdDefines.h; the constants above), and `buf` holds `N`, alive for the call.
         unsafe { (self.fns.get_doublev)(param.0, buf.as_mut_ptr()) };
         buf
@@ -402,6 +450,15 @@ impl HdApi {
         // SAFETY: `buf` holds 16 ints, more than any integer parameter read here (one each).
         unsafe { (self.fns.get_integerv)(pname, buf.as_mut_ptr()) };
         buf[0]
+    }
+
+    /// `hdGetBooleanv(pname, buf)` for a boolean parameter (`HDboolean`, one byte each; reading
+    /// one with `hdGetIntegerv` may raise `HD_INVALID_INPUT_TYPE`); returns the first.
+    pub(super) fn get_boolean(&self, pname: HdEnum) -> bool {
+        let mut buf: [HdBoolean; 16] = [0; 16];
+        // SAFETY: `buf` holds 16 bytes, more than any boolean parameter read here (one each).
+        unsafe { (self.fns.get_booleanv)(pname, buf.as_mut_ptr()) };
+        buf[0] != 0
     }
 
     /// `hdGetString(pname)`, copied; empty when HD returns NULL.

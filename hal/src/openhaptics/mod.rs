@@ -32,9 +32,16 @@
 //!   callback never blocks, locks or allocates.
 //! - **Conversion in one place** ([`convert`]): device millimetres and axes to HAL metres and
 //!   frames, HAL forces back to device axes.
-//! - **Limits** ([`thermal`]): forces are clamped to the peak the device reports
-//!   (`HD_NOMINAL_MAX_FORCE`) and the continuous limit it reports
-//!   (`HD_NOMINAL_MAX_CONTINUOUS_FORCE`) is enforced as a thermal budget.
+//! - **Limits** ([`crate::thermal`], the HAL's one thermal model): forces are clamped to the peak
+//!   the device reports (`HD_NOMINAL_MAX_FORCE`), ramping down to the continuous limit it reports
+//!   (`HD_NOMINAL_MAX_CONTINUOUS_FORCE`) as the motors heat; the motors' own
+//!   `HD_MOTOR_TEMPERATURE` is a floor under the model's heat, and the heat is carried from one
+//!   open to the next. Workspace, stiffness, damping and DOF are read from the device
+//!   (`HD_USABLE_WORKSPACE_DIMENSIONS`, `HD_NOMINAL_MAX_STIFFNESS`, `HD_NOMINAL_MAX_DAMPING`,
+//!   `HD_INPUT_DOF`/`HD_OUTPUT_DOF`); a parameter an older device lacks is a warning in its
+//!   [`DeviceReport`] and the published figure is used.
+//! - **Bring-up** ([`probe`]): open a device without forces, watch its servo loop for a while and
+//!   report what it is and how it runs (`reprise devices`).
 //! - **The slave's impedance loop** `F = K (x_d − x) + D (v_d − v) + F_ff` is closed inside the
 //!   callback, at the servo rate, with the state read in the same tick (`servo.rs`).
 //! - **Faults**: every HD error the callback sees latches a fault ([`errors::kind_of`] maps each
@@ -55,10 +62,11 @@ mod device;
 pub mod errors;
 pub mod ffi;
 pub mod handoff;
+pub mod probe;
 mod servo;
-pub mod thermal;
 
 pub use convert::{Axis, AxisMap};
-pub use device::{OhConfig, OpenHapticsMaster, OpenHapticsSlave};
+pub use device::{DeviceReport, OhConfig, OpenHapticsMaster, OpenHapticsSlave};
 pub use errors::OhError;
 pub use ffi::LIBRARY_ENV;
+pub use probe::{probe, Probe};

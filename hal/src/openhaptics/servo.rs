@@ -5,8 +5,15 @@
 //! a frame, read position, velocity, transform, buttons / inkwell (master) or joint angles
 //! (slave), convert to HAL units ([`DeviceFrame`]), take the freshest command from the hand-off,
 //! compute the force — for the slave the impedance law `F = K (x_d − x) + D (v_d − v) + F_ff` with
-//! the state just read — limit it ([`ThermalBudget`]), render it, end the frame, collect HD
-//! errors (a fault latches and cuts the motors), publish the state, beat the heartbeat.
+//! the state just read — limit it ([`ThermalBudget`], the one thermal model of the HAL, with the
+//! motors' reported `HD_MOTOR_TEMPERATURE` as a floor under its heat), render it, end the frame,
+//! collect HD errors (a fault latches and cuts the motors; `HD_WARM_MOTORS` also fills the
+//! budget, so the force comes back at the continuous limit and ramps up only as the motors cool),
+//! publish the state, beat the heartbeat.
+//!
+//! Calibration requests are answered here with `hdCheckCalibration` (and `hdUpdateCalibration`
+//! for the inkwell and auto styles); the Premium's encoder reset is not: it runs in `open`,
+//! before the callback is scheduled, as the SDK's calibration example does.
 //!
 //! The callback never blocks, locks or allocates: the application and the callback meet only in
 //! atomics ([`SeqLock`]s for the state and the command, flags and words for the rest).
@@ -15,15 +22,16 @@ use super::convert::DeviceFrame;
 use super::errors::{encode_fault, kind_of};
 use super::ffi::*;
 use super::handoff::{SeqLock, Unpack, Words};
-use super::thermal::ThermalBudget;
+use crate::thermal::ThermalBudget;
 use crate::time::SharedTime;
 use crate::types::Vec3;
 use std::ffi::c_void;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 
 /// Words of the published state: seq, time, position 3, velocity 3, quaternion 4, buttons,
-/// inkwell, applied force 3, joints 3, joint velocities 3, saturated.
-pub(crate) const STATE_WORDS: usize = 24;
+/// inkwell, applied force 3, joints 3, joint velocities 3, saturated, motor temperature, budget
+/// used.
+pub(crate) const STATE_WORDS: usize = 26;
 /// Words of a command: active flag, `x_d` 3, `v_d` 3, `K` 3, `D` 3, `F_ff` 3.
 pub(crate) const CMD_WORDS: usize = 16;
 
@@ -44,9 +52,14 @@ pub(crate) struct ServoConfig {
     pub handle: Hhd,
     pub role: Role,
     pub frame: DeviceFrame,
+    /// The limits, with the heat to start from.
     pub thermal: ThermalBudget,
     pub servo_period_s: f64,
+    /// Read the inkwell switch as "≠ 0 is in the inkwell" (the default is the public drivers'
+    /// "0 is in the inkwell").
     pub inkwell_inverted: bool,
+    /// How many motor temperatures `HD_MOTOR_TEMPERATURE` reports (0: the device does not).
+    pub motors: usize,
 }
 
 /// A decoded state sample, HAL units.
@@ -64,6 +77,10 @@ pub(crate) struct Sample {
     pub joint_rad: [f64; 3],
     pub joint_velocity_radps: [f64; 3],
     pub saturated: bool,
+    /// The hottest motor's reported temperature, 0 (ambient) to 1 (overheated); NaN unknown.
+    pub motor_temperature: f64,
+    /// The fraction of the thermal budget used, 0 (cold) to 1 (derated to continuous).
+    pub thermal_used: f64,
 }
 
 impl Sample {
@@ -81,6 +98,8 @@ impl Sample {
         w.put_f64s(&self.joint_rad);
         w.put_f64s(&self.joint_velocity_radps);
         w.put(u64::from(self.saturated));
+        w.put(self.motor_temperature.to_bits());
+        w.put(self.thermal_used.to_bits());
         out
     }
 
@@ -98,6 +117,8 @@ impl Sample {
             joint_rad: u.get_f64s(),
             joint_velocity_radps: u.get_f64s(),
             saturated: u.get() != 0,
+            motor_temperature: f64::from_bits(u.get()),
+            thermal_used: f64::from_bits(u.get()),
         }
     }
 }
@@ -155,7 +176,7 @@ impl Command {
 /// `unsafe`; every access is `Relaxed` and uncontended).
 #[derive(Debug, Default)]
 struct CallbackLocal {
-    energy_n2s: AtomicU64,
+    heat_n2s: AtomicU64,
     prev_time_ns: AtomicU64,
     prev_joints: [AtomicU64; 3],
     last_cmd: [AtomicU64; CMD_WORDS],
@@ -200,6 +221,10 @@ impl std::fmt::Debug for Servo {
 
 impl Servo {
     pub(super) fn new(api: HdApi, cfg: ServoConfig, time: SharedTime) -> Self {
+        let local = CallbackLocal::default();
+        local
+            .heat_n2s
+            .store(cfg.thermal.heat_n2s().to_bits(), Ordering::Relaxed);
         Self {
             api,
             cfg,
@@ -218,8 +243,13 @@ impl Servo {
             calib_style: AtomicU32::new(0),
             calib_done: AtomicU32::new(0),
             calib_result: AtomicU32::new(0),
-            local: CallbackLocal::default(),
+            local,
         }
+    }
+
+    /// The thermal budget's heat now, N²·s (to carry over to the next open).
+    pub(crate) fn heat_n2s(&self) -> f64 {
+        f64::from_bits(self.local.heat_n2s.load(Ordering::Relaxed))
     }
 
     /// The time source shared with the application.
@@ -279,9 +309,11 @@ impl Servo {
         if req != self.calib_done.load(Ordering::Relaxed) {
             let style = self.calib_style.load(Ordering::Relaxed);
             let before = api.check_calibration();
-            let forced = style == HD_CALIBRATION_ENCODER_RESET;
+            // Never the encoder reset here: it needs the arm held at its reset pose and runs in
+            // `open`, before the servo loop does.
             if self.calib_op.load(Ordering::Relaxed) == CALIB_UPDATE
-                && (before == HD_CALIBRATION_NEEDS_UPDATE || forced)
+                && style != HD_CALIBRATION_ENCODER_RESET
+                && before == HD_CALIBRATION_NEEDS_UPDATE
             {
                 api.update_calibration(style);
             }
@@ -327,8 +359,9 @@ impl Servo {
                     buttons |= crate::types::Buttons::SECONDARY;
                 }
                 sample.buttons = buttons;
+                // Public drivers: the switch reads 0 with the stylus in the inkwell.
                 sample.in_inkwell =
-                    (api.get_integer(HD_CURRENT_INKWELL_SWITCH) != 0) != self.cfg.inkwell_inverted;
+                    api.get_boolean(HD_CURRENT_INKWELL_SWITCH) == self.cfg.inkwell_inverted;
             }
             Role::Slave => {
                 let j = api.get_doubles(CURRENT_JOINT_ANGLES);
@@ -370,28 +403,44 @@ impl Servo {
         } else {
             Vec3::zeros()
         };
-        let energy = f64::from_bits(self.local.energy_n2s.load(Ordering::Relaxed));
-        let lim = self.cfg.thermal.limit(requested.norm(), energy, dt_s);
-        self.local
-            .energy_n2s
-            .store(lim.energy_n2s.to_bits(), Ordering::Relaxed);
-        let applied = if lim.scale.is_finite() && requested.iter().all(|c| c.is_finite()) {
-            requested * lim.scale
+        let mut budget = self.cfg.thermal;
+        budget.set_heat_n2s(self.heat_n2s());
+        sample.motor_temperature = f64::NAN;
+        if self.cfg.motors > 0 {
+            let t = api.get_doubles(MOTOR_TEMPERATURE);
+            let hottest = t
+                .iter()
+                .take(self.cfg.motors)
+                .fold(f64::NEG_INFINITY, |a, &b| a.max(b));
+            sample.motor_temperature = hottest;
+            budget.warm_to(hottest);
+        }
+        let (applied, saturated) = if requested.iter().all(|c| c.is_finite()) {
+            budget.apply(requested, dt_s)
         } else {
-            Vec3::zeros()
+            budget.heat(0.0, dt_s);
+            (Vec3::zeros(), true)
         };
         api.set_force(&frame.force_to_device(&applied));
         api.end_frame(h);
 
         if let Some(e) = api.drain_errors() {
+            if e.error_code == HD_WARM_MOTORS {
+                // The device's own protection cut in: the model must not think the motors cool.
+                budget.set_heat_n2s(budget.capacity_n2s());
+            }
             let word = encode_fault(kind_of(e.error_code), e.error_code);
             let _ = self
                 .fault
                 .compare_exchange(0, word, Ordering::AcqRel, Ordering::Acquire);
         }
+        self.local
+            .heat_n2s
+            .store(budget.heat_n2s().to_bits(), Ordering::Relaxed);
 
         sample.force_n = [applied.x, applied.y, applied.z];
-        sample.saturated = lim.saturated && requested.norm() > 0.0;
+        sample.saturated = saturated && requested.norm() > 0.0;
+        sample.thermal_used = budget.used_fraction();
         self.state.write(&sample.encode());
         self.ticks.fetch_add(1, Ordering::Release);
         HD_CALLBACK_CONTINUE
@@ -402,7 +451,7 @@ impl Servo {
 ///
 /// # Safety
 /// `user` must be null or point to a live [`Servo`] for the whole call.
-pub(crate) unsafe extern "C" fn servo_callback(user: *mut c_void) -> HdCallbackCode {
+pub(crate) unsafe extern "system" fn servo_callback(user: *mut c_void) -> HdCallbackCode {
     if user.is_null() {
         return HD_CALLBACK_DONE;
     }
@@ -432,6 +481,8 @@ mod tests {
             joint_rad: [0.1, 0.2, 0.3],
             joint_velocity_radps: [-1.0, 0.0, 1.0],
             saturated: true,
+            motor_temperature: 0.25,
+            thermal_used: 0.5,
         };
         assert_eq!(Sample::decode(&s.encode()), s);
         let c = Command {

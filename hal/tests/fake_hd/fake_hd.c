@@ -12,6 +12,18 @@
  *     position and velocity set by the test.
  *   - the error stack is per thread; a force above the nominal maximum raises
  *     HD_EXCEEDED_MAX_FORCE and cuts the motors, like the real device's safety.
+ *   - the inkwell switch is a boolean parameter read with hdGetBooleanv, and reads 0 with the
+ *     stylus in the inkwell (as the public drivers read it); hdGetIntegerv on a boolean parameter
+ *     raises HD_INVALID_INPUT_TYPE.
+ *   - each device reports its usable workspace, nominal maximum stiffness and damping, input and
+ *     output DOF and one temperature per motor (0 ambient, 1 overheated), with the model's
+ *     published figures by default; a test can make any identification parameter missing (an
+ *     older device: the call raises HD_INVALID_ENUM).
+ *   - without any device added, two named devices exist: "omni" (PHANTOM Omni, inkwell
+ *     calibration) and "premium" (PHANTOM Premium 1.5, encoder reset); the default device
+ *     (name NULL or "") is the first one.
+ *   - an encoder reset (hdUpdateCalibration(HD_CALIBRATION_ENCODER_RESET)) while the scheduler
+ *     runs is counted, so a test can check that it happens before the servo loop.
  * Extra exported functions (fakehd_*) configure devices, move them, read what was rendered and
  * inject faults: an error code raised at the end of the next frame, a failing hdInitDevice, a
  * scheduler tick that stalls for some milliseconds.
@@ -32,6 +44,7 @@ typedef unsigned int HDerror;
 typedef unsigned int HDCallbackCode;
 typedef unsigned long HDSchedulerHandle;
 typedef unsigned short HDushort;
+typedef unsigned char HDboolean;
 typedef int HDint;
 typedef double HDdouble;
 typedef const char *HDstring;
@@ -46,6 +59,7 @@ typedef struct {
 #define HD_INVALID_ENUM 0x0100
 #define HD_INVALID_VALUE 0x0101
 #define HD_INVALID_OPERATION 0x0102
+#define HD_INVALID_INPUT_TYPE 0x0103
 #define HD_BAD_HANDLE 0x0104
 #define HD_EXCEEDED_MAX_FORCE 0x0201
 #define HD_DEVICE_ALREADY_INITIATED 0x0301
@@ -62,10 +76,16 @@ typedef struct {
 #define HD_CURRENT_JOINT_ANGLES 0x2100
 #define HD_DEVICE_MODEL_TYPE 0x2501
 #define HD_DEVICE_SERIAL_NUMBER 0x2504
+#define HD_USABLE_WORKSPACE_DIMENSIONS 0x2551
+#define HD_INPUT_DOF 0x2553
+#define HD_OUTPUT_DOF 0x2554
 #define HD_CALIBRATION_STYLE 0x2555
 #define HD_UPDATE_RATE 0x2600
+#define HD_NOMINAL_MAX_STIFFNESS 0x2602
 #define HD_NOMINAL_MAX_FORCE 0x2603
 #define HD_NOMINAL_MAX_CONTINUOUS_FORCE 0x2604
+#define HD_MOTOR_TEMPERATURE 0x2605
+#define HD_NOMINAL_MAX_DAMPING 0x2609
 #define HD_CURRENT_FORCE 0x2700
 #define HD_FORCE_OUTPUT 0x4000
 #define HD_CALIBRATION_OK 0x5000
@@ -80,6 +100,7 @@ typedef struct {
 #define EXPORT __attribute__((visibility("default")))
 #define MAX_DEV 4
 #define MAX_CB 16
+#define MAX_MISSING 8
 
 typedef struct {
     int used, initialized, force_enabled, hold, in_frame;
@@ -88,6 +109,9 @@ typedef struct {
     int rate_hz, calib_styles, calib_updates, over_max, buttons, inkwell;
     HDenum calib_status;
     double pos[3], vel[3], force[3], joints[3];
+    double workspace[6], max_stiffness, max_damping, temperature[6];
+    int input_dof, output_dof, resets_while_running;
+    HDenum missing[MAX_MISSING];
 } Dev;
 
 typedef struct {
@@ -133,6 +157,12 @@ static Dev *cur(void) {
     return &devs[current];
 }
 
+static int missing(const Dev *d, HDenum pname) {
+    for (int k = 0; k < MAX_MISSING; k++)
+        if (d->missing[k] == pname) return 1;
+    return 0;
+}
+
 static void add_locked(const char *name, const char *model, double max_force, double cont_force, int styles,
                        double mass_kg) {
     for (int i = 0; i < MAX_DEV; i++) {
@@ -150,6 +180,22 @@ static void add_locked(const char *name, const char *model, double max_force, do
         d->rate_hz = 1000;
         d->calib_styles = styles;
         d->calib_status = HD_CALIBRATION_OK;
+        /* The published figures of the model: workspace (mm), stiffness (N/mm), damping (N s/mm). */
+        int premium = strstr(model, "Premium") != NULL;
+        double half[3] = {80.0, 60.0, 35.0};
+        if (premium) {
+            half[0] = 190.5;
+            half[1] = 133.5;
+            half[2] = 95.5;
+        }
+        for (int k = 0; k < 3; k++) {
+            d->workspace[k] = -half[k];
+            d->workspace[k + 3] = half[k];
+        }
+        d->max_stiffness = premium ? 3.5 : 1.02;
+        d->max_damping = premium ? 0.03 : 0.005;
+        d->input_dof = premium ? 3 : 6;
+        d->output_dof = 3;
         return;
     }
 }
@@ -161,7 +207,10 @@ EXPORT HHD hdInitDevice(HDstring name) {
     unsigned fail = __atomic_exchange_n(&pending_init_error, 0u, __ATOMIC_ACQ_REL);
     int any = 0;
     for (int i = 0; i < MAX_DEV; i++) any |= devs[i].used;
-    if (!any) add_locked("Default PHANToM", "PHANTOM Omni", 3.3, 0.88, HD_CALIBRATION_INKWELL, 0.05);
+    if (!any) {
+        add_locked("omni", "PHANTOM Omni", 3.3, 0.88, HD_CALIBRATION_INKWELL, 0.05);
+        add_locked("premium", "PHANTOM Premium 1.5", 8.5, 1.4, HD_CALIBRATION_ENCODER_RESET, 0.1);
+    }
     int i = -1;
     if (name == NULL || name[0] == '\0') {
         for (int k = 0; k < MAX_DEV && i < 0; k++)
@@ -237,8 +286,16 @@ EXPORT void hdGetDoublev(HDenum pname, HDdouble *out) {
     Dev *d = cur();
     if (!d) {
         push_error(HD_INVALID_OPERATION);
+    } else if (missing(d, pname)) {
+        push_error(HD_INVALID_ENUM);
     } else {
         switch (pname) {
+        case HD_USABLE_WORKSPACE_DIMENSIONS: memcpy(out, d->workspace, sizeof d->workspace); break;
+        case HD_NOMINAL_MAX_STIFFNESS: out[0] = d->max_stiffness; break;
+        case HD_NOMINAL_MAX_DAMPING: out[0] = d->max_damping; break;
+        case HD_MOTOR_TEMPERATURE:
+            for (int k = 0; k < d->output_dof && k < 6; k++) out[k] = d->temperature[k];
+            break;
         case HD_CURRENT_POSITION: memcpy(out, d->pos, sizeof d->pos); break;
         case HD_CURRENT_VELOCITY: memcpy(out, d->vel, sizeof d->vel); break;
         case HD_CURRENT_JOINT_ANGLES: memcpy(out, d->joints, sizeof d->joints); break;
@@ -262,15 +319,29 @@ EXPORT void hdGetIntegerv(HDenum pname, HDint *out) {
     Dev *d = cur();
     if (!d) {
         push_error(HD_INVALID_OPERATION);
+    } else if (missing(d, pname)) {
+        push_error(HD_INVALID_ENUM);
     } else {
         switch (pname) {
         case HD_CURRENT_BUTTONS: out[0] = d->buttons; break;
-        case HD_CURRENT_INKWELL_SWITCH: out[0] = d->inkwell; break;
+        case HD_CURRENT_INKWELL_SWITCH: push_error(HD_INVALID_INPUT_TYPE); break; /* a boolean */
         case HD_UPDATE_RATE: out[0] = d->rate_hz; break;
         case HD_CALIBRATION_STYLE: out[0] = d->calib_styles; break;
+        case HD_INPUT_DOF: out[0] = d->input_dof; break;
+        case HD_OUTPUT_DOF: out[0] = d->output_dof; break;
         default: push_error(HD_INVALID_ENUM);
         }
     }
+    pthread_mutex_unlock(&dev_mu);
+}
+
+EXPORT void hdGetBooleanv(HDenum pname, HDboolean *out) {
+    pthread_mutex_lock(&dev_mu);
+    Dev *d = cur();
+    if (!d) push_error(HD_INVALID_OPERATION);
+    else if (missing(d, pname)) push_error(HD_INVALID_ENUM);
+    else if (pname == HD_CURRENT_INKWELL_SWITCH) out[0] = d->inkwell ? 0 : 1; /* 0: in the inkwell */
+    else push_error(HD_INVALID_ENUM);
     pthread_mutex_unlock(&dev_mu);
 }
 
@@ -280,6 +351,7 @@ EXPORT HDstring hdGetString(HDenum pname) {
     pthread_mutex_lock(&dev_mu);
     Dev *d = cur();
     if (!d) push_error(HD_INVALID_OPERATION);
+    else if (missing(d, pname)) push_error(HD_INVALID_ENUM);
     else if (pname == HD_DEVICE_MODEL_TYPE) r = d->model;
     else if (pname == HD_DEVICE_SERIAL_NUMBER) r = d->serial;
     else push_error(HD_INVALID_ENUM);
@@ -357,6 +429,8 @@ EXPORT void hdUpdateCalibration(HDenum style) {
         push_error(HD_INVALID_VALUE);
     } else {
         d->calib_updates++;
+        if (style == HD_CALIBRATION_ENCODER_RESET && __atomic_load_n(&running, __ATOMIC_ACQUIRE))
+            d->resets_while_running++;
         if (d->calib_status == HD_CALIBRATION_NEEDS_UPDATE) d->calib_status = HD_CALIBRATION_OK;
         else if (d->calib_status == HD_CALIBRATION_NEEDS_MANUAL_INPUT) {
             if (style == HD_CALIBRATION_ENCODER_RESET) d->calib_status = HD_CALIBRATION_OK;
@@ -529,6 +603,42 @@ EXPORT int fakehd_calibration_updates(const char *name) {
     int r = -1;
     WITH_DEV(name, r = d->calib_updates);
     return r;
+}
+
+EXPORT int fakehd_resets_while_running(const char *name) {
+    int r = -1;
+    WITH_DEV(name, r = d->resets_while_running);
+    return r;
+}
+
+/* Make `pname` unsupported on the device (its get call raises HD_INVALID_ENUM). */
+EXPORT void fakehd_set_missing(const char *name, unsigned pname) {
+    WITH_DEV(name, {
+        for (int k = 0; k < MAX_MISSING; k++) {
+            if (d->missing[k] == 0) {
+                d->missing[k] = pname;
+                break;
+            }
+        }
+    });
+}
+
+EXPORT void fakehd_set_motor_temperature(const char *name, double t) {
+    WITH_DEV(name, for (int k = 0; k < 6; k++) d->temperature[k] = t);
+}
+
+EXPORT void fakehd_set_workspace(const char *name, const double ws_mm[6]) {
+    WITH_DEV(name, memcpy(d->workspace, ws_mm, sizeof d->workspace));
+}
+
+EXPORT void fakehd_set_limits(const char *name, double stiffness_n_per_mm, double damping_ns_per_mm, int input_dof,
+                              int output_dof) {
+    WITH_DEV(name, {
+        d->max_stiffness = stiffness_n_per_mm;
+        d->max_damping = damping_ns_per_mm;
+        d->input_dof = input_dof;
+        d->output_dof = output_dof;
+    });
 }
 
 EXPORT void fakehd_inject_error(unsigned code) { __atomic_store_n(&pending_error, code, __ATOMIC_RELEASE); }
