@@ -13,9 +13,12 @@
 //!   elbow (25 g) plus reflected motor inertias, apparent tip mass 45–75 g; Coulomb (0.006 N·m)
 //!   and viscous joint friction; no gravity (counterbalanced). The impedance loop
 //!   `F = K(x_d − x̃) + D(v_d − ṽ) + F_ff` runs at 1 kHz on the quantised encoders (0.03 mm at the
-//!   tip) and a 200 Hz filtered velocity, saturates at 8.5 N peak and a 1.4 N continuous I²t budget
-//!   (τ = 10 s, `thermal.rs`), maps to joint torques by `Jᵀ` with joint torque limits, and holds the
-//!   torques while the physics runs at 8 kHz.
+//!   tip) and a 200 Hz filtered velocity, saturates at 8.5 N peak ramping down to 1.4 N continuous
+//!   under the HAL's thermal model (`reprise_hal::thermal`, the one the hardware backend and the
+//!   safety layer use; 2 s at the peak from cold), maps to joint torques by `Jᵀ` with joint torque
+//!   limits, and holds the torques while the physics runs at 8 kHz. It reports the contact force
+//!   the hardware can know, the estimate from its rendered force
+//!   (`reprise_hal::contact_estimate_n`), unless `contact_sensing = "truth"` asks for the world's.
 //! - **World** (`world.rs`, `contact.rs`): plate top at `y = −0.05 m`, four holes of radius 5 mm
 //!   and depth 25 mm at the corners of a 60 mm square centred at `x = z = 0`, numbered
 //!   counter-clockwise seen from above starting at the operator's right; peg radius 4 mm. Contact
@@ -77,7 +80,6 @@ pub mod noise;
 pub mod operator;
 pub mod score;
 pub mod slave;
-pub mod thermal;
 pub mod world;
 
 pub use camera::{Camera, CameraConfig, SlaveView};
@@ -88,7 +90,7 @@ pub use master::{
 pub use mix::{jitter_timestamps, MixPlan};
 pub use operator::{Action, OperatorConfig, OperatorTruth, SimOperator, TakeSpec, TimingHabits};
 pub use score::{score_trajectory, HoleEntry, Score, ScoreConfig, ScoreError};
-pub use slave::{SimSlave, SimSlaveConfig, SlaveCounters};
+pub use slave::{ContactSensing, SimSlave, SimSlaveConfig, SlaveCounters};
 pub use world::{ContactConfig, PegConfig, PlateConfig, WorldConfig, WorldError};
 
 /// Why a simulated device or scenario could not be built.

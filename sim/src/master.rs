@@ -16,7 +16,7 @@
 //!
 //! **Servo loop** (every `T`, 1 ms): the hand driver (the [`SimOperator`](crate::SimOperator) or
 //! any [`HandDriver`]) is stepped, the rendered force is the last accepted command limited by the
-//! peak force and the continuous budget (`thermal.rs`), then the physics runs `substeps` steps and
+//! peak force ramping to the continuous force (`reprise_hal::thermal`), then the physics runs `substeps` steps and
 //! the sensors are sampled: position quantised per axis to the device resolution, velocity from the
 //! filtered difference (`encoder.rs`), buttons from the hand, `in_inkwell` when the stylus is
 //! within `inkwell_radius_m` of the inkwell. The gimbal reports the identity orientation (the task
@@ -26,9 +26,9 @@
 //! `time.now_ns()`.
 
 use crate::encoder::{quantise_vec, VelocityFilter};
-use crate::thermal::ThermalBudget;
 use crate::SimError;
 use reprise_hal::lifecycle::Lifecycle;
+use reprise_hal::ThermalBudget;
 use reprise_hal::{
     Buttons, Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, Master, MasterCommand,
     MasterState, SharedTime, Stamp, Vec3,
@@ -99,8 +99,9 @@ pub struct SimMasterConfig {
     pub substeps: u32,
     /// Cutoff of the velocity estimate, Hz (default 200).
     pub velocity_cutoff_hz: f64,
-    /// Time constant of the continuous-force budget, s (default 10).
-    pub thermal_tau_s: f64,
+    /// How long the peak force lasts from cold before the limit has ramped to the continuous
+    /// force, s: the `t_p` of the HAL's thermal model (default 2, as the hardware backend).
+    pub thermal_peak_time_s: f64,
     /// Whether positions quantise to the resolution (default true).
     pub quantise: bool,
     /// Longest gap integrated in one call, s (default 10).
@@ -124,7 +125,7 @@ impl Default for SimMasterConfig {
             initial_position_m: None,
             substeps: 2,
             velocity_cutoff_hz: 200.0,
-            thermal_tau_s: 10.0,
+            thermal_peak_time_s: 2.0,
             quantise: true,
             max_catch_up_s: 10.0,
         }
@@ -184,10 +185,14 @@ impl SimMaster {
         if !(info.servo_rate_hz.is_finite() && info.servo_rate_hz > 0.0 && cfg.substeps > 0) {
             return Err(SimError::Config("servo rate and substeps must be positive"));
         }
-        let masses = [cfg.stylus_mass_kg, cfg.hand_mass_kg, cfg.thermal_tau_s];
+        let masses = [
+            cfg.stylus_mass_kg,
+            cfg.hand_mass_kg,
+            cfg.thermal_peak_time_s,
+        ];
         if !masses.iter().all(|m| m.is_finite() && *m > 0.0) {
             return Err(SimError::Config(
-                "masses and thermal time constant must be positive",
+                "masses and thermal peak time must be positive",
             ));
         }
         let period_s = 1.0 / info.servo_rate_hz;
@@ -214,7 +219,7 @@ impl SimMaster {
             thermal: ThermalBudget::new(
                 info.peak_force_n,
                 info.continuous_force_n,
-                cfg.thermal_tau_s,
+                cfg.thermal_peak_time_s,
             ),
             velocity: VelocityFilter::new(period_s, cfg.velocity_cutoff_hz),
             state: MasterState::default(),
@@ -263,9 +268,9 @@ impl SimMaster {
         self.rendered_n
     }
 
-    /// The continuous-force budget's mean square force, N².
-    pub fn thermal_mean_square_n2(&self) -> f64 {
-        self.thermal.mean_square_n2()
+    /// The fraction of the thermal budget in use, 0 (cold) to 1 (derated to continuous).
+    pub fn thermal_used_fraction(&self) -> f64 {
+        self.thermal.used_fraction()
     }
 
     /// Make the device fault with `kind` (force off until `disable`).
@@ -318,11 +323,7 @@ impl SimMaster {
         // Rendered force for this period.
         self.rendered_n = if self.life.is_enabled() {
             let f = self.command.force_n;
-            let allowed = self
-                .cfg
-                .info
-                .peak_force_n
-                .min(self.thermal.allowed_n(period_s));
+            let allowed = self.cfg.info.peak_force_n.min(self.thermal.limit_n());
             let n = f.norm();
             if n > allowed {
                 self.counters.thermal_limited_ticks += 1;
@@ -333,7 +334,7 @@ impl SimMaster {
         } else {
             Vec3::zeros()
         };
-        self.thermal.record(self.rendered_n.norm(), period_s);
+        self.thermal.heat(self.rendered_n.norm(), period_s);
         // Physics.
         let n = self.cfg.substeps.max(1);
         let dt = period_s / f64::from(n);

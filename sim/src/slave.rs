@@ -7,7 +7,8 @@
 //!    `x̃ = FK(q̃)`, velocity `ṽ` from the filtered difference of `x̃` (`encoder.rs`);
 //! 2. control: `F = K (x_d − x̃) + D (v_d − ṽ) + F_ff` from the last accepted command (zero when
 //!    idle, disabled or faulted);
-//! 3. saturate: `|F| ≤ F_peak`, then the continuous budget `|F| ≤ F_thermal` (`thermal.rs`), then
+//! 3. saturate: `|F| ≤ F_lim(H)`, the HAL's thermal limit (`reprise_hal::thermal`: the peak
+//!    from cold, ramping down to the continuous force as the motors heat), then
 //!    joint torques `τ = J(q̃)ᵀ F` with `|τ_i| ≤ τ_max,i` (uniform scaling keeps the direction);
 //!    `saturated` is set when any of these bit;
 //! 4. hold `τ` for the period while the physics runs in `substeps` steps (8 kHz by default, for the
@@ -26,13 +27,12 @@ use crate::arm::{ArmConfig, ArmState};
 use crate::camera::SlaveView;
 use crate::contact::contact_force_n;
 use crate::encoder::{quantise, VelocityFilter};
-use crate::thermal::ThermalBudget;
 use crate::world::WorldConfig;
 use crate::SimError;
 use reprise_hal::lifecycle::Lifecycle;
 use reprise_hal::{
-    Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, SharedTime, Slave, SlaveCommand,
-    SlaveState, Stamp, Vec3,
+    contact_estimate_n, Device, DeviceError, DeviceInfo, DeviceStatus, ErrorKind, SharedTime,
+    Slave, SlaveCommand, SlaveState, Stamp, ThermalBudget, Vec3,
 };
 use serde::{Deserialize, Serialize};
 
@@ -48,8 +48,11 @@ pub struct SimSlaveConfig {
     pub substeps: u32,
     /// Cutoff of the velocity estimate, Hz (default 200).
     pub velocity_cutoff_hz: f64,
-    /// Time constant of the continuous-force budget, s (default 10).
-    pub thermal_tau_s: f64,
+    /// How long the peak force lasts from cold before the limit has ramped to the continuous
+    /// force, s: the `t_p` of the HAL's thermal model (default 2, as the hardware backend).
+    pub thermal_peak_time_s: f64,
+    /// What `contact_force_n` reports (default: the estimate the hardware makes).
+    pub contact_sensing: ContactSensing,
     /// Joint torque limits, N·m; default `F_peak · l` per joint.
     pub joint_torque_limit_nm: Option<[f64; 3]>,
     /// Where the tip starts, slave base frame, m (default 20 mm above the plate centre).
@@ -69,7 +72,8 @@ impl Default for SimSlaveConfig {
             arm: ArmConfig::default(),
             substeps: 8,
             velocity_cutoff_hz: 200.0,
-            thermal_tau_s: 10.0,
+            thermal_peak_time_s: 2.0,
+            contact_sensing: ContactSensing::Estimate,
             joint_torque_limit_nm: None,
             initial_position_m: Vec3::new(0.0, -0.03, 0.0),
             quantise: true,
@@ -77,6 +81,18 @@ impl Default for SimSlaveConfig {
             max_catch_up_s: 10.0,
         }
     }
+}
+
+/// What the simulated slave reports as its contact force.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ContactSensing {
+    /// What the Premium 1.5A can know without a force sensor: the estimate from the force it
+    /// rendered ([`contact_estimate_n`]), so simulated runs trip and feed back as hardware does.
+    #[default]
+    Estimate,
+    /// The world's true contact force (a force sensor the hardware does not have).
+    Truth,
 }
 
 /// Counters a test can look at.
@@ -139,7 +155,10 @@ impl SimSlave {
         if !(info.servo_rate_hz.is_finite() && info.servo_rate_hz > 0.0 && cfg.substeps > 0) {
             return Err(SimError::Config("servo rate and substeps must be positive"));
         }
-        if !(info.peak_force_n > 0.0 && info.continuous_force_n > 0.0 && cfg.thermal_tau_s > 0.0) {
+        if !(info.peak_force_n > 0.0
+            && info.continuous_force_n > 0.0
+            && cfg.thermal_peak_time_s > 0.0)
+        {
             return Err(SimError::Config(
                 "force limits and thermal time constant must be positive",
             ));
@@ -172,7 +191,7 @@ impl SimSlave {
             thermal: ThermalBudget::new(
                 info.peak_force_n,
                 info.continuous_force_n,
-                cfg.thermal_tau_s,
+                cfg.thermal_peak_time_s,
             ),
             velocity: VelocityFilter::new(period_s, cfg.velocity_cutoff_hz),
             joint_velocity: VelocityFilter::new(period_s, cfg.velocity_cutoff_hz),
@@ -227,8 +246,8 @@ impl SimSlave {
     }
 
     /// The continuous-force budget's mean square force, N².
-    pub fn thermal_mean_square_n2(&self) -> f64 {
-        self.thermal.mean_square_n2()
+    pub fn thermal_used_fraction(&self) -> f64 {
+        self.thermal.used_fraction()
     }
 
     /// Put the tip at `p_m` at rest (for tests and scenario set-up).
@@ -308,7 +327,10 @@ impl SimSlave {
             velocity_mps: v,
             joint_rad: qm,
             joint_velocity_radps: [qd.x, qd.y, qd.z],
-            contact_force_n: contact_n,
+            contact_force_n: match self.cfg.contact_sensing {
+                ContactSensing::Estimate => contact_estimate_n(&self.applied_n),
+                ContactSensing::Truth => contact_n,
+            },
             applied_force_n: self.applied_n,
             saturated: self.saturated,
         };
@@ -322,7 +344,7 @@ impl SimSlave {
                 self.tau_nm = Vec3::zeros();
                 self.applied_n = Vec3::zeros();
                 self.saturated = false;
-                self.thermal.record(0.0, self.period_ns as f64 * 1e-9);
+                self.thermal.heat(0.0, self.period_ns as f64 * 1e-9);
                 return;
             }
         };
@@ -331,7 +353,7 @@ impl SimSlave {
         let mut f = cmd.force_at(&self.state.position_m, &self.state.velocity_mps);
         let mut saturated = false;
         let norm = f.norm();
-        let allowed = info.peak_force_n.min(self.thermal.allowed_n(period_s));
+        let allowed = info.peak_force_n.min(self.thermal.limit_n());
         if norm > allowed {
             f *= allowed / norm;
             saturated = true;
@@ -353,7 +375,7 @@ impl SimSlave {
             tau = Vec3::zeros();
             f = Vec3::zeros();
         }
-        self.thermal.record(f.norm(), period_s);
+        self.thermal.heat(f.norm(), period_s);
         self.tau_nm = tau;
         self.applied_n = f;
         self.saturated = saturated;

@@ -6,7 +6,9 @@ use reprise_hal::{
     Vec3, VirtualTime,
 };
 use reprise_sim::arm::ArmConfig;
-use reprise_sim::{SimMaster, SimMasterConfig, SimSlave, SimSlaveConfig, WorldConfig};
+use reprise_sim::{
+    ContactSensing, SimMaster, SimMasterConfig, SimSlave, SimSlaveConfig, WorldConfig,
+};
 
 const MS: u64 = 1_000_000;
 
@@ -115,39 +117,50 @@ fn impedance_step_response_matches_the_stiffness_and_damping() {
 }
 
 #[test]
-fn applied_force_never_exceeds_the_peak_and_the_continuous_budget_holds() {
+fn applied_force_never_exceeds_the_peak_and_ramps_down_to_the_continuous_force() {
     let (vt, mut s) = slave();
     let info = s.info().clone();
     let (peak, cont) = (info.peak_force_n, info.continuous_force_n);
-    let tau = s.config().thermal_tau_s;
+    let t_p = s.config().thermal_peak_time_s;
     // Push into the plate top beside the holes: the demand (35 N) far exceeds the peak.
     let over_plate = Vec3::new(0.0, -0.049, 0.0);
     s.teleport(&over_plate).unwrap();
     let below = Vec3::new(0.0, -0.085, 0.0);
     let states = run(&vt, &mut s, hold(below, 1000.0, 0.0), 30_000);
-    let mut at_peak_ms = 0;
-    for st in &states {
-        let f = st.applied_force_n.norm();
-        assert!(f <= peak * (1.0 + 1e-12), "{f} N");
-        if f >= peak * (1.0 - 1e-9) {
-            at_peak_ms += 1;
-        }
-    }
-    assert!(s.thermal_mean_square_n2() <= cont * cont * (1.0 + 1e-9));
-    // Peak for t* = −τ ln(1 − F_cont²/F_peak²), then the continuous force.
-    let t_star_ms = -tau * (1.0 - cont * cont / (peak * peak)).ln() * 1000.0;
+    let forces: Vec<f64> = states.iter().map(|st| st.applied_force_n.norm()).collect();
+    assert!(forces.iter().all(|&f| f <= peak * (1.0 + 1e-12)));
     assert!(
-        (at_peak_ms as f64 - t_star_ms).abs() < 3.0,
-        "{at_peak_ms} ms at peak, expected {t_star_ms}"
+        forces.iter().any(|&f| f >= peak * (1.0 - 1e-3)),
+        "the peak is reached"
     );
+    // The limit F_lim = F_c + u never steps: per period it drops by at most (F_p − F_c) dt / t_p.
+    let per_tick = (peak - cont) * 1e-3 / t_p;
+    let steepest = forces.windows(2).map(|w| w[0] - w[1]).fold(0.0, f64::max);
+    assert!(
+        steepest <= per_tick * (1.0 + 1e-6),
+        "{steepest} N in one period"
+    );
+    // Near F_c, du/dt = −(2 F_c u + u²)(F_p − F_c)/H_max ≤ −2 F_c (F_p − F_c) u / H_max, so after
+    // t seconds u ≤ (F_p − F_c) exp(−2 F_c (F_p − F_c) t / H_max).
+    let h_max = (peak * peak - cont * cont) * t_p;
+    let u_bound = (peak - cont) * (-2.0 * cont * (peak - cont) * 30.0 / h_max).exp();
     let last = states.last().unwrap();
-    assert!((last.applied_force_n.norm() - cont).abs() < 1e-3 * cont);
+    let u = last.applied_force_n.norm() - cont;
+    assert!(
+        u >= -1e-9 && u <= u_bound,
+        "{u} N above continuous, bound {u_bound}"
+    );
     assert!(last.saturated);
+    assert!(s.thermal_used_fraction() > 0.98);
 }
 
 #[test]
 fn the_peg_cannot_pass_through_the_plate() {
-    let (vt, mut s) = slave();
+    // The world's contact force, to check it against the motors' push.
+    let (vt, mut s) = slave_with(SimSlaveConfig {
+        contact_sensing: ContactSensing::Truth,
+        ..SimSlaveConfig::default()
+    });
     let world = *s.world();
     let k_c = world.contact.stiffness_n_per_m;
     let peak = s.info().peak_force_n;
@@ -179,7 +192,8 @@ fn the_peg_cannot_pass_through_the_plate() {
         "sank {deepest} m, bound {bound} m (impact at {impact_mps} m/s)"
     );
     assert!(deepest < 0.0025);
-    // At rest the plate carries what the motors push: contact force = applied force.
+    // At rest the plate carries what the motors push: contact force = applied force. (The
+    // default report is that estimate itself; see `the_default_contact_force_is_the_estimate`.)
     let last = states.last().unwrap();
     assert!(
         (last.contact_force_n + last.applied_force_n).norm() < 0.05,
@@ -188,6 +202,36 @@ fn the_peg_cannot_pass_through_the_plate() {
         last.applied_force_n
     );
     assert!(last.contact_force_n.y > 1.0);
+}
+
+#[test]
+fn the_default_contact_force_is_the_estimate_the_hardware_makes_not_the_truth() {
+    // In free space, accelerating: no true contact, but the estimate −F_applied is what the
+    // hardware (no force sensor) would report, and what the simulator reports by default.
+    let (vt, mut s) = slave();
+    let start = s.read().unwrap().position_m;
+    let states = run(
+        &vt,
+        &mut s,
+        hold(start + Vec3::new(0.02, 0.0, 0.0), 300.0, 2.0),
+        50,
+    );
+    let moving = states
+        .iter()
+        .find(|st| st.applied_force_n.norm() > 0.5)
+        .expect("the arm is pushed");
+    assert_eq!(moving.contact_force_n, -moving.applied_force_n);
+    let (vt, mut t) = slave_with(SimSlaveConfig {
+        contact_sensing: ContactSensing::Truth,
+        ..SimSlaveConfig::default()
+    });
+    let states = run(
+        &vt,
+        &mut t,
+        hold(start + Vec3::new(0.02, 0.0, 0.0), 300.0, 2.0),
+        50,
+    );
+    assert!(states.iter().all(|st| st.contact_force_n == Vec3::zeros()));
 }
 
 #[test]
@@ -359,8 +403,12 @@ fn master_force_is_felt_by_the_hand_as_a_deflection_and_limited_to_the_continuou
         force_n: Vec3::new(0.0, 0.0, 3.3),
     })
     .unwrap();
-    vt.advance_by(60_000 * MS);
+    // The limit ramps to F_c: u ≤ (F_p − F_c) exp(−2 F_c (F_p − F_c) t / H_max) after t = 60 s.
+    for _ in 0..60 {
+        vt.advance_by(1000 * MS);
+        m.read().unwrap();
+    }
     let st = m.read().unwrap();
     assert!((st.force_n.norm() - cfg.info.continuous_force_n).abs() < 1e-3);
-    assert!(m.thermal_mean_square_n2() <= cfg.info.continuous_force_n.powi(2) * (1.0 + 1e-9));
+    assert!(m.thermal_used_fraction() > 0.99);
 }
