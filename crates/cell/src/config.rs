@@ -8,9 +8,10 @@
 //! ```toml
 //! [master]
 //! backend = "openhaptics"   # in-process: the HD library on this machine
-//! name = "omni"             # device name from Touch Setup
-//! [master.hd]
-//! library_path = "/opt/OpenHaptics/lib/libHD.so"
+//! name = "omni"             # device name from Touch Setup / PHANToM Configuration
+//! [master.hd]               # reprise_hal::openhaptics::OhConfig; every key optional
+//! library_path = "/usr/lib/libHD.so"
+//! calibration_timeout_s = 30.0
 //!
 //! [slave]
 //! backend = "net"           # a device server (`reprise serve`)
@@ -223,6 +224,7 @@ impl Config {
     /// simulator's tables when a device is simulated.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.runtime().validate()?;
+        self.validate_openhaptics()?;
         for (role, d) in [("master", &self.master), ("slave", &self.slave)] {
             if let DeviceConfig::Net(n) = d {
                 if n.address.trim().is_empty() {
@@ -255,6 +257,34 @@ impl Config {
         Ok(())
     }
 
+    /// The `[master.hd]` / `[slave.hd]` values, and two OpenHaptics devices of one library
+    /// under two names (`hdInitDevice` cannot open one device twice).
+    fn validate_openhaptics(&self) -> Result<(), ConfigError> {
+        for (role, d) in [("master", &self.master), ("slave", &self.slave)] {
+            if let DeviceConfig::Openhaptics(o) = d {
+                o.hd.validate()
+                    .map_err(|e| ConfigError::Invalid(format!("[{role}.hd] {e}")))?;
+            }
+        }
+        if let (DeviceConfig::Openhaptics(m), DeviceConfig::Openhaptics(s)) =
+            (&self.master, &self.slave)
+        {
+            if m.name == s.name && m.hd.library_path == s.hd.library_path {
+                let which = if m.name.is_empty() {
+                    "both empty (the default device)".to_owned()
+                } else {
+                    format!("both {:?}", m.name)
+                };
+                return Err(ConfigError::Invalid(format!(
+                    "[master] and [slave] are the same OpenHaptics device: their names are {which}. \
+                     Two devices need two names: set each `name` to the device's name in Touch Setup / \
+                     PHANToM Configuration (docs/openhaptics.md)"
+                )));
+            }
+        }
+        Ok(())
+    }
+
     /// The default configuration as commented TOML. Parsing it gives [`Config::default`].
     pub fn default_toml() -> String {
         format!(
@@ -272,8 +302,10 @@ const DEVICES_TOML: &str = r#"[master]
 #                   address = "192.168.1.20:7700", key_file = "cell.key" (`reprise keygen`),
 #                   optional bind = "0.0.0.0:0", watchdog_ms = 20.0
 #   "openhaptics" - the device through the HD library in this process: name = "omni" (Touch
-#                   Setup), optional [master.hd] table (library_path, axes, origin_offset_m,
-#                   watchdog_s, ...; docs/openhaptics.md)
+#                   Setup / PHANToM Configuration; master and slave need two names), optional
+#                   [master.hd] table: library_path, axes, origin_offset_m, watchdog_s,
+#                   peak_duration_s, handshake_timeout_s, calibration_timeout_s, encoder_reset,
+#                   inkwell_inverted (docs/openhaptics.md)
 backend = "sim"
 name = ""
 
@@ -313,7 +345,7 @@ mod tests {
     #[test]
     fn each_backend_takes_its_own_keys_only() {
         let cfg = Config::from_toml_str(
-            "[slave]\nbackend = \"net\"\naddress = \"127.0.0.1:7700\"\nkey_file = \"k\"\n\
+            "[loop]\npacing = \"sleep\"\n[slave]\nbackend = \"net\"\naddress = \"127.0.0.1:7700\"\nkey_file = \"k\"\n\
              [master]\nbackend = \"openhaptics\"\nname = \"omni\"\n[master.hd]\nwatchdog_s = 0.01\n",
         )
         .unwrap();
@@ -338,6 +370,51 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("usb"), "{e}");
+    }
+
+    #[test]
+    fn openhaptics_settings_are_checked_at_load_and_two_devices_need_two_names() {
+        let cfg = Config::from_toml_str(
+            "[loop]\npacing = \"sleep\"\n[master]\nbackend = \"openhaptics\"\nname = \"omni\"\n\
+             [master.hd]\nencoder_reset = false\ninkwell_inverted = true\ncalibration_timeout_s = 30.0\n\
+             [slave]\nbackend = \"openhaptics\"\nname = \"premium\"\n[slave.hd]\nencoder_reset = true\n",
+        )
+        .unwrap();
+        let (DeviceConfig::Openhaptics(m), DeviceConfig::Openhaptics(s)) =
+            (&cfg.master, &cfg.slave)
+        else {
+            panic!("{cfg:?}")
+        };
+        assert!(m.hd.inkwell_inverted && s.hd.encoder_reset);
+        assert_eq!(m.hd.calibration_timeout_s, 30.0);
+        let e = Config::from_toml_str("[loop]\npacing = \"sleep\"\n[slave]\nbackend = \"openhaptics\"\n[slave.hd]\nwatchdog_s = -1.0\n")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("[slave.hd]") && e.contains("watchdog_s"), "{e}");
+        let e = Config::from_toml_str(
+            "[slave]\nbackend = \"openhaptics\"\n[slave.hd]\nno_such_key = 1\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("no_such_key"), "{e}");
+        let e = Config::from_toml_str(
+            "[loop]\npacing = \"sleep\"\n[master]\nbackend = \"openhaptics\"\n[slave]\nbackend = \"openhaptics\"\n",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("two names") && e.contains("default device"),
+            "{e}"
+        );
+        // A lab trying its Omni before the slave is wired: openhaptics master, simulated slave.
+        let cfg = Config::from_toml_str(
+            "[loop]\npacing = \"sleep\"\n[master]\nbackend = \"openhaptics\"\nname = \"omni\"\n[slave]\nbackend = \"sim\"\n",
+        )
+        .unwrap();
+        assert_eq!(
+            (cfg.master.backend(), cfg.slave.backend()),
+            ("openhaptics", "sim")
+        );
     }
 
     #[test]

@@ -278,6 +278,18 @@ fn openhaptics<D>(
 /// stylus alone (replay).
 pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devices> {
     let world = cfg.simulation.world()?;
+    for (role, d) in [("master", &cfg.master), ("slave", &cfg.slave)] {
+        // A real device runs on the wall clock: virtual time would outrun its servo loop and
+        // trip its watchdog at once.
+        if matches!(d, DeviceConfig::Openhaptics(_))
+            && cfg.control_loop.pacing == reprise_runtime::config::Pacing::Virtual
+        {
+            bail!(
+                "[{role}] backend = \"openhaptics\" needs a real-time loop: set [loop] pacing = \"sleep\" \
+                 (or \"spin\" / \"device\"); \"virtual\" is for simulated devices only"
+            );
+        }
+    }
     let mut links: Vec<NetLink> = Vec::new();
     // One session (both roles) when master and slave come from the same device server.
     let same_server = match (&cfg.master, &cfg.slave) {

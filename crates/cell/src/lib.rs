@@ -33,6 +33,7 @@
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 
 pub mod analysis;
+pub mod bringup;
 pub mod config;
 pub mod demo;
 pub mod devices;

@@ -1,6 +1,7 @@
 //! One module per verb: each has its `Args` (clap) and `run`.
 pub mod config;
 pub mod demo;
+pub mod devices;
 pub mod experiment;
 pub mod export;
 pub mod inspect;
@@ -23,6 +24,27 @@ pub fn load_config(path: Option<&Path>) -> Result<Config> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     })
+}
+
+/// Before opening devices whose encoders are reset when opened: print each prompt and wait for
+/// Enter on a terminal (on a pipe, the prompt is printed and the command goes on, so scripted
+/// runs do not hang).
+pub fn confirm_encoder_reset(prompts: &[String]) -> Result<()> {
+    use std::io::IsTerminal;
+    if prompts.is_empty() {
+        return Ok(());
+    }
+    for p in prompts {
+        eprintln!("{p}");
+    }
+    if std::io::stdin().is_terminal() {
+        eprintln!("Press Enter when the arm is at its reset pose (Ctrl-C to stop).");
+        let mut line = String::new();
+        std::io::stdin()
+            .read_line(&mut line)
+            .context("reading the confirmation")?;
+    }
+    Ok(())
 }
 
 /// `dir` (`--out`, else `[recording] out_dir`), created if missing, and the first

@@ -57,6 +57,7 @@ pub fn run(args: Args) -> Result<()> {
     let path = super::new_log_path(args.out.as_deref(), &cfg, "record")?;
     let clock = clock_for(&cfg.control_loop);
     let is_virtual = clock.is_virtual();
+    super::confirm_encoder_reset(&reprise_cell::bringup::encoder_reset_prompts(&cfg))?;
     let mut devs = devices::build(&cfg, clock.time_source(), true)?;
     devs.start()?;
     let notes = args

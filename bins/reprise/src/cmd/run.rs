@@ -107,6 +107,7 @@ pub fn run(args: Args) -> Result<()> {
     let path = super::new_log_path(args.out.as_deref(), &cfg, "run")?;
     let clock = clock_for(&cfg.control_loop);
     let is_virtual = clock.is_virtual();
+    super::confirm_encoder_reset(&reprise_cell::bringup::encoder_reset_prompts(&cfg))?;
     let mut devs = devices::build(&cfg, clock.time_source(), true)?;
     devs.start()?;
     let scripted = devs.truth.is_some();

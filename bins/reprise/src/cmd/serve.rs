@@ -42,10 +42,16 @@ pub struct Args {
     /// Command watchdog, ms.
     #[arg(long, default_value_t = 20.0)]
     pub watchdog_ms: f64,
-    /// OpenHaptics device name of the master (empty: the default device).
+    /// Cell configuration: with `--backend openhaptics`, the names and `[master.hd]` /
+    /// `[slave.hd]` settings of its `backend = "openhaptics"` devices (the same file `record` and
+    /// `run` read on a one-PC set-up).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// OpenHaptics device name of the master (overrides the configuration's; empty: the
+    /// configuration's, else the default device).
     #[arg(long, default_value = "")]
     pub master_name: String,
-    /// OpenHaptics device name of the slave (empty: the default device).
+    /// OpenHaptics device name of the slave (as --master-name).
     #[arg(long, default_value = "")]
     pub slave_name: String,
     /// Stop after this many seconds (default: run until Ctrl-C).
@@ -81,15 +87,50 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// Serve real devices through the OpenHaptics HD library (loaded at run time; set
 /// `REPRISE_HD_LIBRARY` to its path if it is not on the library path). See docs/openhaptics.md.
 fn serve_openhaptics(cfg: ServerConfig, args: &Args) -> anyhow::Result<()> {
+    use reprise_cell::bringup::openhaptics_devices;
     use reprise_hal::openhaptics::{OhConfig, OpenHapticsMaster, OpenHapticsSlave};
-    let oh = OhConfig::default();
+    let cell = super::load_config(args.config.as_deref())?;
+    let configured = openhaptics_devices(&cell);
+    // Each role: the configuration's device of that role, the flag's name over its name.
+    let settings = |role: &str, flag: &str| {
+        let own = configured.iter().find(|(r, _)| *r == role).map(|(_, o)| *o);
+        let name = if flag.is_empty() {
+            own.map_or_else(String::new, |o| o.name.clone())
+        } else {
+            flag.to_owned()
+        };
+        (name, own.map_or_else(OhConfig::default, |o| o.hd.clone()))
+    };
+    let (master_name, master_hd) = settings("master", &args.master_name);
+    let (slave_name, slave_hd) = settings("slave", &args.slave_name);
+    if args.role == Roles::Both
+        && master_name == slave_name
+        && master_hd.library_path == slave_hd.library_path
+    {
+        bail!(
+            "--role both opens two devices, and both are named {:?}{}: two devices need two names \
+             (--master-name and --slave-name, or `name` in [master] and [slave] of --config), each the \
+             device's name in Touch Setup / PHANToM Configuration",
+            master_name,
+            if master_name.is_empty() { " (the default device)" } else { "" }
+        );
+    }
+    let prompts: Vec<String> = reprise_cell::bringup::encoder_reset_prompts(&cell)
+        .into_iter()
+        .filter(|p| match args.role {
+            Roles::Master => p.starts_with("[master]"),
+            Roles::Slave => p.starts_with("[slave]"),
+            Roles::Both => true,
+        })
+        .collect();
+    super::confirm_encoder_reset(&prompts)?;
     let master = || {
-        OpenHapticsMaster::open_named(&args.master_name, &oh)
-            .with_context(|| format!("opening the OpenHaptics master {:?}", args.master_name))
+        OpenHapticsMaster::open_named(&master_name, &master_hd)
+            .with_context(|| format!("opening the OpenHaptics master {master_name:?}"))
     };
     let slave = || {
-        OpenHapticsSlave::open_named(&args.slave_name, &oh)
-            .with_context(|| format!("opening the OpenHaptics slave {:?}", args.slave_name))
+        OpenHapticsSlave::open_named(&slave_name, &slave_hd)
+            .with_context(|| format!("opening the OpenHaptics slave {slave_name:?}"))
     };
     match args.role {
         Roles::Master => serve(
