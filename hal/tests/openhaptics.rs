@@ -311,6 +311,26 @@ fn the_reported_motor_temperature_derates_the_force_from_the_first_tick() {
 }
 
 #[test]
+fn warm_motors_fill_the_budget_so_a_disable_and_enable_does_not_bring_the_peak_back() {
+    let fake = fake("warm");
+    fake.set_state(OMNI, [0.0; 3], [0.0; 3], true);
+    let mut m = OpenHapticsMaster::open_named(OMNI, &config(&fake)).unwrap();
+    m.start().unwrap();
+    fake.inject_error(0x0200); // HD_WARM_MOTORS
+    let e = eventually(3.0, || m.read().err()).expect("the fault is reported");
+    assert_eq!(e.kind(), ErrorKind::DeviceFault);
+    m.disable().unwrap();
+    m.enable().unwrap();
+    // Full budget: the continuous force, cooling back up at (F_c²/H_max)(F_p − F_c) N/s.
+    let seen = push_until(&mut m, 3.0, 3.0, |_| true);
+    assert!(
+        seen[0] < 0.88 + 0.05,
+        "{} N right after warm motors",
+        seen[0]
+    );
+}
+
+#[test]
 fn the_device_limits_are_read_and_missing_optional_parameters_fall_back_with_a_warning() {
     let fake = fake("identity");
     fake.set_workspace(PREMIUM, [-100.0, -50.0, -20.0, 120.0, 60.0, 40.0]);

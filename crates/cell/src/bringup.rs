@@ -85,9 +85,14 @@ pub fn survey(cfg: &Config, names: &[String], check_s: f64) -> Vec<Found> {
             .iter()
             .map(|n| {
                 let own = devices.iter().find(|(_, o)| &o.name == n);
-                let hd = own
+                let mut hd = own
                     .or(devices.first())
                     .map_or_else(OhConfig::default, |(_, o)| o.hd.clone());
+                if own.is_none() {
+                    // Another device's settings (its library, its timeouts), never its encoder
+                    // reset: nobody was asked to hold this arm at its reset pose.
+                    hd.encoder_reset = false;
+                }
                 (own.map(|(r, _)| *r), n.clone(), hd)
             })
             .collect()

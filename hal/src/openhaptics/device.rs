@@ -56,7 +56,8 @@ pub struct OhConfig {
     pub encoder_reset: bool,
     /// Read the inkwell switch the other way round. Default (false): the public drivers'
     /// reading, `HD_CURRENT_INKWELL_SWITCH` is 0 with the stylus in the inkwell; true: non-zero
-    /// is in the inkwell. `reprise devices` shows which way a unit reads.
+    /// is in the inkwell. Set it when a unit's master state says "out" with the stylus in the
+    /// inkwell (docs/openhaptics.md).
     pub inkwell_inverted: bool,
 }
 
