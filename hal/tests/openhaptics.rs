@@ -12,8 +12,8 @@ use reprise_hal::openhaptics::{
     Axis, AxisMap, OhConfig, OhError, OpenHapticsMaster, OpenHapticsSlave,
 };
 use reprise_hal::{
-    Device, DeviceModel, DeviceStatus, Error, ErrorKind, ImpedanceCommand, Master, MasterCommand,
-    Slave, SlaveCommand, Vec3,
+    Device, DeviceModel, DeviceRole, DeviceStatus, Error, ErrorKind, ImpedanceCommand, Master,
+    MasterCommand, Slave, SlaveCommand, Vec3,
 };
 use reprise_test_support::fake_hd::{
     Fake, HD_CALIBRATION_ENCODER_RESET, HD_CALIBRATION_NEEDS_MANUAL_INPUT, HD_CALIBRATION_OK, OMNI,
@@ -363,7 +363,8 @@ fn the_device_limits_are_read_and_missing_optional_parameters_fall_back_with_a_w
 #[test]
 fn the_probe_reports_the_device_and_its_servo_rate_with_the_motors_off() {
     let fake = fake("probe");
-    let p = reprise_hal::openhaptics::probe(OMNI, &config(&fake), 0.3).unwrap();
+    let p = reprise_hal::openhaptics::probe(OMNI, DeviceRole::Master, &config(&fake), 0.3).unwrap();
+    assert_eq!(p.report.info.role, DeviceRole::Master);
     assert_eq!(p.report.model, "PHANTOM Omni");
     assert_eq!(p.report.serial, "FAKE-0001");
     assert_eq!(p.report.calibration_state, "ok");

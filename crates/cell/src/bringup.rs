@@ -9,7 +9,7 @@
 
 use crate::config::{Config, DeviceConfig, OpenHapticsDeviceConfig};
 use reprise_hal::openhaptics::{probe, OhConfig, Probe};
-use reprise_hal::DeviceInfo;
+use reprise_hal::{DeviceInfo, DeviceRole};
 use serde::Serialize;
 
 /// The OpenHaptics devices of `cfg`, with the section that configures each.
@@ -99,20 +99,32 @@ pub fn survey(cfg: &Config, names: &[String], check_s: f64) -> Vec<Found> {
     };
     targets
         .into_iter()
-        .map(|(role, name, hd)| match probe(&name, &hd, check_s) {
-            Ok(p) => Found {
-                role,
-                name,
-                probe: Some(p),
-                error: None,
-            },
-            Err(e) => Found {
-                role,
-                name,
-                probe: None,
-                error: Some(e.to_string()),
-            },
+        .map(|(role, name, hd)| {
+            // A device asked for by name alone is probed as a slave: it reads the joint angles
+            // every PHANToM reports, and no switch a slave may lack.
+            let as_role = if role == Some("master") {
+                DeviceRole::Master
+            } else {
+                DeviceRole::Slave
+            };
+            (role, name, hd, as_role)
         })
+        .map(
+            |(role, name, hd, as_role)| match probe(&name, as_role, &hd, check_s) {
+                Ok(p) => Found {
+                    role,
+                    name,
+                    probe: Some(p),
+                    error: None,
+                },
+                Err(e) => Found {
+                    role,
+                    name,
+                    probe: None,
+                    error: Some(e.to_string()),
+                },
+            },
+        )
         .collect()
 }
 

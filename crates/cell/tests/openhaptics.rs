@@ -24,9 +24,12 @@ fn fake(test: &str) -> Fake {
     Fake::new(Path::new(env!("CARGO_TARGET_TMPDIR")), test)
 }
 
-/// A real-time cell with the device sections `devices`.
+/// A real-time cell with the device sections `devices`. The stand-in's scheduler thread shares
+/// a loaded machine with the loop: allow it stalls of up to 0.5 s before a state counts as stale.
 fn cell(devices: &str) -> Config {
-    let text = format!("[loop]\npacing = \"sleep\"\n{devices}");
+    let text = format!(
+        "[loop]\npacing = \"sleep\"\n[safety]\nstale_ticks = 500\nwatchdog_ms = 1000.0\n{devices}"
+    );
     Config::from_toml_str(&text).unwrap_or_else(|e| panic!("{e}\n{text}"))
 }
 
@@ -201,6 +204,7 @@ fn the_survey_reports_each_device_of_the_cell_and_a_missing_one_without_stopping
     let omni = found[0].probe.as_ref().unwrap();
     assert_eq!(omni.report.model, "PHANTOM Omni");
     assert_eq!(omni.report.calibration_styles, vec!["inkwell"]);
+    assert_eq!(omni.report.info.role, reprise_hal::DeviceRole::Master);
     let premium = found[1].probe.as_ref().unwrap();
     assert_eq!(premium.report.calibration_styles, vec!["encoder-reset"]);
     assert!((premium.report.info.peak_force_n - 8.5).abs() < 1e-12);

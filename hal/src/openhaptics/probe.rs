@@ -7,9 +7,10 @@
 //! of `encoder_reset` is the one exception the configuration can ask for; the caller prompts for
 //! the reset pose first.
 
-use super::device::{DeviceReport, OhConfig, OpenHapticsSlave};
+use super::device::{DeviceReport, OhConfig, OpenHapticsMaster, OpenHapticsSlave};
 use super::errors::{name_of, OhError};
 use crate::device::Device;
+use crate::types::DeviceRole;
 use std::time::{Duration, Instant};
 
 /// What [`probe`] found.
@@ -36,26 +37,42 @@ impl Probe {
     }
 }
 
-/// Open the device `name` through `config` (motors off), watch its servo loop for `check_s`
-/// seconds (at least one tick is waited for), close it, and report.
-pub fn probe(name: &str, config: &OhConfig, check_s: f64) -> Result<Probe, OhError> {
+/// Open the device `name` through `config` (motors off) in `role` (the master reads buttons and
+/// the inkwell switch too, the slave the joint angles; the role's published figures stand in for
+/// parameters the device does not report), watch its servo loop for `check_s` seconds, close it,
+/// and report.
+pub fn probe(
+    name: &str,
+    role: DeviceRole,
+    config: &OhConfig,
+    check_s: f64,
+) -> Result<Probe, OhError> {
     if !(check_s.is_finite() && (0.0..=600.0).contains(&check_s)) {
         return Err(OhError::Config(format!(
             "the check time must be in [0, 600] s, is {check_s:e}"
         )));
     }
-    let mut dev = OpenHapticsSlave::new(name, config)?;
-    dev.open()?;
-    let t0 = Instant::now();
-    let ticks0 = dev.servo_ticks().unwrap_or(0);
-    std::thread::sleep(Duration::try_from_secs_f64(check_s).unwrap_or(Duration::ZERO));
-    let elapsed_s = t0.elapsed().as_secs_f64();
-    let ticks = dev.servo_ticks().unwrap_or(0).saturating_sub(ticks0);
-    let hd_error = dev
-        .latched_fault()
-        .map(|(kind, code)| format!("{} ({kind:?})", name_of(code)));
-    let report = dev.report();
-    dev.close()?;
+    macro_rules! watch {
+        ($dev:expr) => {{
+            let mut dev = $dev;
+            dev.open()?;
+            let t0 = Instant::now();
+            let ticks0 = dev.servo_ticks().unwrap_or(0);
+            std::thread::sleep(Duration::try_from_secs_f64(check_s).unwrap_or(Duration::ZERO));
+            let elapsed_s = t0.elapsed().as_secs_f64();
+            let ticks = dev.servo_ticks().unwrap_or(0).saturating_sub(ticks0);
+            let hd_error = dev
+                .latched_fault()
+                .map(|(kind, code)| format!("{} ({kind:?})", name_of(code)));
+            let report = dev.report();
+            dev.close()?;
+            (report, elapsed_s, ticks, hd_error)
+        }};
+    }
+    let (report, elapsed_s, ticks, hd_error) = match role {
+        DeviceRole::Master => watch!(OpenHapticsMaster::new(name, config)?),
+        DeviceRole::Slave => watch!(OpenHapticsSlave::new(name, config)?),
+    };
     let report = report.ok_or_else(|| OhError::Config(format!("device {name:?} did not open")))?;
     Ok(Probe {
         report,
