@@ -187,6 +187,28 @@ impl Devices {
         Ok(())
     }
 
+    /// What the OpenHaptics devices did not report when opened, and what is used instead
+    /// (published figures), each line naming its role: for the operator to read before a run.
+    pub fn warnings(&self) -> Vec<String> {
+        let master = match &self.master {
+            AnyMaster::OpenHaptics(m) => m.report(),
+            _ => None,
+        };
+        let slave = match &self.slave {
+            AnySlave::OpenHaptics(s) => s.report(),
+            _ => None,
+        };
+        [("master", master), ("slave", slave)]
+            .into_iter()
+            .flat_map(|(role, r)| {
+                r.map(|r| r.warnings)
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(move |w| format!("[{role}] {w}"))
+            })
+            .collect()
+    }
+
     /// The counters of the network path: every link's client counters and the in-process
     /// server's (loopback); `None` when no device is remote.
     pub fn net_stats(&self) -> Option<NetStats> {

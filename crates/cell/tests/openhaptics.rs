@@ -53,6 +53,7 @@ fn limit_s(s: f64) -> RunLimit {
 fn record_reads_an_openhaptics_master_beside_a_simulated_slave_and_its_button_toggles_a_take() {
     let fake = fake("cell-record");
     fake.set_state(OMNI, [0.0; 3], [0.0; 3], true);
+    fake.set_missing(OMNI, 0x2504); // an older unit without HD_DEVICE_SERIAL_NUMBER
     let cfg = cell(&format!(
         "{}[slave]\nbackend = \"sim\"\n",
         oh("master", OMNI, &fake, "")
@@ -64,6 +65,11 @@ fn record_reads_an_openhaptics_master_beside_a_simulated_slave_and_its_button_to
     devs.start().unwrap();
     assert_eq!(devs.master.info().backend, "openhaptics");
     assert_eq!(devs.master.info().model, DeviceModel::PhantomOmni);
+    let w = devs.warnings();
+    assert!(
+        w.len() == 1 && w[0].starts_with("[master] HD_DEVICE_SERIAL_NUMBER"),
+        "{w:?}"
+    );
     let session = Session::new(&cfg, devs, clock, &path, "test").unwrap();
     let out = std::thread::scope(|s| {
         // The operator: press the primary button (a take starts), release, press (it stops).

@@ -60,6 +60,9 @@ pub fn run(args: Args) -> Result<()> {
     super::confirm_encoder_reset(&reprise_cell::bringup::encoder_reset_prompts(&cfg))?;
     let mut devs = devices::build(&cfg, clock.time_source(), true)?;
     devs.start()?;
+    for w in devs.warnings() {
+        eprintln!("warning: {w}");
+    }
     let notes = args
         .notes
         .clone()
