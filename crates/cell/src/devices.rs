@@ -187,6 +187,28 @@ impl Devices {
         Ok(())
     }
 
+    /// What the OpenHaptics devices did not report when opened, and what is used instead
+    /// (published figures), each line naming its role: for the operator to read before a run.
+    pub fn warnings(&self) -> Vec<String> {
+        let master = match &self.master {
+            AnyMaster::OpenHaptics(m) => m.report(),
+            _ => None,
+        };
+        let slave = match &self.slave {
+            AnySlave::OpenHaptics(s) => s.report(),
+            _ => None,
+        };
+        [("master", master), ("slave", slave)]
+            .into_iter()
+            .flat_map(|(role, r)| {
+                r.map(|r| r.warnings)
+                    .unwrap_or_default()
+                    .into_iter()
+                    .map(move |w| format!("[{role}] {w}"))
+            })
+            .collect()
+    }
+
     /// The counters of the network path: every link's client counters and the in-process
     /// server's (loopback); `None` when no device is remote.
     pub fn net_stats(&self) -> Option<NetStats> {
@@ -278,6 +300,18 @@ fn openhaptics<D>(
 /// stylus alone (replay).
 pub fn build(cfg: &Config, time: SharedTime, with_operator: bool) -> Result<Devices> {
     let world = cfg.simulation.world()?;
+    for (role, d) in [("master", &cfg.master), ("slave", &cfg.slave)] {
+        // A real device runs on the wall clock: virtual time would outrun its servo loop and
+        // trip its watchdog at once.
+        if matches!(d, DeviceConfig::Openhaptics(_))
+            && cfg.control_loop.pacing == reprise_runtime::config::Pacing::Virtual
+        {
+            bail!(
+                "[{role}] backend = \"openhaptics\" needs a real-time loop: set [loop] pacing = \"sleep\" \
+                 (or \"spin\" / \"device\"); \"virtual\" is for simulated devices only"
+            );
+        }
+    }
     let mut links: Vec<NetLink> = Vec::new();
     // One session (both roles) when master and slave come from the same device server.
     let same_server = match (&cfg.master, &cfg.slave) {
