@@ -47,18 +47,6 @@ fn velocity_setpoint(c: &SlaveCommand) -> Option<Vec3> {
     }
 }
 
-fn cause_str(c: Cause) -> String {
-    match c {
-        Cause::Startup => "startup".into(),
-        Cause::Button => "button".into(),
-        Cause::Command => "command".into(),
-        Cause::Takeover => "takeover".into(),
-        Cause::Aligned => "aligned".into(),
-        Cause::Finished => "finished".into(),
-        Cause::Trip(r) => format!("trip: {r:?}"),
-    }
-}
-
 /// Every supervisor switch of `frames`, with the commanded-position jump across it.
 pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
     let t0 = frames.first().map(|f| f.time_ns).unwrap_or(0);
@@ -102,7 +90,7 @@ pub fn switches(frames: &[Frame], blend_s: f64) -> Vec<SwitchSummary> {
                 t_s: f.time_ns.saturating_sub(t0) as f64 * 1e-9,
                 from: from.as_str().into(),
                 to: to.as_str().into(),
-                cause: cause_str(cause),
+                cause: cause.describe(),
                 jump_m,
                 velocity_jump_mps,
                 blend_step_max_m: step_max,
@@ -139,7 +127,7 @@ pub fn autonomous_runs(frames: &[Frame]) -> Vec<AutonomousRun<'_>> {
                 .events
                 .iter()
                 .find_map(|e| match e {
-                    Event::ModeChanged { cause, .. } => Some(cause_str(*cause)),
+                    Event::ModeChanged { cause, .. } => Some(cause.describe()),
                     _ => None,
                 })
                 .unwrap_or_else(|| "unknown".into());

@@ -14,7 +14,8 @@
 //!    events like read failures.
 //! 5. **Probe** fills the frame's `aux` channel; command-line take requests become
 //!    `TakeStarted`/`TakeStopped` events.
-//! 6. **Record**: the frame is copied into the recorder's queue (dropped and counted when full).
+//! 6. **Record**: the frame is copied into the recorder's queue (dropped and counted when full),
+//!    and into the live view's queue when one is attached (never waited for).
 //! 7. **Statistics**: period (wake to wake), latency (wake minus deadline), compute (wake to 6).
 //!
 //! ## Overruns
@@ -57,6 +58,7 @@ use crate::realtime;
 use crate::recorder::RecorderSink;
 use crate::stats::{LiveSnapshot, LiveStats, LoopStats};
 use crate::tick::{Event, Events, TickHandler, TickInput};
+use crate::viz::LiveSink;
 use reprise_hal::{DeviceRole, DeviceStatus, Error as _, Master, MasterState, Slave, SlaveState};
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::Arc;
@@ -144,6 +146,7 @@ pub struct ControlLoop<M, S, H, P = NoProbe> {
     clock: Box<dyn Clock>,
     cfg: LoopConfig,
     recorder: Option<RecorderSink>,
+    live: Option<LiveSink>,
     control: Arc<LoopControl>,
     stats: LoopStats,
     realtime_applied: bool,
@@ -166,6 +169,7 @@ impl<M: Master, S: Slave, H: TickHandler> ControlLoop<M, S, H, NoProbe> {
             clock,
             cfg,
             recorder: None,
+            live: None,
             control: LoopControl::new(),
             stats: LoopStats::default(),
             realtime_applied: false,
@@ -189,6 +193,7 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             clock: self.clock,
             cfg: self.cfg,
             recorder: self.recorder,
+            live: self.live,
             control: self.control,
             stats: self.stats,
             realtime_applied: self.realtime_applied,
@@ -205,6 +210,13 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
     pub fn with_recorder(mut self, mut sink: RecorderSink) -> Self {
         sink.set_wait_when_full(self.clock.is_virtual());
         self.recorder = Some(sink);
+        self
+    }
+
+    /// Also hand every tick to the live view through `sink`. Unlike the recorder it never
+    /// waits, on any clock: a frame that finds its queue full is dropped and counted there.
+    pub fn with_live(mut self, sink: LiveSink) -> Self {
+        self.live = Some(sink);
         self
     }
 
@@ -483,6 +495,9 @@ impl<M: Master, S: Slave, H: TickHandler, P: Probe> ControlLoop<M, S, H, P> {
             } else {
                 self.stats.frames_dropped += 1;
             }
+        }
+        if let Some(live) = self.live.as_mut() {
+            live.push(&self.frame);
         }
         self.tick += 1;
     }

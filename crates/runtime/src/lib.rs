@@ -36,6 +36,7 @@ pub mod realtime;
 pub mod recorder;
 pub mod replay;
 pub mod stats;
+pub mod viz;
 
 pub use clock::{clock_for, Clock, MonotonicClock, VirtualClock};
 pub use control_loop::{ControlLoop, LoopControl, LoopThread, RunLimit};

@@ -111,6 +111,21 @@ pub enum Cause {
     Trip(TripReason),
 }
 
+impl Cause {
+    /// A short description: `startup`, `button`, ..., `trip: Watchdog`.
+    pub fn describe(self) -> String {
+        match self {
+            Cause::Startup => "startup".into(),
+            Cause::Button => "button".into(),
+            Cause::Command => "command".into(),
+            Cause::Takeover => "takeover".into(),
+            Cause::Aligned => "aligned".into(),
+            Cause::Finished => "finished".into(),
+            Cause::Trip(r) => format!("trip: {r:?}"),
+        }
+    }
+}
+
 /// What made the safety layer trip.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum TripReason {

@@ -1,11 +1,10 @@
-//! Recording with the loop, reading back, recovering cut-off files, reproducibility, exports.
+//! Recording with the loop, reading back, recovering cut-off files, reproducibility, exports (MCAP: `mcap_export.rs`).
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_hal::{DeviceInfo, ImpedanceCommand, MasterCommand, SlaveCommand, Vec3, VirtualTime};
 use reprise_runtime::clock::VirtualClock;
 use reprise_runtime::config::LoopConfig;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
-use reprise_runtime::export::mcap::{write_mcap, MAGIC as MCAP_MAGIC, TOPICS};
 use reprise_runtime::fake::fake_pair_on;
 use reprise_runtime::log::{read_log, LogHeader, LogReader, StopReason};
 use reprise_runtime::{
@@ -247,54 +246,4 @@ fn an_exported_take_is_a_demonstration_the_learner_reads_back_exactly() {
         }
     }
     assert!(log.take_frames(1).is_err());
-}
-
-fn u64_at(b: &[u8], at: usize) -> u64 {
-    u64::from_le_bytes(b[at..at + 8].try_into().unwrap())
-}
-
-#[test]
-fn the_mcap_export_is_a_well_formed_record_stream_with_a_consistent_summary() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("run.rlog");
-    record(&path, 300, (10, 20));
-    let mut out = Vec::new();
-    let report = write_mcap(std::fs::File::open(&path).unwrap(), &mut out).unwrap();
-    assert_eq!(report.frames, 300);
-    assert_eq!(
-        report.messages,
-        300 * 5 + 2,
-        "5 topics per frame plus 2 ticks with take events"
-    );
-    assert_eq!(&out[..8], &MCAP_MAGIC);
-    assert_eq!(&out[out.len() - 8..], &MCAP_MAGIC);
-    // Walk the records: every length must land exactly on the next opcode.
-    let (mut at, mut ops) = (8usize, Vec::new());
-    while at < out.len() - 8 {
-        let op = out[at];
-        let len = u64_at(&out, at + 1) as usize;
-        ops.push((op, at));
-        at += 9 + len;
-    }
-    assert_eq!(at, out.len() - 8);
-    let messages = ops.iter().filter(|(op, _)| *op == 0x05).count();
-    assert_eq!(messages as u64, report.messages);
-    let (footer_op, footer_at) = *ops.last().unwrap();
-    assert_eq!(footer_op, 0x02);
-    let summary_start = u64_at(&out, footer_at + 9) as usize;
-    let offsets_start = u64_at(&out, footer_at + 17) as usize;
-    assert!(ops.iter().any(|&(op, a)| a == summary_start && op == 0x03));
-    assert!(ops.iter().any(|&(op, a)| a == offsets_start && op == 0x0E));
-    let crc = u32::from_le_bytes(out[footer_at + 25..footer_at + 29].try_into().unwrap());
-    assert_eq!(crc, crc32fast::hash(&out[summary_start..footer_at + 25]));
-    let data_end = ops.iter().find(|(op, _)| *op == 0x0F).unwrap().1;
-    let data_crc = u32::from_le_bytes(out[data_end + 9..data_end + 13].try_into().unwrap());
-    assert_eq!(data_crc, crc32fast::hash(&out[..data_end]));
-    // A message body is JSON after its 22-byte prefix.
-    let (_, first_msg) = ops.iter().find(|(op, _)| *op == 0x05).unwrap();
-    let len = u64_at(&out, first_msg + 1) as usize;
-    let v: serde_json::Value =
-        serde_json::from_slice(&out[first_msg + 9 + 22..first_msg + 9 + len]).unwrap();
-    assert_eq!(v["tick"], 0);
-    assert_eq!(TOPICS[0], "/reprise/master");
 }

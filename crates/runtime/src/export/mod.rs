@@ -22,7 +22,10 @@ pub enum ExportError {
     /// Frame times do not increase (the log is damaged).
     #[error("frame times do not increase at tick {0}")]
     NonMonotone(u64),
-    /// Encoding a message failed.
+    /// Encoding a message or writing the MCAP container failed.
     #[error("cannot encode a message: {0}")]
     Encode(String),
+    /// The viewer's messages could not be built.
+    #[error(transparent)]
+    Viz(#[from] crate::viz::VizError),
 }
