@@ -7,7 +7,7 @@ use crate::error::Result;
 use crate::session::is_autonomous;
 use reprise_hal::{SlaveCommand, Vec3};
 use reprise_runtime::log::Frame;
-use reprise_runtime::{Cause, Event, Mode};
+use reprise_runtime::{Event, Mode};
 use reprise_sim::{score_trajectory, ScoreConfig, WorldConfig};
 use serde::{Deserialize, Serialize};
 
