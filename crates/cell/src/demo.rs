@@ -35,9 +35,9 @@ use reprise_learn::{learn, Demonstration, Format, Learned, Method, RolloutLength
 use reprise_runtime::clock::clock_for;
 use reprise_runtime::config::Pacing;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
-use reprise_runtime::export::mcap::write_mcap;
 use reprise_runtime::log::{read_log, Frame};
 use reprise_runtime::stats::StatsSummary;
+use reprise_runtime::viz::LiveTap;
 use reprise_runtime::{Clock, RunLimit, VirtualClock};
 use reprise_sim::{
     score_trajectory, Action, CyclePath, OperatorConfig, ScoreConfig, TakeSpec, WorldConfig,
@@ -72,6 +72,9 @@ pub struct DemoOptions {
     /// `network: false`). In the summary as its spec string.
     #[serde(default, with = "impairment_spec")]
     pub impairment: Option<Impairment>,
+    /// Stream every session to this live view (`reprise demo --live`; not part of the summary).
+    #[serde(skip)]
+    pub live: Option<LiveTap>,
 }
 
 /// (De)serialise an optional [`Impairment`] as its spec string ("loss=0.05,delay=2ms").
@@ -104,6 +107,7 @@ impl Default for DemoOptions {
             realtime: false,
             cycle_period_s: 8.0,
             impairment: None,
+            live: None,
         }
     }
 }
@@ -425,6 +429,9 @@ fn session(
     )?;
     let _ = std::fs::remove_file(log);
     let mut session = Session::new(cfg, devs, clock, log, notes)?;
+    if let Some(t) = &opts.live {
+        session.set_live(t.clone());
+    }
     if let Some(s) = skill {
         session.set_skill(s)?;
     }
@@ -773,16 +780,9 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         plot::reproductions_figure(&f, "Autonomous cycles on the simulated slave", &rep, &world)?;
         figures.push(f);
         let mut mcap = Vec::new();
-        for l in [&record_log, &run_log] {
+        for (l, skill) in [(&record_log, None), (&run_log, Some(&learned.skill))] {
             let out = l.with_extension("mcap");
-            let r = std::io::BufReader::new(
-                std::fs::File::open(l).with_context(|| format!("cannot open {}", l.display()))?,
-            );
-            let w = std::io::BufWriter::new(
-                std::fs::File::create(&out)
-                    .with_context(|| format!("cannot create {}", out.display()))?,
-            );
-            write_mcap(r, w).with_context(|| format!("cannot export {}", l.display()))?;
+            crate::viewing::export_mcap(l, &out, skill)?;
             mcap.push(out);
         }
         Ok(DemoFiles {

@@ -64,6 +64,7 @@ from_below!(
     reprise_runtime::supervisor::SupervisorError,
     reprise_runtime::log::LogError,
     reprise_runtime::export::ExportError,
+    reprise_runtime::viz::VizError,
     reprise_runtime::executor::LearnedSkillError,
     reprise_runtime::control_loop::LoopPanicked,
     reprise_sim::ScoreError,

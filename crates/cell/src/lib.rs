@@ -40,6 +40,7 @@ pub mod error;
 pub mod experiment;
 pub mod plot;
 pub mod session;
+pub mod viewing;
 
 pub use config::{Config, ConfigError, DeviceConfig};
 pub use error::{CellError, Result};

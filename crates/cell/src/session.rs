@@ -38,6 +38,7 @@ use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
 use reprise_runtime::stats::StatsSummary;
 use reprise_runtime::supervisor::{Command, CommandSender, StatusBoard, Supervisor};
+use reprise_runtime::viz::LiveTap;
 use reprise_runtime::{
     Clock, ControlLoop, LoopControl, Mode, Recorder, RecorderConfig, RecorderSink, RunLimit,
     TickInput, TickOutput, VirtualClock,
@@ -273,6 +274,7 @@ pub struct Session {
     loop_cfg: LoopConfig,
     recorder: Recorder,
     sink: RecorderSink,
+    live: Option<LiveTap>,
     control: Arc<LoopControl>,
     log: PathBuf,
 }
@@ -328,16 +330,27 @@ impl Session {
             loop_cfg: cfg.control_loop.clone(),
             recorder,
             sink,
+            live: None,
             control: LoopControl::new(),
             log: log.to_path_buf(),
         })
     }
 
-    /// Load `skill` for the supervisor to run on `start`.
+    /// Load `skill` for the supervisor to run on `start` (and for the live view to follow).
     pub fn set_skill(&mut self, skill: &Skill) -> Result<()> {
         self.supervisor
             .set_skill(Box::new(LearnedSkill::new(skill)?))?;
+        if let Some(t) = &self.live {
+            t.set_skill(Some(skill));
+        }
         Ok(())
+    }
+
+    /// Stream this session's ticks to a live view ([`crate::viewing::start_live`]); the loop
+    /// never waits for it. Call before [`Session::set_skill`] so the view follows the skill.
+    pub fn set_live(&mut self, tap: LiveTap) {
+        tap.set_skill(None);
+        self.live = Some(tap);
     }
 
     /// A sender of supervisor commands (for a command socket).
@@ -396,6 +409,10 @@ impl Session {
                 None => [0.0; 4],
             }
         });
+        let lp = match &self.live {
+            Some(t) => lp.with_live(t.sink()),
+            None => lp,
+        };
         let thread = lp.spawn(limit)?;
         while !thread.is_finished() {
             std::thread::sleep(std::time::Duration::from_millis(10));

@@ -54,6 +54,8 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub live: super::LiveArgs,
 }
 
 /// Runs `reprise demo`.
@@ -67,10 +69,16 @@ pub fn run(args: Args) -> Result<()> {
         realtime: args.realtime,
         cycle_period_s: args.period,
         impairment: args.impair,
+        live: None,
     };
     if opts.impairment.is_some() && !opts.network {
         anyhow::bail!("--impair needs the network backend (drop --no-network)");
     }
+    let live = args.live.start(&reprise_cell::Config::default())?;
+    let opts = DemoOptions {
+        live: live.as_ref().map(|l| l.tap()),
+        ..opts
+    };
     let tty = std::io::stderr().is_terminal() && !args.json;
     let mut bar: Option<ProgressBar> = None;
     let style = ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
@@ -109,6 +117,7 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(b) = bar.take() {
         b.finish_and_clear();
     }
+    super::finish_live(live);
     let summary = summary?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

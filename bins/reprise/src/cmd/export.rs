@@ -2,19 +2,19 @@
 
 use anyhow::{bail, Context, Result};
 use reprise_runtime::export::csv::{write_take_csv, Signal};
-use reprise_runtime::export::mcap::write_mcap;
 use reprise_runtime::log::read_log;
 use std::path::PathBuf;
 
 /// Export a log: one take to the demonstration CSV that `reprise learn` reads (`t,x,y,z`, seconds
 /// from the take's start, slave position in metres unless `--signal` says otherwise), or the
-/// whole log to MCAP (JSON messages, one topic per signal) to open in Foxglove and similar viewers.
+/// whole log to MCAP (chunked, lz4-compressed, indexed; Foxglove's 3-D scene, frames and log
+/// beside the raw records; docs/viewing.md) to open in Foxglove and similar viewers.
 ///
 /// Example: `reprise export recordings/record-001.rlog --csv take0.csv --take 0`
 ///
 /// Example: `reprise export recordings/record-001.rlog --csv master.csv --take 2 --signal master-position`
 ///
-/// Example: `reprise export recordings/record-001.rlog --mcap run.mcap`
+/// Example: `reprise export recordings/run-001.rlog --mcap run.mcap --skill peg.rskill`
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The log file.
@@ -37,6 +37,10 @@ pub struct Args {
     /// slave-contact-force, master-position, master-velocity, master-force, aux.
     #[arg(long, default_value = "slave-position")]
     pub signal: String,
+    /// With --mcap: the skill the run executed, to show its phase and the predicted path of
+    /// each cycle.
+    #[arg(long, value_name = "SKILL", requires = "mcap")]
+    pub skill: Option<PathBuf>,
     /// Overwrite OUT if it exists.
     #[arg(long)]
     pub force: bool,
@@ -52,9 +56,15 @@ fn create(path: &PathBuf, force: bool) -> Result<std::fs::File> {
 /// Run `reprise export`.
 pub fn run(args: Args) -> Result<()> {
     if let Some(out) = &args.mcap {
-        let input = std::fs::File::open(&args.log)
-            .with_context(|| format!("cannot open {}", args.log.display()))?;
-        let r = write_mcap(std::io::BufReader::new(input), create(out, args.force)?)?;
+        let skill = match &args.skill {
+            Some(p) => Some(
+                reprise_learn::skill_file::load(p)
+                    .with_context(|| format!("cannot load the skill {}", p.display()))?,
+            ),
+            None => None,
+        };
+        drop(create(out, args.force)?);
+        let r = reprise_cell::viewing::export_mcap(&args.log, out, skill.as_ref())?;
         if let Some(w) = r.recovery.damage_summary() {
             eprintln!("WARNING: {}: {w}", args.log.display());
         }

@@ -35,3 +35,49 @@ pub fn new_log_path(out: Option<&Path>, cfg: &Config, prefix: &str) -> Result<Pa
         .find(|p| !p.exists())
         .unwrap_or_else(|| dir.join(format!("{prefix}.rlog"))))
 }
+
+/// `--live [ADDR]`: the live view of a session (docs/viewing.md).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LiveArgs {
+    /// Serve the session live to Foxglove (WebSocket, subprotocol foxglove.websocket.v1) on
+    /// ADDR (default 127.0.0.1:8765). Only loopback addresses unless --live-allow-remote.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1,
+        default_missing_value = reprise_runtime::viz::LiveOptions::DEFAULT_ADDR)]
+    pub live: Option<String>,
+    /// Let --live listen on an address other than loopback (the protocol has no
+    /// authentication: anyone who reaches the port sees the cell).
+    #[arg(long, requires = "live")]
+    pub live_allow_remote: bool,
+    /// Rate of the live view's decimated channels, Hz of loop time.
+    #[arg(long, value_name = "HZ", default_value_t = 30.0, requires = "live")]
+    pub live_rate: f64,
+}
+
+impl LiveArgs {
+    /// Start the live view for sessions of `cfg` when `--live` was given; prints where it is.
+    pub fn start(&self, cfg: &Config) -> Result<Option<reprise_runtime::viz::LiveServer>> {
+        let Some(addr) = &self.live else {
+            return Ok(None);
+        };
+        let mut o = reprise_runtime::viz::LiveOptions::at(addr)?;
+        o.allow_remote = self.live_allow_remote;
+        o.rate_hz = self.live_rate;
+        let server = reprise_cell::viewing::start_live(cfg, &o)?;
+        eprintln!(
+            "live view on ws://{} (Foxglove: Open connection > Foxglove WebSocket)",
+            server.local_addr()
+        );
+        Ok(Some(server))
+    }
+}
+
+/// Stop a live view and say what it served.
+pub fn finish_live(server: Option<reprise_runtime::viz::LiveServer>) {
+    if let Some(s) = server {
+        let st = s.stop();
+        eprintln!(
+            "live view: {} client(s), {} frames seen, {} dropped by the loop's queue, {} messages sent, {} dropped for slow clients",
+            st.clients_total, st.frames_received, st.frames_dropped, st.messages_queued, st.messages_dropped
+        );
+    }
+}

@@ -33,6 +33,8 @@ pub struct Args {
     /// Print the result as JSON.
     #[arg(long)]
     pub json: bool,
+    #[command(flatten)]
+    pub live: super::LiveArgs,
 }
 
 /// Stop the loop on Ctrl-C (real-time runs).
@@ -63,7 +65,11 @@ pub fn run(args: Args) -> Result<()> {
         .notes
         .clone()
         .unwrap_or_else(|| cfg.recording.notes.clone());
-    let session = Session::new(&cfg, devs, clock, &path, &notes)?;
+    let mut session = Session::new(&cfg, devs, clock, &path, &notes)?;
+    let live = args.live.start(&cfg)?;
+    if let Some(l) = &live {
+        session.set_live(l.tap());
+    }
     if !is_virtual {
         stop_on_ctrl_c(session.control());
     }
@@ -74,7 +80,9 @@ pub fn run(args: Args) -> Result<()> {
     tracing::info!(path = %path.display(), "recording");
     // The session ends, inside the loop (deterministically), when a simulated operator's script
     // is done; with a person at the stylus, at the limit or on Ctrl-C.
-    let out = session.run(Idle, limit, &mut |_| {})?;
+    let out = session.run(Idle, limit, &mut |_| {});
+    super::finish_live(live);
+    let out = out?;
     let stats = &out.stats;
     let log = read_log(&path)?;
     if args.json {

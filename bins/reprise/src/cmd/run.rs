@@ -63,6 +63,8 @@ pub struct Args {
     /// `[supervisor.socket] token_file`).
     #[arg(long, value_name = "FILE")]
     pub socket_token: Option<PathBuf>,
+    #[command(flatten)]
+    pub live: super::LiveArgs,
 }
 
 #[derive(Debug, Serialize)]
@@ -112,6 +114,10 @@ pub fn run(args: Args) -> Result<()> {
     let scripted = devs.truth.is_some();
     let notes = format!("reprise run: {}", args.skill.display());
     let mut session = Session::new(&cfg, devs, clock, &path, &notes)?;
+    let live = args.live.start(&cfg)?;
+    if let Some(l) = &live {
+        session.set_live(l.tap());
+    }
     session.set_skill(&skill)?;
 
     // The command socket, on a tokio runtime of its own thread next to the loop.
@@ -168,10 +174,12 @@ pub fn run(args: Args) -> Result<()> {
     let out = if scripted {
         let second = cycles - cycles.div_ceil(2) + 1;
         let driver = HandOver::new(&[cycles, second]).engaging_when_disabled();
-        session.run(driver, limit, &mut |_| {})?
+        session.run(driver, limit, &mut |_| {})
     } else {
-        session.run(Idle, limit, &mut |_| {})?
+        session.run(Idle, limit, &mut |_| {})
     };
+    super::finish_live(live);
+    let out = out?;
     socket_task.abort();
     drop(rt);
 

@@ -246,14 +246,6 @@ impl FrameEncoder {
         } else {
             1000.0
         };
-        let skill = match &opts.skill {
-            Some(s) => Some(SkillTrack {
-                phase: LearnedSkill::new(s).map_err(|e| VizError::Skill(e.to_string()))?,
-                predictor: LearnedSkill::new(s).map_err(|e| VizError::Skill(e.to_string()))?,
-                active: false,
-            }),
-            None => None,
-        };
         let aux_keys = header
             .aux_names
             .iter()
@@ -267,7 +259,8 @@ impl FrameEncoder {
                 (i, key)
             })
             .collect();
-        Ok(Self {
+        let skill = opts.skill.clone();
+        let mut enc = Self {
             aux_names: header.aux_names.clone(),
             aux_keys,
             base_ns: header.start_time_unix_ns.unwrap_or(0),
@@ -278,11 +271,14 @@ impl FrameEncoder {
             last_time_ns: None,
             last_mode: None,
             offset_m: opts.map.offset_m,
-            skill,
+            skill: None,
             path_m: Vec::new(),
             path_changed: false,
             opts,
-        })
+        };
+        enc.set_skill(skill.as_ref())?;
+        enc.path_changed = false;
+        Ok(enc)
     }
 
     /// The options.
@@ -300,8 +296,40 @@ impl FrameEncoder {
         }
     }
 
-    /// Messages for frame `f`, appended to `out`.
+    /// Follow `skill` from now on (`None`: no skill phase, no predicted path).
+    pub fn set_skill(&mut self, skill: Option<&Skill>) -> Result<(), VizError> {
+        self.skill = match skill {
+            Some(s) => Some(SkillTrack {
+                phase: LearnedSkill::new(s).map_err(|e| VizError::Skill(e.to_string()))?,
+                predictor: LearnedSkill::new(s).map_err(|e| VizError::Skill(e.to_string()))?,
+                active: false,
+            }),
+            None => None,
+        };
+        self.path_m.clear();
+        self.path_changed = true;
+        Ok(())
+    }
+
+    /// Forget the previous run: its next loop's time starts again (a new session on one live
+    /// server, or a second run in one process).
+    fn restart(&mut self) {
+        self.next_scene_ns = None;
+        self.next_still_ns = None;
+        self.last_time_ns = None;
+        self.last_mode = None;
+        self.offset_m = self.opts.map.offset_m;
+        if let Some(tr) = self.skill.as_mut() {
+            tr.active = false;
+        }
+    }
+
+    /// Messages for frame `f`, appended to `out`. A frame earlier than the previous one starts
+    /// a new run (the decimation and the skill tracking restart).
     pub fn encode(&mut self, f: &Frame, out: &mut Vec<Message>) -> Result<(), VizError> {
+        if self.last_time_ns.is_some_and(|p| f.time_ns < p) {
+            self.restart();
+        }
         let t = self.base_ns.saturating_add(f.time_ns);
         let step_ns = match self.last_time_ns {
             Some(p) => f

@@ -33,6 +33,7 @@ use super::VizError;
 use crate::frame_queue::FrameQueue;
 use crate::log::{Frame, LogHeader};
 use futures_util::{SinkExt, StreamExt};
+use reprise_learn::Skill;
 use serde::Serialize;
 use serde_json::json;
 use std::collections::HashMap;
@@ -122,6 +123,36 @@ impl LiveOptions {
     }
 }
 
+/// A handle on a running live server that makes [`LiveSink`]s and changes the skill followed.
+/// Sessions run one after another may each take a sink; only one may push at a time.
+#[derive(Debug, Clone)]
+pub struct LiveTap {
+    queue: Arc<FrameQueue>,
+    skill: Arc<Mutex<Option<Option<Skill>>>>,
+}
+
+impl PartialEq for LiveTap {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.queue, &other.queue)
+    }
+}
+
+impl LiveTap {
+    /// A sink for the next loop.
+    pub fn sink(&self) -> LiveSink {
+        LiveSink {
+            queue: self.queue.clone(),
+        }
+    }
+
+    /// Follow `skill` (its phase and predicted path) from the next frames on.
+    pub fn set_skill(&self, skill: Option<&Skill>) {
+        if let Ok(mut g) = self.skill.lock() {
+            *g = Some(skill.cloned());
+        }
+    }
+}
+
 /// The loop's end of the live view.
 #[derive(Debug)]
 pub struct LiveSink {
@@ -185,6 +216,7 @@ struct Registry {
 #[derive(Debug)]
 pub struct LiveServer {
     addr: SocketAddr,
+    tap: LiveTap,
     queue: Arc<FrameQueue>,
     counters: Arc<Counters>,
     stop: Option<watch::Sender<bool>>,
@@ -241,7 +273,12 @@ impl LiveServer {
             .enable_io()
             .enable_time()
             .build()?;
+        let tap = LiveTap {
+            queue: queue.clone(),
+            skill: Arc::default(),
+        };
         let (q, c, client_queue) = (queue.clone(), counters.clone(), opts.client_queue);
+        let new_skill = tap.skill.clone();
         let hello = Arc::new(hello(header));
         let handle = std::thread::Builder::new()
             .name("reprise-live".into())
@@ -264,7 +301,7 @@ impl LiveServer {
                         client_queue,
                         stop_rx.clone(),
                     );
-                    let pump = pump_loop(&q, &mut encoder, &registry, &c);
+                    let pump = pump_loop(&q, &mut encoder, &new_skill, &registry, &c);
                     let mut stop_rx = stop_rx;
                     tokio::select! {
                         _ = accept => {}
@@ -278,6 +315,7 @@ impl LiveServer {
         Ok((
             LiveServer {
                 addr,
+                tap,
                 queue: queue.clone(),
                 counters,
                 stop: Some(stop_tx),
@@ -285,6 +323,11 @@ impl LiveServer {
             },
             LiveSink { queue },
         ))
+    }
+
+    /// A handle that makes sinks for later loops and sets the skill followed.
+    pub fn tap(&self) -> LiveTap {
+        self.tap.clone()
     }
 
     /// The address listened on (with the port chosen when 0 was asked for).
@@ -330,6 +373,7 @@ impl Drop for LiveServer {
 async fn pump_loop(
     q: &FrameQueue,
     encoder: &mut FrameEncoder,
+    new_skill: &Mutex<Option<Option<Skill>>>,
     registry: &Mutex<Registry>,
     c: &Counters,
 ) {
@@ -340,6 +384,12 @@ async fn pump_loop(
     loop {
         tick.tick().await;
         msgs.clear();
+        let change = new_skill.lock().ok().and_then(|mut g| g.take());
+        if let Some(skill) = change {
+            if let Err(e) = encoder.set_skill(skill.as_ref()) {
+                tracing::warn!("live view: {e}");
+            }
+        }
         while q.pop_into(&mut frame) {
             c.frames_received.fetch_add(1, Ordering::AcqRel);
             if let Err(e) = encoder.encode(&frame, &mut msgs) {

@@ -9,7 +9,7 @@ pub mod live;
 
 pub use channels::{Channel, ChannelSpec};
 pub use encode::{FrameEncoder, Message, VizOptions};
-pub use live::{LiveOptions, LiveServer, LiveSink, LiveStats};
+pub use live::{LiveOptions, LiveServer, LiveSink, LiveStats, LiveTap};
 
 use reprise_hal::Vec3;
 
