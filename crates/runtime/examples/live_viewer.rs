@@ -47,10 +47,16 @@ async fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if v["op"] == "advertise" {
                     let subs: Vec<Value> = v["channels"]
                         .as_array()
-                        .map(|a| a.iter().map(|c| json!({"id": c["id"], "channelId": c["id"]})).collect())
+                        .map(|a| {
+                            a.iter()
+                                .map(|c| json!({"id": c["id"], "channelId": c["id"]}))
+                                .collect()
+                        })
                         .unwrap_or_default();
-                    ws.send(Message::text(json!({"op": "subscribe", "subscriptions": subs}).to_string()))
-                        .await?;
+                    ws.send(Message::text(
+                        json!({"op": "subscribe", "subscriptions": subs}).to_string(),
+                    ))
+                    .await?;
                 }
             }
             Some(Ok(Message::Binary(b))) => {

@@ -32,7 +32,12 @@ fn write_log(path: &Path, n: u64) {
         1000.0,
         "virtual",
     );
-    header.aux_names = ["phase-rad".into(), String::new(), "x".into(), String::new()];
+    header.aux_names = [
+        "operator-phase-rad".into(),
+        String::new(),
+        "x".into(),
+        String::new(),
+    ];
     header.notes = "mcap test".into();
     header.config = serde_json::json!({"recording": {"notes": "cfg"}});
     let (rec, mut sink) = Recorder::create(path, &header, &RecorderConfig::default()).unwrap();
@@ -376,4 +381,59 @@ fn the_scene_has_the_plate_the_tip_and_the_master_and_frames_for_the_three_d_pan
     // The raw channels and the signals carry every frame.
     assert_eq!(report.per_channel[Channel::Slave as usize], 2_100);
     assert_eq!(report.per_channel[Channel::Signals as usize], 2_100);
+}
+
+/// Every `value` path of the layout (`/topic.field.field`) names a channel and a field that the
+/// export's messages on that channel have.
+#[test]
+fn the_shipped_foxglove_layout_plots_only_channels_and_fields_the_export_has() {
+    let layout: Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/foxglove-layout.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    fn paths(v: &Value, out: &mut Vec<String>) {
+        match v {
+            Value::Object(m) => {
+                for (k, x) in m {
+                    match x.as_str() {
+                        Some(s) if k == "value" && s.starts_with('/') => out.push(s.to_string()),
+                        _ => paths(x, out),
+                    }
+                }
+            }
+            Value::Array(a) => a.iter().for_each(|x| paths(x, out)),
+            _ => {}
+        }
+    }
+    let mut wanted = Vec::new();
+    paths(&layout["configById"], &mut wanted);
+    assert!(wanted.len() >= 8, "{wanted:?}");
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.rlog");
+    write_log(&path, 600);
+    let (bytes, _) = export(&path, Some(plate()));
+    let mut by_topic: BTreeMap<String, Vec<Value>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        by_topic
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(serde_json::from_slice(&m.data).unwrap());
+    }
+    for p in &wanted {
+        let (topic, fields) = p.split_once('.').unwrap();
+        let msgs = by_topic
+            .get(topic)
+            .unwrap_or_else(|| panic!("{p}: no channel {topic}"));
+        let found = msgs.iter().any(|v| {
+            fields
+                .split('.')
+                .try_fold(v, |v, f| v.as_object().and_then(|o| o.get(f)))
+                .is_some()
+        });
+        assert!(found, "{p}: no message on {topic} has {fields}");
+    }
 }
