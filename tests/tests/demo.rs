@@ -17,6 +17,7 @@ fn short(out: &std::path::Path, network: bool) -> DemoOptions {
         realtime: false,
         cycle_period_s: 8.0,
         impairment: None,
+        live: None,
     }
 }
 

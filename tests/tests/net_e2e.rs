@@ -21,6 +21,7 @@ fn takes_and_skill_survive_five_percent_loss_and_two_ms_delay() {
         realtime: false,
         cycle_period_s: 8.0,
         impairment: Some(impairment),
+        live: None,
     };
     let t0 = std::time::Instant::now();
     let s = demo::run(&opts, &mut |_| {}).unwrap();

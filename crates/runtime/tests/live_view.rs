@@ -123,7 +123,7 @@ async fn a_subscriber_is_advertised_every_channel_and_receives_message_data() {
                 mode: Mode::TeleopEngaged,
                 ..Frame::default()
             };
-            if tick % 100 == 0 {
+            if tick.is_multiple_of(100) {
                 f.events.push(Event::TakeStarted);
             }
             assert!(sink.push(&f));

@@ -60,7 +60,7 @@ fn write_log(path: &Path, n: u64) {
                 force_n: v(0.017),
                 orientation: nalgebra::UnitQuaternion::from_euler_angles(x * 1e-3, 0.2, -0.1),
                 buttons: reprise_hal::Buttons((k % 4) as u8),
-                in_inkwell: k % 3 == 0,
+                in_inkwell: k.is_multiple_of(3),
                 ..MasterState::default()
             },
             slave: SlaveState {
@@ -70,13 +70,13 @@ fn write_log(path: &Path, n: u64) {
                 joint_velocity_radps: [0.1, x * 1e-4, -0.2],
                 contact_force_n: v(0.029),
                 applied_force_n: v(0.031),
-                saturated: k % 5 == 0,
+                saturated: k.is_multiple_of(5),
                 ..SlaveState::default()
             },
-            master_fresh: k % 11 != 0,
-            slave_fresh: k % 13 != 0,
+            master_fresh: !k.is_multiple_of(11),
+            slave_fresh: !k.is_multiple_of(13),
             master_cmd: MasterCommand { force_n: v(0.037) },
-            slave_cmd: if k % 9 == 0 {
+            slave_cmd: if k.is_multiple_of(9) {
                 SlaveCommand::Idle
             } else {
                 SlaveCommand::Impedance(ImpedanceCommand {
@@ -87,8 +87,8 @@ fn write_log(path: &Path, n: u64) {
                     feedforward_n: v(0.047),
                 })
             },
-            master_cmd_ok: k % 17 != 0,
-            slave_cmd_ok: k % 19 != 0,
+            master_cmd_ok: !k.is_multiple_of(17),
+            slave_cmd_ok: !k.is_multiple_of(19),
             in_take: (200..700).contains(&k),
             mode: MODES[(k / 500) as usize % MODES.len()],
             aux: [x * 1e-3, 0.0, -x, 0.25],
@@ -98,7 +98,7 @@ fn write_log(path: &Path, n: u64) {
         f.master.stamp.device_time_ns = k * 999_000;
         f.slave.stamp.seq = k + 5;
         f.slave.stamp.device_time_ns = k * 1_001_000;
-        if k % 500 == 0 && k > 0 {
+        if k.is_multiple_of(500) && k > 0 {
             f.events.push(Event::ModeChanged {
                 from: MODES[(k / 500 - 1) as usize % MODES.len()],
                 to: f.mode,
@@ -247,7 +247,7 @@ fn every_signal_of_the_log_round_trips_through_the_raw_channels() {
         let Some(tick) = v["tick"].as_u64() else {
             continue;
         };
-        let f = got.entry(tick).or_insert_with(Frame::default);
+        let f = got.entry(tick).or_default();
         f.tick = tick;
         f.time_ns = v["time_ns"].as_u64().unwrap();
         assert_eq!(

@@ -1,6 +1,6 @@
 //! The loop's steady state does not allocate: a counting global allocator counts allocations made
-//! on the loop thread between two ticks, over thousands of ticks with recording, a probe, device
-//! errors and take requests all active.
+//! on the loop thread between two ticks, over thousands of ticks with recording, a live view, a
+//! probe, device errors and take requests all active.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_hal::{ErrorKind, ImpedanceCommand, MasterCommand, SlaveCommand, Vec3, VirtualTime};
@@ -65,6 +65,13 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
         ..RecorderConfig::default()
     };
     let (recorder, sink) = Recorder::create(&path, &header, &cfg).unwrap();
+    let live_opts = reprise_runtime::viz::LiveOptions::at("127.0.0.1:0").unwrap();
+    let (live, live_sink) = reprise_runtime::viz::LiveServer::start(
+        &header,
+        reprise_runtime::viz::VizOptions::default(),
+        &live_opts,
+    )
+    .unwrap();
     let ticks = 20_000u64;
     let mut lp = ControlLoop::new(
         master,
@@ -74,6 +81,7 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
         LoopConfig::default(),
     )
     .with_recorder(sink)
+    .with_live(live_sink)
     .with_probe(|i: &TickInput, o: &TickOutput| {
         [
             i.t_s,
@@ -92,6 +100,7 @@ fn recorded_ticks_allocate_nothing_in_steady_state() {
     // The first `run`'s return (a clone of the statistics) and the second `run`'s start are
     // inside the window too: they must not allocate either.
     let report = recorder.finish(Some(stats2.summary())).unwrap();
+    assert!(live.stop().frames_received > 0, "the live view was fed");
     assert_eq!(stats.ticks, ticks / 2);
     assert_eq!(stats2.ticks, ticks);
     assert!(stats2.master.read_errors > 0 && stats2.slave.write_errors > 0);
