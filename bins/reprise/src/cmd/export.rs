@@ -1,8 +1,10 @@
-//! `reprise export`: a take to demonstration CSV, or a whole log to MCAP.
+//! `reprise export`: a take to demonstration CSV, every take and correction at once, or a whole
+//! log to MCAP.
 
 use anyhow::{bail, Context, Result};
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::export::mcap::write_mcap;
+use reprise_runtime::export::takes::export_takes;
 use reprise_runtime::log::read_log;
 use std::path::PathBuf;
 
@@ -15,6 +17,10 @@ use std::path::PathBuf;
 /// Example: `reprise export recordings/record-001.rlog --csv master.csv --take 2 --signal master-position`
 ///
 /// Example: `reprise export recordings/record-001.rlog --mcap run.mcap`
+///
+/// Example: `reprise export runs/run-001.rlog --takes runs/run-001-takes` (every take and every
+/// operator correction, takeover until hand-back, as demonstration CSV, with a manifest
+/// `run-001-takes.json` of where each came from)
 #[derive(Debug, clap::Args)]
 pub struct Args {
     /// The log file.
@@ -23,17 +29,21 @@ pub struct Args {
     #[arg(
         long,
         value_name = "OUT",
-        conflicts_with = "mcap",
-        required_unless_present = "mcap"
+        conflicts_with_all = ["mcap", "takes"],
+        required_unless_present_any = ["mcap", "takes"]
     )]
     pub csv: Option<PathBuf>,
     /// Write the whole log as MCAP to this file.
-    #[arg(long, value_name = "OUT")]
+    #[arg(long, value_name = "OUT", conflicts_with = "takes")]
     pub mcap: Option<PathBuf>,
+    /// Write every take and every operator correction (takeover until hand-back) as
+    /// demonstration CSV into this directory, with a manifest `STEM-takes.json`.
+    #[arg(long, value_name = "DIR")]
+    pub takes: Option<PathBuf>,
     /// Take number (0-based, as `reprise inspect` lists them) for `--csv`.
     #[arg(long, default_value_t = 0)]
     pub take: usize,
-    /// Signal for `--csv`: slave-position, slave-velocity, slave-setpoint, slave-applied-force,
+    /// Signal for `--csv` and `--takes`: slave-position, slave-velocity, slave-setpoint, slave-applied-force,
     /// slave-contact-force, master-position, master-velocity, master-force, aux.
     #[arg(long, default_value = "slave-position")]
     pub signal: String,
@@ -67,14 +77,35 @@ pub fn run(args: Args) -> Result<()> {
         );
         return Ok(());
     }
-    let Some(out) = &args.csv else {
-        bail!("give --csv OUT or --mcap OUT")
-    };
     let signal: Signal = args.signal.parse()?;
     let log = read_log(&args.log)?;
     if let Some(w) = log.recovery.damage_summary() {
         eprintln!("WARNING: {}: {w}", args.log.display());
     }
+    if let Some(dir) = &args.takes {
+        let m = export_takes(&log, &args.log, signal, dir, args.force)?;
+        for s in &m.segments {
+            let what = format!("{:?} {}", s.kind, s.index).to_lowercase();
+            match (&s.file, &s.not_written) {
+                (Some(f), _) => println!(
+                    "{what}: {} ({} rows, {:.2} s, {})",
+                    dir.join(f).display(),
+                    s.rows,
+                    s.duration_s,
+                    s.ended_by
+                ),
+                (None, why) => println!(
+                    "{what}: not written ({})",
+                    why.as_deref().unwrap_or("unknown reason")
+                ),
+            }
+        }
+        println!("wrote {} file(s) to {}", m.files().count(), dir.display());
+        return Ok(());
+    }
+    let Some(out) = &args.csv else {
+        bail!("give --csv OUT, --takes DIR or --mcap OUT")
+    };
     let frames = log.take_frames(args.take)?;
     let r = write_take_csv(frames, args.take, signal, create(out, args.force)?)?;
     println!(

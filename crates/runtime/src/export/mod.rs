@@ -1,8 +1,10 @@
 //! Export of logs: a take to the demonstration CSV that `reprise learn` reads ([`csv`]) and a
-//! whole log to MCAP for robotics viewers such as Foxglove ([`mcap`]).
+//! whole log to MCAP for robotics viewers such as Foxglove ([`mcap`]); every take and operator
+//! correction of a log at once, with a manifest ([`takes`]).
 
 pub mod csv;
 pub mod mcap;
+pub mod takes;
 
 /// Errors exporting.
 #[derive(Debug, thiserror::Error)]
@@ -22,6 +24,9 @@ pub enum ExportError {
     /// Frame times do not increase (the log is damaged).
     #[error("frame times do not increase at tick {0}")]
     NonMonotone(u64),
+    /// An output file exists and overwriting was not asked for.
+    #[error("{} exists (overwrite it explicitly)", .0.display())]
+    Exists(std::path::PathBuf),
     /// Encoding a message failed.
     #[error("cannot encode a message: {0}")]
     Encode(String),

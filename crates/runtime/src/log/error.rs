@@ -39,4 +39,10 @@ pub enum LogError {
         /// Number of takes.
         count: usize,
     },
+    /// A correction whose frames the log does not hold.
+    #[error("correction {index} spans frames the log does not have")]
+    NoSuchCorrection {
+        /// The correction (0-based).
+        index: usize,
+    },
 }

@@ -11,6 +11,7 @@
 //! ```
 
 pub mod codec;
+pub mod corrections;
 mod error;
 mod frame;
 mod header;
@@ -18,6 +19,7 @@ mod reader;
 pub mod takes;
 mod trailer;
 
+pub use corrections::{find_corrections, Correction, CorrectionEnd};
 pub use error::LogError;
 pub use frame::Frame;
 pub use header::{software_version, LogHeader};

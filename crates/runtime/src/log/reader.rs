@@ -359,6 +359,25 @@ impl Log {
     }
 }
 
+impl Log {
+    /// The operator's corrections (takeover until hand-back), in order.
+    pub fn corrections(&self) -> Vec<super::corrections::Correction> {
+        super::corrections::find_corrections(&self.frames)
+    }
+
+    /// The frames of `correction` (one of [`Log::corrections`]).
+    pub fn correction_frames(
+        &self,
+        correction: &super::corrections::Correction,
+    ) -> Result<&[Frame], LogError> {
+        self.frames
+            .get(correction.span.first_frame..=correction.span.last_frame)
+            .ok_or(LogError::NoSuchCorrection {
+                index: correction.span.index,
+            })
+    }
+}
+
 /// Read the whole log at `path`, recovering what a cut-off file holds.
 pub fn read_log(path: &Path) -> Result<Log, LogError> {
     let mut r = LogReader::open(path)?;

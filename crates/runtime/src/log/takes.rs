@@ -56,7 +56,13 @@ impl TakeScanner {
 
     /// Feed the frame at position `index` of the log.
     pub fn push(&mut self, index: usize, f: &Frame) {
-        match (&mut self.open, f.in_take) {
+        self.push_marked(index, f, f.in_take);
+    }
+
+    /// Feed the frame at position `index`, inside a segment when `on` (segments other than
+    /// takes, such as corrections, are found with the same bookkeeping).
+    pub fn push_marked(&mut self, index: usize, f: &Frame, on: bool) {
+        match (&mut self.open, on) {
             (Some(t), true) => {
                 t.last_frame = index;
                 t.end_tick = f.tick;
