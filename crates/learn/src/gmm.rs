@@ -421,11 +421,25 @@ fn fit_at(
     opts: &FitOptions,
     level: Level,
 ) -> Result<(Gmm, FitReport)> {
+    fit_weighted_at(data, d, circular, k, &[], opts, level)
+}
+
+/// [`fit_at`] with point weights already normalised ([`normalised_weights`]; empty: equal).
+fn fit_weighted_at(
+    data: &[f64],
+    d: usize,
+    circular: &[bool],
+    k: usize,
+    weights: &[f64],
+    opts: &FitOptions,
+    level: Level,
+) -> Result<(Gmm, FitReport)> {
     let n = check_data(data, d, circular)?;
     let k = k.clamp(1, n);
     let (centres, labels) = kmeans_pp(data, d, k, circular, opts.seed, opts.kmeans_iterations);
     // Initial model: hard responsibilities from the k-means labels, then one M-step.
     let mut em = Em::new_at(data, d, circular, k, opts, level)?;
+    em.point_weights = weights.to_vec();
     em.hard_assign(labels.iter().copied());
     em.means.copy_from_slice(&centres);
     em.m_step();
@@ -437,6 +451,75 @@ pub fn fit_from(init: &Gmm, data: &[f64], opts: &FitOptions) -> Result<(Gmm, Fit
     fit_from_at(init, data, opts, simd::level())
 }
 
+/// [`fit`] with a weight per point: the M-step uses `w_i r_ik` in place of `r_ik`, which
+/// maximises `Σ_i w_i ln p(x_i)`. Weights are finite, non-negative and not all zero; they are
+/// scaled to mean 1 (so only their ratios matter), and equal weights (or none) give exactly
+/// [`fit`]'s result.
+pub fn fit_weighted(
+    data: &[f64],
+    d: usize,
+    circular: &[bool],
+    k: usize,
+    weights: &[f64],
+    opts: &FitOptions,
+) -> Result<(Gmm, FitReport)> {
+    let n = check_data(data, d, circular)?;
+    let w = normalised_weights(weights, n)?;
+    fit_weighted_at(data, d, circular, k, &w, opts, simd::level())
+}
+
+/// [`fit_from`] with a weight per point (as [`fit_weighted`]).
+pub fn fit_from_weighted(
+    init: &Gmm,
+    data: &[f64],
+    weights: &[f64],
+    opts: &FitOptions,
+) -> Result<(Gmm, FitReport)> {
+    let n = check_data(data, init.dim, &init.circular)?;
+    let w = normalised_weights(weights, n)?;
+    fit_from_weighted_at(init, data, &w, opts, simd::level())
+}
+
+/// Checks `n` weights of `what` (points, takes): finite, non-negative, not all zero.
+pub(crate) fn check_weights(what: &str, weights: &[f64], n: usize) -> Result<()> {
+    if weights.len() != n {
+        return Err(LearnError::Usage(format!(
+            "{} {what} weights for {n} {what}s",
+            weights.len()
+        )));
+    }
+    if let Some((i, w)) = weights
+        .iter()
+        .enumerate()
+        .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+    {
+        return Err(LearnError::Usage(format!(
+            "{what} weight [{i}] = {w} is not finite and non-negative"
+        )));
+    }
+    if !weights.iter().any(|w| *w > 0.0) {
+        return Err(LearnError::Usage(format!("every {what} weight is 0")));
+    }
+    Ok(())
+}
+
+/// Point weights scaled to mean 1, or empty when they are all equal (or not given).
+fn normalised_weights(weights: &[f64], n: usize) -> Result<Vec<f64>> {
+    if weights.is_empty() {
+        return Ok(Vec::new());
+    }
+    check_weights("point", weights, n)?;
+    let sum: f64 = weights.iter().sum();
+    if !(sum > 0.0 && sum.is_finite()) {
+        return Err(LearnError::Usage("point weights sum beyond f64".into()));
+    }
+    if weights.iter().all(|w| *w == weights[0]) {
+        return Ok(Vec::new());
+    }
+    let scale = n as f64 / sum;
+    Ok(weights.iter().map(|w| w * scale).collect())
+}
+
 /// [`fit_from`] with the kernels at `level`.
 fn fit_from_at(
     init: &Gmm,
@@ -444,8 +527,20 @@ fn fit_from_at(
     opts: &FitOptions,
     level: Level,
 ) -> Result<(Gmm, FitReport)> {
+    fit_from_weighted_at(init, data, &[], opts, level)
+}
+
+/// [`fit_from_at`] with point weights already normalised ([`normalised_weights`]; empty: equal).
+fn fit_from_weighted_at(
+    init: &Gmm,
+    data: &[f64],
+    weights: &[f64],
+    opts: &FitOptions,
+    level: Level,
+) -> Result<(Gmm, FitReport)> {
     check_data(data, init.dim, &init.circular)?;
     let mut em = Em::new_at(data, init.dim, &init.circular, init.k(), opts, level)?;
+    em.point_weights = weights.to_vec();
     em.weights.copy_from_slice(&init.weights);
     em.means.copy_from_slice(&init.means);
     em.covs.copy_from_slice(&init.covs);
@@ -796,6 +891,9 @@ pub(crate) struct Em {
     level: Level,
     opts: FitOptions,
     reseeded: usize,
+    /// `n` weights of the points, mean 1, applied to the responsibilities before each M-step;
+    /// empty: every point weighs 1 (and nothing is multiplied).
+    pub point_weights: Vec<f64>,
 }
 
 impl Em {
@@ -859,6 +957,7 @@ impl Em {
             level,
             opts: *opts,
             reseeded: 0,
+            point_weights: Vec::new(),
         })
     }
 
@@ -898,6 +997,9 @@ impl Em {
             self.resp.end_block();
         }
         self.resp.index(self.k);
+        if !self.point_weights.is_empty() {
+            self.resp.scale_points(&self.point_weights);
+        }
     }
 
     fn into_model(self) -> Result<Gmm> {
@@ -941,7 +1043,8 @@ impl Em {
         }
     }
 
-    /// E-step: responsibilities; returns the total log-likelihood.
+    /// E-step: responsibilities; returns the total log-likelihood (with point weights: the
+    /// weighted one, and the responsibilities multiplied by the weights).
     ///
     /// `r_ik = π_k N(x_i; μ_k, Σ_k) / Σ_c π_c N(x_i; μ_c, Σ_c)` in log-sum-exp form, with
     /// `ln π_k N = ln π_k − ½(d ln 2π + ln|Σ_k|) − ½|L_k⁻¹(x_i − μ_k)|²` (differences wrapped on
@@ -963,7 +1066,16 @@ impl Em {
             &mut self.best,
         );
         self.resp.index(self.k);
-        ll
+        if self.point_weights.is_empty() {
+            return ll;
+        }
+        // Weighted EM: the M-step reads `w_i r_ik`; the objective is `Σ w_i ln p(x_i)`.
+        self.resp.scale_points(&self.point_weights);
+        self.point_weights
+            .iter()
+            .zip(&self.point_ll)
+            .map(|(w, l)| w * l)
+            .sum()
     }
 
     /// M-step from the current responsibilities, with the covariance floor and re-seeding of
@@ -1227,6 +1339,42 @@ mod tests {
         assert!((g.mean(b)[0] - 6.0).abs() < 0.03 && (g.mean(b)[1] + 4.0).abs() < 0.1);
         assert!((g.cov(b)[0] - 0.25).abs() < 0.02 && (g.cov(b)[3] - 4.0).abs() < 0.15);
         assert!(g.cov(b)[1].abs() < 0.05);
+    }
+
+    #[test]
+    fn integer_weights_act_like_repeated_points() {
+        let data = sample_known(600, 4);
+        let d = 2;
+        let n = data.len() / d;
+        let opts = FitOptions {
+            reg_relative: 0.0,
+            max_iterations: 20,
+            tolerance: 0.0,
+            ..FitOptions::default()
+        };
+        let init = fit(&data, d, &[false, false], 3, &opts).unwrap().0;
+        // Points of the first half counted twice: by weight, and by repeating them.
+        let w: Vec<f64> = (0..n).map(|i| if i < n / 2 { 2.0 } else { 1.0 }).collect();
+        let mut repeated = data.clone();
+        repeated.extend_from_slice(&data[..n / 2 * d]);
+        let a = fit_from_weighted(&init, &data, &w, &opts).unwrap().0;
+        let b = fit_from(&init, &repeated, &opts).unwrap().0;
+        for (x, y) in a
+            .means
+            .iter()
+            .chain(&a.covs)
+            .chain(&a.weights)
+            .zip(b.means.iter().chain(&b.covs).chain(&b.weights))
+        {
+            assert!((x - y).abs() <= 1e-9 * y.abs().max(1e-6), "{x} vs {y}");
+        }
+        // Equal weights are no weights, to the bit.
+        let c = fit_from_weighted(&init, &data, &vec![3.0; n], &opts)
+            .unwrap()
+            .0;
+        assert_eq!(c, fit_from(&init, &data, &opts).unwrap().0);
+        assert!(fit_from_weighted(&init, &data, &[1.0], &opts).is_err());
+        assert!(fit_from_weighted(&init, &data, &vec![0.0; n], &opts).is_err());
     }
 
     #[test]

@@ -15,9 +15,9 @@
 use crate::baselines;
 use crate::demo::Demonstration;
 use crate::error::{LearnError, Result};
-use crate::gmm::fit_from;
+use crate::gmm::fit_from_weighted;
 use crate::options::{LearnOptions, Method};
-use crate::phase_em::{assemble, phase_em, EmProgress, ModelForm};
+use crate::phase_em::{assemble, phase_em_weighted, EmProgress, ModelForm};
 use crate::prepare::Prepared;
 pub use crate::prepare::{LearnReport, Learned, TakeReport};
 use crate::preprocess::{Processed, SavitzkyGolay};
@@ -143,8 +143,9 @@ fn em_dmp(
             .collect();
         let nd = dofs.len();
         let positions: Vec<usize> = (nd..2 * nd).collect();
-        let mut res = phase_em(
+        let mut res = phase_em_weighted(
             &takes,
+            &opts.take_weights,
             cols.len(),
             &positions,
             r,
@@ -177,9 +178,19 @@ fn em_dmp(
                 })
                 .collect::<Result<_>>()?;
             let data = assemble(&retimed, cols.len(), &res.progress, canonical);
-            res.gmm = fit_from(
+            let row_w: Vec<f64> = if opts.take_weights.is_empty() {
+                Vec::new()
+            } else {
+                retimed
+                    .iter()
+                    .zip(&opts.take_weights)
+                    .flat_map(|(t, &w)| std::iter::repeat_n(w, t.len() / cols.len()))
+                    .collect()
+            };
+            res.gmm = fit_from_weighted(
                 &res.gmm,
                 &data,
+                &row_w,
                 &opts.em.fit_options(opts.em.inner_iterations.max(20)),
             )?
             .0;

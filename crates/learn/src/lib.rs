@@ -28,13 +28,15 @@
 //! [`phase_path`] and [`phase_em`] (alignment), [`options`] (every setting, a leaf module),
 //! [`prepare`] (the preparation every method shares), [`learn`] (the entry point and phase-EM
 //! encoding), [`baselines`] (DTW alignment and encoding), [`skill`], [`skill_file`],
-//! [`stepper`] (the 1 kHz executor and start-phase inference), [`rollout`] (offline execution).
+//! [`stepper`] (the 1 kHz executor and start-phase inference), [`rollout`] (offline execution),
+//! [`adapt`] (re-registering a skill onto an operator's correction).
 
 #![cfg_attr(test, allow(clippy::unwrap_used, clippy::expect_used))]
 // `!(x > 0.0)` is how numerical code here rejects NaN along with non-positive values, and index
 // loops mirror the equations they implement.
 #![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
 
+pub mod adapt;
 pub mod baselines;
 pub mod canonical;
 pub mod cholesky;
@@ -62,7 +64,7 @@ pub mod transform;
 pub use canonical::{CanonicalSystem, SkillKind};
 pub use demo::{check_consistent, read_demonstrations, Demonstration};
 pub use error::{LearnError, Location, Result};
-pub use gmm::{fit, fit_from, FitOptions, FitReport, Gmm};
+pub use gmm::{fit, fit_from, fit_from_weighted, fit_weighted, FitOptions, FitReport, Gmm};
 pub use gmr::GmrQuery;
 pub use learn::learn;
 pub use options::{Amplitude, LearnOptions, Method, StartPhaseMethod};

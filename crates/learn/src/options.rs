@@ -132,6 +132,11 @@ pub struct LearnOptions {
     /// After phase-EM, re-time every take's forcing terms to the reference's phase rate and refit
     /// (ours; the paper keeps each take's own timing).
     pub retime_forcing: bool,
+    /// Weight of each demonstration in the EM's M-steps, in the order given (empty: equal
+    /// weights). Only the ratios matter; a re-learn from corrections gives recent corrections
+    /// more weight ([`crate::adapt::RecencyWeights`]). EM-DMP only.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub take_weights: Vec<f64>,
 }
 
 impl Default for LearnOptions {
@@ -157,6 +162,7 @@ impl LearnOptions {
             units: "m".into(),
             start_phase: StartPhaseMethod::Posterior,
             retime_forcing: false,
+            take_weights: Vec::new(),
         }
     }
 
@@ -211,6 +217,20 @@ impl LearnOptions {
                 "discrete_s_end {} must be in (0, 1)",
                 self.discrete_s_end
             ));
+        }
+        if !self.take_weights.is_empty() && self.method != Method::EmDmp {
+            return bad(format!(
+                "take weights need the em-dmp method, not {}",
+                self.method.as_str()
+            ));
+        }
+        if let Some((j, w)) = self
+            .take_weights
+            .iter()
+            .enumerate()
+            .find(|(_, w)| !(w.is_finite() && **w >= 0.0))
+        {
+            return bad(format!("take_weights[{j}] = {w} must be finite and ≥ 0"));
         }
         if self.method == Method::EmDmpPaper {
             let p = Self::paper_for(self.kind);

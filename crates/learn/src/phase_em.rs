@@ -21,7 +21,7 @@ use crate::canonical::CanonicalSystem;
 use crate::cholesky::{cholesky, solve};
 use crate::circular::{circular_mean, unwrap_in_place, wrap_2pi, wrap_pi};
 use crate::error::{LearnError, Result};
-use crate::gmm::{bic, fit, fit_from, Em, FitOptions, Gmm};
+use crate::gmm::{bic, fit_from_weighted, fit_weighted, Em, FitOptions, Gmm};
 use crate::phase_path::{phase_of_progress, PathModel, PathSettings};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
@@ -274,6 +274,44 @@ pub fn phase_em(
     group: (usize, usize),
     progress: &mut dyn FnMut(&EmProgress),
 ) -> Result<PhaseEmResult> {
+    phase_em_weighted(
+        takes,
+        &[],
+        d_o,
+        positions,
+        reference,
+        canonical,
+        opts,
+        group,
+        progress,
+    )
+}
+
+/// [`phase_em`] with a weight per take: every sample of take `j` weighs `take_weights[j]` in
+/// the M-steps (the responsibilities are multiplied by it, [`crate::gmm::fit_weighted`]), so the
+/// model follows the heavier takes; the alignment of each take is unchanged. Empty or equal
+/// weights give exactly [`phase_em`]'s result. Needs the monotone-path phase update (the paper's
+/// expectation update has its own M-step, which is not weighted).
+#[allow(clippy::too_many_arguments)]
+pub fn phase_em_weighted(
+    takes: &[Vec<f64>],
+    take_weights: &[f64],
+    d_o: usize,
+    positions: &[usize],
+    reference: usize,
+    canonical: CanonicalSystem,
+    opts: &PhaseEmOptions,
+    group: (usize, usize),
+    progress: &mut dyn FnMut(&EmProgress),
+) -> Result<PhaseEmResult> {
+    if !take_weights.is_empty() {
+        crate::gmm::check_weights("take", take_weights, takes.len())?;
+        if matches!(opts.update, PhaseUpdate::Expectation { .. }) {
+            return Err(LearnError::Usage(
+                "take weights need the monotone-path phase update".into(),
+            ));
+        }
+    }
     let report = |p: &mut dyn FnMut(&EmProgress), stage, stat, max| {
         p(&EmProgress {
             group: group.0,
@@ -295,6 +333,15 @@ pub fn phase_em(
             "a take has fewer than 4 samples after preprocessing".into(),
         ));
     }
+    // One weight per row of the assembled data (empty: equal weights).
+    let row_w: Vec<f64> = if take_weights.iter().all(|w| *w == take_weights[0]) {
+        Vec::new()
+    } else {
+        lens.iter()
+            .zip(take_weights)
+            .flat_map(|(&n, &w)| std::iter::repeat_n(w, n))
+            .collect()
+    };
     let n_ref = lens[reference];
     let circular = canonical.is_circular();
     let d = d_o + 1;
@@ -385,6 +432,7 @@ pub fn phase_em(
             k_align,
             opts,
             &prog[reference..=reference],
+            &[],
         )?;
         let pm = path_model(&gmm, grid)?;
         let st = path_settings(grid, clip, speed);
@@ -408,7 +456,12 @@ pub fn phase_em(
             // M-step.
             let (model, ll) = match (&gmm, opts.update) {
                 (Some(g), PhaseUpdate::MonotonePath { .. }) => {
-                    let (m, r) = fit_from(g, &data, &opts.fit_options(opts.inner_iterations))?;
+                    let (m, r) = fit_from_weighted(
+                        g,
+                        &data,
+                        &row_w,
+                        &opts.fit_options(opts.inner_iterations),
+                    )?;
                     (m, r.log_likelihood)
                 }
                 (Some(g), PhaseUpdate::Expectation { .. }) => {
@@ -426,6 +479,7 @@ pub fn phase_em(
                         opts,
                         &prog,
                         opts.inner_iterations.max(1),
+                        &row_w,
                     )?;
                     let ll = m.log_likelihood(&data)?;
                     (m, ll)
@@ -525,7 +579,7 @@ pub fn phase_em(
             let handles: Vec<_> = cands
                 .iter()
                 .map(|&cand| {
-                    let (data, circ, prog) = (&data, &circ, &prog);
+                    let (data, circ, prog, row_w) = (&data, &circ, &prog, &row_w);
                     scope.spawn(move || -> Result<(usize, f64, Gmm)> {
                         let m = fit_group_capped(
                             data,
@@ -535,6 +589,7 @@ pub fn phase_em(
                             opts,
                             prog,
                             opts.inner_iterations.max(1),
+                            row_w,
                         )?;
                         let ll = m.log_likelihood(data)?;
                         Ok((cand, bic(ll, m.k(), d, n), m))
@@ -573,11 +628,11 @@ pub fn phase_em(
     let final_gmm = match gmm {
         Some(g) => match opts.update {
             PhaseUpdate::MonotonePath { .. } => {
-                fit_from(&g, &data, &opts.fit_options(opts.inner_iterations))?.0
+                fit_from_weighted(&g, &data, &row_w, &opts.fit_options(opts.inner_iterations))?.0
             }
             PhaseUpdate::Expectation { .. } => g,
         },
-        None => fit_group(&data, d, &circ, k, opts, &prog)?,
+        None => fit_group(&data, d, &circ, k, opts, &prog, &row_w)?,
     };
     report(progress, Stage::Done, None, opts.max_iterations);
     let spans = prog
@@ -643,7 +698,8 @@ fn incomplete_rows(lens: &[usize], reference: usize) -> Vec<bool> {
         .collect()
 }
 
-/// Fits a fresh model to `[o, s]` data with the configured initialisation.
+/// Fits a fresh model to `[o, s]` data with the configured initialisation; `row_w`: a weight
+/// per row, or empty for equal weights.
 fn fit_group(
     data: &[f64],
     d: usize,
@@ -651,10 +707,12 @@ fn fit_group(
     k: usize,
     opts: &PhaseEmOptions,
     prog: &[Vec<f64>],
+    row_w: &[f64],
 ) -> Result<Gmm> {
-    fit_group_capped(data, d, circ, k, opts, prog, 50)
+    fit_group_capped(data, d, circ, k, opts, prog, 50, row_w)
 }
 
+#[allow(clippy::too_many_arguments)]
 fn fit_group_capped(
     data: &[f64],
     d: usize,
@@ -663,14 +721,15 @@ fn fit_group_capped(
     opts: &PhaseEmOptions,
     prog: &[Vec<f64>],
     max_iterations: usize,
+    row_w: &[f64],
 ) -> Result<Gmm> {
     let fo = opts.fit_options(max_iterations);
     match opts.init {
-        GmmInit::KMeansPlusPlus => Ok(fit(data, d, circ, k, &fo)?.0),
+        GmmInit::KMeansPlusPlus => Ok(fit_weighted(data, d, circ, k, row_w, &fo)?.0),
         GmmInit::PhaseBins => {
             let flat: Vec<f64> = prog.iter().flatten().copied().collect();
             let init = phase_bin_init(data, d, circ, k, &flat, opts.reg_relative)?;
-            Ok(fit_from(&init, data, &fo)?.0)
+            Ok(fit_from_weighted(&init, data, row_w, &fo)?.0)
         }
     }
 }

@@ -627,6 +627,19 @@ impl Resps {
         }
     }
 
+    /// Multiplies every stored responsibility of point `i` by `w[i]` (0 past `w`): the
+    /// per-point weights of a weighted M-step.
+    pub(crate) fn scale_points(&mut self, w: &[f64]) {
+        for (at, e) in self.entries.iter().enumerate() {
+            let base = e.block as usize * B;
+            if let Some(vals) = self.values.get_mut(at * B..(at + 1) * B) {
+                for (i, v) in vals.iter_mut().enumerate() {
+                    *v *= w.get(base + i).copied().unwrap_or(0.0);
+                }
+            }
+        }
+    }
+
     /// Responsibility of component `c` for point `i` (0 when not stored).
     pub(crate) fn get(&self, i: usize, c: usize) -> f64 {
         let b = i / B;
