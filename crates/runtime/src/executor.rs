@@ -38,6 +38,7 @@ pub use learned::{LearnedSkill, LearnedSkillError};
 pub use primitive::{Primitive, PrimitiveSample};
 
 use crate::controller::{Controller, ControllerOutput};
+use crate::supervisor::SkillSlot;
 use crate::tick::{Events, TickInput};
 use reprise_hal::{DeviceInfo, ImpedanceCommand, MasterCommand, MasterToSlave, SlaveCommand, Vec3};
 use serde::{Deserialize, Serialize};
@@ -202,6 +203,8 @@ pub struct SkillExecutor {
     start_position_m: Vec3,
     last: PrimitiveSample,
     approach: Option<Approach>,
+    /// Cycles completed in this run by skill versions swapped out since the engage.
+    cycles_before: f64,
 }
 
 impl std::fmt::Debug for SkillExecutor {
@@ -243,6 +246,7 @@ impl SkillExecutor {
                 acceleration_mps2: Vec3::zeros(),
             },
             approach: None,
+            cycles_before: 0.0,
         })
     }
 
@@ -272,9 +276,32 @@ impl SkillExecutor {
         self.phase
     }
 
-    /// Cycles completed in this run.
+    /// Cycles completed in this run (by every skill version that ran in it).
     pub fn cycles_completed(&self) -> f64 {
-        self.primitive.cycles_completed()
+        self.cycles_before + self.primitive.cycles_completed()
+    }
+
+    /// Take the skill version waiting in `slot`, if any and the slot is free right now
+    /// ([`SkillSlot::try_swap`]), `version` being the one running. While a run is in progress
+    /// the new primitive is seeded from the measured state (as at an engage) and the run goes
+    /// on: cycles already completed still count. Never waits, allocates or frees.
+    pub fn swap_skill(&mut self, slot: &SkillSlot, version: &mut u32, input: &TickInput) -> bool {
+        let done = self.primitive.cycles_completed();
+        if !slot.try_swap(&mut self.primitive, version) {
+            return false;
+        }
+        if matches!(self.phase, ExecutorPhase::Starting | ExecutorPhase::Running) {
+            self.cycles_before += done;
+            let x = input.slave.position_m;
+            let v = input.slave.velocity_mps;
+            self.primitive.reset(&x, &v);
+            self.last = PrimitiveSample {
+                position_m: x,
+                velocity_mps: v,
+                acceleration_mps2: Vec3::zeros(),
+            };
+        }
+        true
     }
 
     /// The start phase inferred at the last engage.
@@ -336,6 +363,7 @@ impl Controller for SkillExecutor {
         };
         self.approach = None;
         self.elapsed_s = 0.0;
+        self.cycles_before = 0.0;
         self.phase = ExecutorPhase::Starting;
     }
 
@@ -351,7 +379,7 @@ impl Controller for SkillExecutor {
             }
             if let Some(n) = self.cycles_target {
                 // A tolerance for the phase's floating-point accumulation over many ticks.
-                if self.primitive.cycles_completed() >= f64::from(n) - 1e-9 {
+                if self.cycles_completed() >= f64::from(n) - 1e-9 {
                     self.begin_finishing();
                 }
             }

@@ -42,6 +42,10 @@ pub struct Status {
     pub commands_accepted: u64,
     /// Commands refused (not valid in the mode they arrived in) since the start.
     pub commands_rejected: u64,
+    /// The skill version loaded in the executor (0 before any version number was given).
+    pub skill_version: u32,
+    /// Skill versions swapped in since the start.
+    pub skill_swaps: u64,
 }
 
 impl Default for Status {
@@ -61,6 +65,8 @@ impl Default for Status {
             trips: 0,
             commands_accepted: 0,
             commands_rejected: 0,
+            skill_version: 0,
+            skill_swaps: 0,
         }
     }
 }

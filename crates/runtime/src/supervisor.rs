@@ -35,16 +35,22 @@
 //!   (→ Teleop aligning or Hold, `on_finish`), trips (→ Hold). Each pushes
 //!   [`Event::ModeChanged`] with its cause and is logged with `tracing` (static strings and `Copy`
 //!   fields only).
+//! - **Skill versions**: a new version offered in the [`SkillSlot`] (by a thread that adapts
+//!   the skill) replaces the loaded one while no skill runs, or at the next cycle boundary of
+//!   the running skill; the new primitive is seeded from the measured state and faded in by the
+//!   [`TransferBlend`] like any switch, and [`Event::SkillSwapped`] records the version.
 //! - **Status** is published to a [`StatusBoard`] without ever waiting.
 //!
 //! The tick neither allocates, nor blocks, nor locks anything it could wait for.
 
 mod blend;
+mod skill_slot;
 mod takeover;
 
 pub use crate::command::{Command, CommandError, CommandInbox, CommandSender};
 pub use crate::status::{Status, StatusBoard};
 pub use blend::{smoothstep_weight, TransferBlend};
+pub use skill_slot::{SkillOffer, SkillSlot};
 pub use takeover::TakeoverDetector;
 
 use crate::controller::{Controller, ControllerOutput};
@@ -293,6 +299,12 @@ pub struct Supervisor {
     engage_waiting_until_s: Option<f64>,
     /// The loop is asked to re-enable the devices (taken by `take_enable_request`).
     enable_requested: bool,
+    /// Where new skill versions are handed over ([`SkillSlot`]).
+    skill_slot: Arc<SkillSlot>,
+    /// The loaded skill's version.
+    skill_version: u32,
+    /// Whole cycles the running skill had completed at the last tick.
+    cycle_floor: f64,
 }
 
 impl std::fmt::Debug for Supervisor {
@@ -377,6 +389,9 @@ impl Supervisor {
             mode_changed_this_tick: false,
             engage_waiting_until_s: None,
             enable_requested: false,
+            skill_slot: Arc::new(SkillSlot::new()),
+            skill_version: 0,
+            cycle_floor: 0.0,
         })
     }
 
@@ -396,6 +411,56 @@ impl Supervisor {
             self.status.skill_loaded = true;
         }
         Ok(())
+    }
+
+    /// The version number of the loaded skill (recorded in the status and in the
+    /// [`Event::SkillSwapped`] of later swaps).
+    pub fn set_skill_version(&mut self, version: u32) {
+        self.skill_version = version;
+        self.status.skill_version = version;
+    }
+
+    /// Where a thread that adapts the skill offers new versions: the supervisor swaps one in
+    /// while no skill runs, or at the next cycle boundary of the running skill, with the
+    /// transfer blend of any switch ([`SkillSlot`]).
+    pub fn skill_slot(&self) -> Arc<SkillSlot> {
+        Arc::clone(&self.skill_slot)
+    }
+
+    /// Swap in a waiting skill version when allowed (see [`Supervisor::skill_slot`]).
+    fn swap_skill(&mut self, input: &TickInput, events: &mut Events) {
+        let Some(ex) = self.executor.as_mut() else {
+            return;
+        };
+        let running = self.active == ActiveController::Executor;
+        if running {
+            let whole = ex.cycles_completed().floor();
+            let boundary = whole > self.cycle_floor;
+            self.cycle_floor = whole;
+            if !boundary || ex.phase() != ExecutorPhase::Running {
+                return;
+            }
+        } else {
+            self.cycle_floor = 0.0;
+        }
+        if !ex.swap_skill(&self.skill_slot, &mut self.skill_version, input) {
+            return;
+        }
+        if running {
+            self.blend
+                .start(self.last_slave, input.t_s, self.cfg.transfer_blend_s);
+        }
+        self.status.skill_version = self.skill_version;
+        self.status.skill_swaps += 1;
+        self.mode_changed_this_tick = true;
+        events.push(Event::SkillSwapped {
+            version: self.skill_version,
+        });
+        tracing::info!(
+            version = self.skill_version,
+            running,
+            "supervisor: skill version swapped in"
+        );
     }
 
     /// [`Supervisor::set_skill`], by value.
@@ -777,6 +842,11 @@ impl TickHandler for Supervisor {
                 self.status.takeovers += 1;
                 self.switch(Target::TeleopCoupled, Cause::Takeover, input, events);
             }
+        }
+
+        // A new skill version, at a cycle boundary of the running skill or while none runs.
+        if trip.is_none() {
+            self.swap_skill(input, events);
         }
 
         // The one active controller.

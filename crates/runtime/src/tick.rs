@@ -189,6 +189,12 @@ pub enum Event {
     },
     /// The safety layer tripped.
     Tripped(TripReason),
+    /// A new skill version took over the skill executor at this tick (at a cycle boundary of
+    /// the running skill, or while none ran); every later tick is commanded by it.
+    SkillSwapped {
+        /// The version now in use.
+        version: u32,
+    },
     /// A device read or write failed.
     DeviceError {
         /// Which device.

@@ -254,6 +254,10 @@ pub fn encode_event(e: &Event) -> [u8; EVENT_LEN] {
             };
             b[..3].copy_from_slice(&[6, role, kind_code(kind)]);
         }
+        Event::SkillSwapped { version } => {
+            b[0] = 7;
+            b[1..5].copy_from_slice(&version.to_le_bytes());
+        }
     }
     b
 }
@@ -282,6 +286,9 @@ pub fn decode_event(b: [u8; EVENT_LEN]) -> Result<Event, DecodeError> {
                 }
             },
             kind: kind_of(b[2])?,
+        },
+        7 => Event::SkillSwapped {
+            version: u32::from_le_bytes([b[1], b[2], b[3], b[4]]),
         },
         code => {
             return Err(DecodeError::UnknownCode {
@@ -537,6 +544,7 @@ mod tests {
             Event::TakeStopped,
             Event::Clamped { limit: 2 },
             Event::Tripped(TripReason::TrackingError),
+            Event::SkillSwapped { version: 70_000 },
             Event::ModeChanged {
                 from: Mode::Replay,
                 to: Mode::AutoFinishing,

@@ -1,0 +1,107 @@
+//! Handing a new skill version to the running supervisor without ever making the loop wait.
+//!
+//! A thread that adapts the skill (re-registration, re-learning) builds the new version's
+//! primitive — every allocation happens there — and [`SkillSlot::offer`]s it. The loop looks at
+//! the slot only with `try_lock` ([`SkillSlot::try_swap`]): when the slot is busy it simply
+//! looks again at a later tick. A swap moves the new primitive in and the old one out into the
+//! slot's `retired` place, so nothing is freed inside the loop either; the adapting thread
+//! collects the retired version ([`SkillSlot::take_retired`]) and drops it. A new offer is
+//! taken only once the previous retired one has been collected.
+//!
+//! The supervisor swaps when no skill runs, or while one runs at a cycle boundary (the
+//! executor's completed cycles cross an integer), and seeds the new primitive from the measured
+//! state with the same transfer blend as any switch of controller (`blend.rs`).
+
+use crate::executor::Primitive;
+use std::sync::Mutex;
+
+/// A skill version offered to the supervisor.
+pub struct SkillOffer {
+    /// Its version number (as written next to the log).
+    pub version: u32,
+    /// Its executor primitive, built outside the loop.
+    pub primitive: Box<dyn Primitive + Send>,
+}
+
+impl std::fmt::Debug for SkillOffer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SkillOffer")
+            .field("version", &self.version)
+            .finish_non_exhaustive()
+    }
+}
+
+#[derive(Default)]
+struct SlotState {
+    incoming: Option<SkillOffer>,
+    retired: Option<SkillOffer>,
+}
+
+/// The one-place mailbox between the adapting thread and the loop.
+#[derive(Default)]
+pub struct SkillSlot {
+    state: Mutex<SlotState>,
+}
+
+impl std::fmt::Debug for SkillSlot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SkillSlot").finish_non_exhaustive()
+    }
+}
+
+impl SkillSlot {
+    /// An empty slot.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Offer `offer` for the next swap (outside the loop; may wait briefly for the loop's
+    /// `try_lock`). An earlier offer not taken yet is replaced and returned.
+    pub fn offer(&self, offer: SkillOffer) -> Option<SkillOffer> {
+        let mut g = self
+            .state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        g.incoming.replace(offer)
+    }
+
+    /// The version the loop swapped out, to drop outside the loop.
+    pub fn take_retired(&self) -> Option<SkillOffer> {
+        let mut g = self
+            .state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        g.retired.take()
+    }
+
+    /// Whether an offer waits to be taken.
+    pub fn pending(&self) -> bool {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .incoming
+            .is_some()
+    }
+
+    /// From the loop: if an offer waits, the slot is free right now and the last retired
+    /// version has been collected, exchange `current` (version `*version`) for the offer.
+    /// Never waits, never allocates or frees.
+    pub fn try_swap(&self, current: &mut Box<dyn Primitive + Send>, version: &mut u32) -> bool {
+        let Ok(mut g) = self.state.try_lock() else {
+            return false;
+        };
+        if g.retired.is_some() {
+            return false;
+        }
+        let Some(offer) = g.incoming.take() else {
+            return false;
+        };
+        let old = std::mem::replace(current, offer.primitive);
+        g.retired = Some(SkillOffer {
+            version: *version,
+            primitive: old,
+        });
+        *version = offer.version;
+        true
+    }
+}
