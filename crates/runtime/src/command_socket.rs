@@ -10,6 +10,9 @@
 //! → {"cmd":"engage"}                 ← {"ok":true,"queued":"engage"}
 //! → {"cmd":"start","cycles":3}       ← {"ok":true,"queued":"start"}
 //! → {"cmd":"subscribe"}              ← {"ok":true,"subscribed":true}, then {"status":{...}} lines
+//! → {"cmd":"skill","action":"list"}  ← {"ok":true,"skill_version":2,"skills":[{...},...]}
+//! → {"cmd":"skill","action":"rollback","version":1}
+//!                                    ← {"ok":true,"rollback":1}
 //! → a JSON object that is no request ← {"ok":false,"error":"..."}
 //! → anything that is not JSON        ← {"ok":false,"error":"..."}, and the connection is closed
 //! ```
@@ -21,6 +24,7 @@
 //! status (`mode`, `commands_accepted`, `commands_rejected`) tells what happened.
 
 use crate::command::{Command, CommandSender};
+use crate::skill_versions::{SkillVersions, VersionRecord};
 use crate::status::{Status, StatusBoard};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
@@ -284,6 +288,18 @@ fn bind_unix(path: &Path) -> Result<CommandListener, CommandSocketError> {
 enum Query {
     Status,
     Subscribe,
+    Skill {
+        action: SkillAction,
+        #[serde(default)]
+        version: Option<u32>,
+    },
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+enum SkillAction {
+    List,
+    Rollback,
 }
 
 #[derive(Debug, Deserialize)]
@@ -304,30 +320,43 @@ struct Reply<'a> {
     subscribed: Option<bool>,
     #[serde(skip_serializing_if = "Option::is_none")]
     error: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    skill_version: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    skills: Option<Vec<VersionRecord>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rollback: Option<u32>,
 }
 
 /// The error sent before closing a connection whose line is no request.
 const NOT_A_REQUEST: &str = "expected one JSON object per line with \"cmd\" one of status, \
-     subscribe, engage, disengage, start (with optional \"cycles\"), stop, hold, replay; closing";
+     subscribe, skill (with \"action\" list or rollback and \"version\"), engage, disengage, \
+     start (with optional \"cycles\"), stop, hold, replay; closing";
 
 impl Reply<'_> {
     fn authenticated() -> Self {
+        Self::ok()
+    }
+
+    /// A success with nothing in it (the other fields are filled in with `..Reply::ok()`).
+    fn ok() -> Self {
         Reply {
             ok: true,
             status: None,
             queued: None,
             subscribed: None,
             error: None,
+            skill_version: None,
+            skills: None,
+            rollback: None,
         }
     }
 
     fn error(e: String) -> Self {
         Reply {
             ok: false,
-            status: None,
-            queued: None,
-            subscribed: None,
             error: Some(e),
+            ..Reply::ok()
         }
     }
 }
@@ -343,6 +372,7 @@ pub struct CommandSocket {
     sender: CommandSender,
     board: Arc<StatusBoard>,
     status_interval: Duration,
+    versions: Option<Arc<SkillVersions>>,
 }
 
 impl CommandSocket {
@@ -353,6 +383,39 @@ impl CommandSocket {
             sender,
             board,
             status_interval: Duration::from_millis(status_interval_ms.max(1)),
+            versions: None,
+        }
+    }
+
+    /// Also answer `skill` requests (list the run's skill versions, roll back to one) from
+    /// `versions`.
+    pub fn with_skill_versions(mut self, versions: Arc<SkillVersions>) -> Self {
+        self.versions = Some(versions);
+        self
+    }
+
+    fn skill_reply(&self, action: SkillAction, version: Option<u32>) -> String {
+        let Some(v) = self.versions.as_ref() else {
+            return to_line(&Reply::error(
+                "this run keeps no skill versions (no skill loaded through the cell)".into(),
+            ));
+        };
+        match (action, version) {
+            (SkillAction::List, _) => to_line(&Reply {
+                skill_version: Some(self.board.latest().0.skill_version),
+                skills: Some(v.list()),
+                ..Reply::ok()
+            }),
+            (SkillAction::Rollback, None) => to_line(&Reply::error(
+                "rollback needs \"version\": the number of a listed version".into(),
+            )),
+            (SkillAction::Rollback, Some(n)) => match v.rollback(n) {
+                Ok(()) => to_line(&Reply {
+                    rollback: Some(n),
+                    ..Reply::ok()
+                }),
+                Err(e) => to_line(&Reply::error(e.to_string())),
+            },
         }
     }
 
@@ -438,32 +501,26 @@ impl CommandSocket {
             Ok(Request::Query(Query::Status)) => {
                 let (s, _) = self.board.latest();
                 to_line(&Reply {
-                    ok: true,
                     status: Some(&s),
-                    queued: None,
-                    subscribed: None,
-                    error: None,
+                    ..Reply::ok()
                 })
+            }
+            Ok(Request::Query(Query::Skill { action, version })) => {
+                self.skill_reply(action, version)
             }
             Ok(Request::Query(Query::Subscribe)) => {
                 return Some((
                     to_line(&Reply {
-                        ok: true,
-                        status: None,
-                        queued: None,
                         subscribed: Some(true),
-                        error: None,
+                        ..Reply::ok()
                     }),
                     true,
                 ))
             }
             Ok(Request::Command(cmd)) => match self.sender.send(cmd) {
                 Ok(()) => to_line(&Reply {
-                    ok: true,
-                    status: None,
                     queued: Some(cmd.as_str()),
-                    subscribed: None,
-                    error: None,
+                    ..Reply::ok()
                 }),
                 Err(e) => to_line(&Reply::error(e.to_string())),
             },

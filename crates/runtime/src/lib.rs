@@ -35,6 +35,7 @@ pub mod profile;
 pub mod realtime;
 pub mod recorder;
 pub mod replay;
+pub mod skill_versions;
 pub mod stats;
 
 pub use clock::{clock_for, Clock, MonotonicClock, VirtualClock};
