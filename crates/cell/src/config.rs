@@ -55,6 +55,8 @@ pub struct Config {
     pub simulation: SimulationConfig,
     /// The recorder (`[recording]`).
     pub recording: RecordingConfig,
+    /// Adaptation from the operator's corrections (`[adapt]`, off by default).
+    pub adapt: crate::adapt::AdaptConfig,
 }
 
 /// Which backend serves a device, with that backend's settings (`backend = "..."`).
@@ -223,6 +225,7 @@ impl Config {
     /// simulator's tables when a device is simulated.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.runtime().validate()?;
+        self.adapt.validate()?;
         for (role, d) in [("master", &self.master), ("slave", &self.slave)] {
             if let DeviceConfig::Net(n) = d {
                 if n.address.trim().is_empty() {
@@ -258,8 +261,9 @@ impl Config {
     /// The default configuration as commented TOML. Parsing it gives [`Config::default`].
     pub fn default_toml() -> String {
         format!(
-            "# Reprise cell configuration. Every key is optional: a missing key takes the value shown here.\n\n{DEVICES_TOML}\n{}",
-            reprise_runtime::Config::default_toml()
+            "# Reprise cell configuration. Every key is optional: a missing key takes the value shown here.\n\n{DEVICES_TOML}\n{}\n{}",
+            reprise_runtime::Config::default_toml(),
+            crate::adapt::DEFAULT_TOML
         )
     }
 }

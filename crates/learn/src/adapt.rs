@@ -159,6 +159,31 @@ impl PlanarRigid {
     }
 }
 
+/// `demo` (positions `x, y, z`) carried by `t`: every sample `p` becomes `t(p)`.
+pub fn transform_demonstration(demo: &Demonstration, t: &PlanarRigid) -> Result<Demonstration> {
+    if demo.dof() != 3 {
+        return Err(LearnError::Usage(format!(
+            "`{}` has {} DOF; a rigid transform needs x, y, z",
+            demo.name,
+            demo.dof()
+        )));
+    }
+    let n = demo.len();
+    let mut cols: Vec<Vec<f64>> = (0..3).map(|_| Vec::with_capacity(n)).collect();
+    for i in 0..n {
+        let p = t.apply([demo.columns[0][i], demo.columns[1][i], demo.columns[2][i]]);
+        for (c, v) in cols.iter_mut().zip(p) {
+            c.push(v);
+        }
+    }
+    Demonstration::new(
+        demo.name.clone(),
+        demo.dof_names.clone(),
+        demo.t_s.clone(),
+        cols,
+    )
+}
+
 /// A fitted transform and how well it explains the pairs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RigidFit {
@@ -668,16 +693,22 @@ pub struct AcceptOptions {
     pub rate_hz: f64,
     /// Phase bins of the comparison per cycle.
     pub bins: usize,
+    /// The comparison with the last good path leaves out the first this many cycles of both
+    /// rollouts: from a start off the path each version first converges to its own cycle, and
+    /// where that transient goes says nothing about the path (the envelope is checked
+    /// throughout).
+    pub settle_cycles: f64,
 }
 
 impl Default for AcceptOptions {
-    /// 10 mm, two cycles at 200 Hz, 720 bins.
+    /// 10 mm, two cycles at 200 Hz, 720 bins, the first half cycle left out of the comparison.
     fn default() -> Self {
         Self {
             max_deviation_m: 0.01,
             cycles: 2.0,
             rate_hz: 200.0,
             bins: 720,
+            settle_cycles: 0.5,
         }
     }
 }
@@ -769,9 +800,11 @@ pub fn check_candidate(
     let deviation_ok = opts.max_deviation_m > 0.0 && opts.max_deviation_m.is_finite();
     let cycles_ok = opts.cycles > 0.0 && opts.cycles <= 100.0;
     let bins_ok = opts.bins >= 8 && opts.bins <= 1 << 20;
-    if !(deviation_ok && cycles_ok && bins_ok) {
+    let settle_ok = opts.settle_cycles >= 0.0 && opts.settle_cycles < opts.cycles;
+    if !(deviation_ok && cycles_ok && bins_ok && settle_ok) {
         return Err(LearnError::InvalidOption(format!(
-            "accept options {opts:?}: max_deviation_m > 0, cycles in (0, 100], bins in [8, 2^20]"
+            "accept options {opts:?}: max_deviation_m > 0, cycles in (0, 100], bins in [8, 2^20], \
+             settle_cycles in [0, cycles)"
         )));
     }
     if candidate.dof() != 3 || last_good.dof() != 3 || start.len() != 3 {
@@ -820,15 +853,28 @@ pub fn check_candidate(
     let old = last_good.rollout(Some(start), length, opts.rate_hz)?;
     // The last good path by phase bin (the latest sample of each bin).
     let canonical = last_good.dmp.canonical;
+    let settle_s = opts.settle_cycles * last_good.reference_period_s;
     let mut table: Vec<Option<[f64; 3]>> = vec![None; opts.bins];
-    for (x, &s) in old.x.iter().zip(&old.phase) {
+    for ((x, &s), _) in old
+        .x
+        .iter()
+        .zip(&old.phase)
+        .zip(&old.t_s)
+        .filter(|(_, t)| **t >= settle_s)
+    {
         let b = (phase_fraction(canonical, s) * opts.bins as f64) as usize;
         if let Some(slot) = table.get_mut(b.min(opts.bins - 1)) {
             *slot = Some([x[0], x[1], x[2]]);
         }
     }
     let (mut worst, mut worst_phase, mut compared) = (0.0f64, 0.0, 0usize);
-    for (x, &s) in new.x.iter().zip(&new.phase) {
+    for ((x, &s), _) in new
+        .x
+        .iter()
+        .zip(&new.phase)
+        .zip(&new.t_s)
+        .filter(|(_, t)| **t >= settle_s)
+    {
         if in_region(candidate.dmp.canonical, corrected, s) {
             continue;
         }

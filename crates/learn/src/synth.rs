@@ -348,6 +348,29 @@ pub fn draw_takes(opts: &SynthOptions, seed: u64) -> Vec<Take> {
         .collect()
 }
 
+/// A correction-like take (drawn with `seed`): from just past hole 1 through hole 3 (three
+/// quarters of a cycle) in 8 s, with its wander scaled to about `wander_m` per term (a hand
+/// guiding a peg into holes wanders less than one demonstrating freely).
+pub fn correction_take(seed: u64, wander_m: f64) -> Take {
+    let opts = SynthOptions {
+        takes: 2,
+        ..SynthOptions::default()
+    };
+    let mut take = draw_takes(&opts, seed)
+        .pop()
+        .unwrap_or_else(|| draw_takes(&SynthOptions::default(), seed).remove(0));
+    take.start_phase = FRAC_PI_2 + 0.02;
+    take.span = 0.75;
+    take.duration_s = 8.0;
+    let scale = wander_m / opts.wander_m;
+    for terms in &mut take.wander {
+        for t in terms.iter_mut() {
+            t.0 *= scale;
+        }
+    }
+    take
+}
+
 /// Samples every take at `rate_hz` (names `take1`, `take2`, ...).
 pub fn sample_takes(takes: &[Take], rate_hz: f64, seed: u64) -> Result<Vec<Demonstration>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);

@@ -3,10 +3,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use rand::SeedableRng;
-use reprise_learn::adapt::{register_correction, transform_skill, PlanarRigid, RegisterOptions};
-use reprise_learn::synth::{draw_takes, hole, sample_takes, SynthOptions, Take, HOVER_Y_M};
+use reprise_learn::adapt::{
+    register_correction, transform_demonstration, transform_skill, PlanarRigid, RegisterOptions,
+};
+use reprise_learn::synth::{
+    correction_take, draw_takes, hole, sample_takes, SynthOptions, Take, HOVER_Y_M,
+};
 use reprise_learn::{learn, Demonstration, LearnOptions, RolloutLength, Skill};
-use std::f64::consts::FRAC_PI_2;
 
 fn skill(seed: u64) -> Skill {
     let takes = draw_takes(&SynthOptions::default(), seed);
@@ -25,15 +28,7 @@ fn plate_motion(deg: f64, shift_m: [f64; 3]) -> PlanarRigid {
 fn moved_take(take: &Take, t: &PlanarRigid, seed: u64) -> Demonstration {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let d = take.sample("correction", 100.0, &mut rng).unwrap();
-    let n = d.len();
-    let mut cols: Vec<Vec<f64>> = (0..3).map(|_| Vec::with_capacity(n)).collect();
-    for i in 0..n {
-        let p = t.apply([d.columns[0][i], d.columns[1][i], d.columns[2][i]]);
-        for a in 0..3 {
-            cols[a].push(p[a]);
-        }
-    }
-    Demonstration::new("correction", d.dof_names.clone(), d.t_s.clone(), cols).unwrap()
+    transform_demonstration(&d, t).unwrap()
 }
 
 /// Largest horizontal distance between where `a` and `b` put the four holes, m.
@@ -83,23 +78,7 @@ fn one_correction_through_the_moved_plate_recovers_its_motion_within_a_third_of_
     // clearance leaves little room to wander: 0.15 mm (the demonstrations the skill was learned
     // from wander 0.7 mm; a correction that wanders as much leaves about that much bias, which
     // no estimate from one segment can remove).
-    let mut take = draw_takes(
-        &SynthOptions {
-            takes: 2,
-            ..SynthOptions::default()
-        },
-        11,
-    )
-    .pop()
-    .unwrap();
-    take.start_phase = FRAC_PI_2 + 0.02;
-    take.span = 0.75;
-    take.duration_s = 8.0;
-    for terms in &mut take.wander {
-        for t in terms.iter_mut() {
-            t.0 *= 0.15 / 0.7;
-        }
-    }
+    let take = correction_take(11, 0.15e-3);
     let corr = moved_take(&take, &truth, 12);
     let reg = register_correction(&s, &corr, &[], &RegisterOptions::default()).unwrap();
     let est = reg.fit.transform;
