@@ -55,10 +55,49 @@ fn check(s: &DemoSummary) {
     for t in &s.takes {
         assert!(t.csv.exists());
     }
+    check_run_mcap(&s.files.run_log.with_extension("mcap"));
     // The summary on disk is the one returned.
     let back: DemoSummary =
         serde_json::from_str(&std::fs::read_to_string(&s.files.summary).unwrap()).unwrap();
     assert_eq!(back.takes, s.takes);
+}
+
+/// The run's MCAP follows the skill: the predicted path of each hand-over's cycle is drawn and
+/// the skill's phase is plotted while it commands the slave, in [0, 2π).
+fn check_run_mcap(path: &std::path::Path) {
+    let bytes = std::fs::read(path).unwrap();
+    let (mut paths, mut phased, mut autonomous) = (0, 0, 0);
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        match m.channel.topic.as_str() {
+            "/scene" => {
+                for e in v["entities"].as_array().unwrap() {
+                    if e["id"] == "predicted_path" {
+                        assert!(e["lines"][0]["points"].as_array().unwrap().len() > 100);
+                        paths += 1;
+                    }
+                }
+            }
+            "/reprise/signals" => {
+                let code = v["mode_code"].as_u64().unwrap();
+                // auto-starting (4) and auto-running (5): the skill commands.
+                if code == 4 || code == 5 {
+                    autonomous += 1;
+                    let p = v["skill_phase_rad"]
+                        .as_f64()
+                        .expect("a phase while the skill runs");
+                    assert!((0.0..std::f64::consts::TAU).contains(&p), "{p}");
+                    phased += 1;
+                } else {
+                    assert!(v["skill_phase_rad"].is_null());
+                }
+            }
+            _ => {}
+        }
+    }
+    assert!(paths > 0, "no predicted path in {}", path.display());
+    assert!(autonomous > 1000 && phased == autonomous);
 }
 
 #[test]
