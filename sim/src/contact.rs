@@ -41,8 +41,8 @@ pub fn penetration(world: &WorldConfig, p: &Vec3) -> Option<(f64, Vec3)> {
     let r_peg = world.peg.radius_m;
     let (hole, rho) = world.nearest_hole(p);
     let free_radius = plate.hole_radius_m - r_peg;
-    let c = plate.top_centre_m;
-    let (dx, dz) = (p.x - c.x, p.z - c.z);
+    // Beside the plate's edges, in the plate's own (turned) axes.
+    let (dx, dz) = world.world_to_plate(p);
     let half = plate.half_size_m + r_peg;
     // Entirely beside, above or below the plate.
     if p.y >= top || p.y <= bottom_face || dx.abs() >= half || dz.abs() >= half {
@@ -72,10 +72,11 @@ pub fn penetration(world: &WorldConfig, p: &Vec3) -> Option<(f64, Vec3)> {
         }
         return Some(best);
     }
-    consider(half - dx, Vec3::x());
-    consider(half + dx, -Vec3::x());
-    consider(half - dz, Vec3::z());
-    consider(half + dz, -Vec3::z());
+    let (ex, ez) = (world.plate_to_world(1.0, 0.0), world.plate_to_world(0.0, 1.0));
+    consider(half - dx, ex);
+    consider(half + dx, -ex);
+    consider(half - dz, ez);
+    consider(half + dz, -ez);
     consider(p.y - bottom_face, -Vec3::y());
     Some(best)
 }

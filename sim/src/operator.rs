@@ -35,6 +35,14 @@
 //! **Learning curve**: take `n` (0-based) has `g = 1 + G exp(−n / N)`: early takes wander more and
 //! vary their speed more.
 //!
+//! ## Corrections
+//! [`Action::WatchForMiss`]: while the skill has the slave the operator watches the peg through
+//! the camera (its delay, noise and the smoothing above). A miss is the seen peg within
+//! `miss_height_m` above the plate top while horizontally farther than the clearance plus
+//! `miss_margin_m` from the nearest hole's axis, for `miss_confirm_s` without a break (a peg
+//! resting on the plate beside a hole). The operator then takes over and guides the peg into
+//! the hole nearest to where it landed (the one the skill went for), knowing where the plate is.
+//!
 //! ## Script
 //! The operator plays a list of [`Action`]s. A [`TakeSpec`] take: reach the start point above the
 //! start hole (minimum-jerk, `move_speed_mps`), settle, press the primary button (the runtime starts
@@ -107,6 +115,21 @@ pub enum Action {
     },
     /// Move the slave (by sight) to a point of the slave frame, m.
     MoveTo(Vec3),
+    /// Watch the skill run the slave (not holding the stylus) for up to `timeout_s` s. At the
+    /// first miss seen — the peg resting on the plate top beside the hole it went for (module
+    /// docs, "Corrections") — take over (grab the stylus pushing with `push_n`, master frame, for
+    /// `push_s` s) and guide the peg through the `quarters` quarters of the cycle from above the
+    /// missed hole (1: into that hole and on to above the next), as a take.
+    WatchForMiss {
+        /// Longest watch, s.
+        timeout_s: f64,
+        /// Push of the takeover, N.
+        push_n: Vec3,
+        /// How long to push, s.
+        push_s: f64,
+        /// Quarters of the cycle to guide (at least 1).
+        quarters: u32,
+    },
 }
 
 /// The operator's habits. Every figure is a documented, seeded parameter.
@@ -159,6 +182,13 @@ pub struct OperatorConfig {
     pub button_press_s: f64,
     /// Whether the hand holds the stylus at the start (default true).
     pub initially_gripping: bool,
+    /// Height above the plate top under which a peg beside a hole is a miss, m (default 2 mm).
+    pub miss_height_m: f64,
+    /// Horizontal distance beyond the clearance from the nearest hole axis that makes a miss, m
+    /// (default 0.5 mm).
+    pub miss_margin_m: f64,
+    /// How long a miss must be seen before the operator takes over, s (default 0.2).
+    pub miss_confirm_s: f64,
     /// Uneven timing of the cycle's segments, holds and pauses (default: none).
     pub habits: TimingHabits,
 }
@@ -249,6 +279,9 @@ impl Default for OperatorConfig {
             settle_s: 0.3,
             button_press_s: 0.12,
             initially_gripping: true,
+            miss_height_m: 0.002,
+            miss_margin_m: 0.0005,
+            miss_confirm_s: 0.2,
             habits: TimingHabits::default(),
         }
     }
@@ -379,6 +412,10 @@ pub struct SimOperator {
     seen: Option<Vec3>,
     history: [(f64, Vec3); HISTORY],
     history_head: usize,
+    /// Since when a miss has been seen ([`Action::WatchForMiss`]).
+    miss_since_s: Option<f64>,
+    /// The guidance after a takeover at a miss.
+    guide: Option<TakeSpec>,
 }
 
 impl SimOperator {
@@ -428,6 +465,8 @@ impl SimOperator {
             seen: None,
             history: [(f64::NEG_INFINITY, Vec3::zeros()); HISTORY],
             history_head: 0,
+            miss_since_s: None,
+            guide: None,
         }
     }
 
@@ -456,6 +495,8 @@ impl SimOperator {
         self.stage = 0;
         self.stage_t0_s = t_s;
         self.take = None;
+        self.miss_since_s = None;
+        self.guide = None;
     }
 
     fn stage_to(&mut self, stage: u8, t_s: f64) {
@@ -534,6 +575,44 @@ impl SimOperator {
                 }
             },
             Action::Take(spec) => self.run_take(&spec, t_s, dt_s, stylus),
+            Action::WatchForMiss {
+                timeout_s,
+                push_n,
+                push_s,
+                quarters,
+            } => {
+                if let Some(spec) = self.guide {
+                    self.run_take(&spec, t_s, dt_s, stylus);
+                } else if let Some(hole) = self.miss_seen(t_s) {
+                    self.grab(stylus);
+                    self.push_n = push_n;
+                    self.push_until_s = t_s + push_s;
+                    self.guide = Some(TakeSpec {
+                        start_hole: hole,
+                        cycles: 1,
+                        abort_at: Some((f64::from(quarters.max(1)) / 4.0).min(1.0)),
+                        speed: Some(1.0),
+                    });
+                    self.stage_to(0, t_s);
+                } else if since >= timeout_s {
+                    self.next_action(t_s);
+                }
+            }
+        }
+    }
+
+    /// The hole the peg was seen to miss, once the miss has lasted `miss_confirm_s` (module
+    /// docs, "Corrections"); only while the operator does not hold the stylus.
+    fn miss_seen(&mut self, t_s: f64) -> Option<usize> {
+        let seen = self.seen.filter(|_| !self.grip)?;
+        let (hole, rho) = self.world.nearest_hole(&seen);
+        let low = seen.y <= self.world.plate_top_y_m() + self.cfg.miss_height_m;
+        if low && rho > self.world.clearance_m() + self.cfg.miss_margin_m {
+            let since = *self.miss_since_s.get_or_insert(t_s);
+            (t_s - since >= self.cfg.miss_confirm_s).then_some(hole)
+        } else {
+            self.miss_since_s = None;
+            None
         }
     }
 

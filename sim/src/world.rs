@@ -3,7 +3,8 @@
 //!
 //! Slave base frame (`x` right, `y` up, `z` towards the operator). Defaults: plate top at
 //! `y = −0.05 m`, 30 mm thick, 200 × 200 mm, square of side 60 mm centred at `x = z = 0`; holes of
-//! radius 5 mm and depth 25 mm; peg radius 4 mm (clearance 1 mm). The peg hangs vertically from the
+//! radius 5 mm and depth 25 mm; peg radius 4 mm (clearance 1 mm); the plate square with the
+//! frame's axes (`yaw_rad` turns it about the vertical through its top centre). The peg hangs vertically from the
 //! end effector with its tip at the end-effector point (the Premium 1.5A's gimbal is passive).
 //!
 //! Holes are numbered counter-clockwise seen from above (looking down `−y`, a positive rotation
@@ -36,6 +37,9 @@ pub struct PlateConfig {
     pub hole_radius_m: f64,
     /// Hole depth (blind holes), m.
     pub hole_depth_m: f64,
+    /// Turn of the plate about the vertical (`+y`) through `top_centre_m`, rad (default 0;
+    /// positive counter-clockwise seen from above).
+    pub yaw_rad: f64,
 }
 
 impl Default for PlateConfig {
@@ -47,6 +51,7 @@ impl Default for PlateConfig {
             square_side_m: 0.06,
             hole_radius_m: 0.005,
             hole_depth_m: 0.025,
+            yaw_rad: 0.0,
         }
     }
 }
@@ -155,6 +160,9 @@ impl WorldConfig {
         if !(self.contact.damping_ns_per_m.is_finite() && self.contact.damping_ns_per_m >= 0.0) {
             return Err(WorldError::NotPositive("contact.damping_ns_per_m"));
         }
+        if !p.yaw_rad.is_finite() {
+            return Err(WorldError::NotPositive("plate.yaw_rad"));
+        }
         if !p.top_centre_m.iter().all(|v| v.is_finite()) {
             return Err(WorldError::NotPositive("plate.top_centre_m"));
         }
@@ -200,7 +208,22 @@ impl WorldConfig {
             2 => (-1.0, -1.0),
             _ => (-1.0, 1.0),
         };
-        self.plate.top_centre_m + Vec3::new(sx * a, 0.0, sz * a)
+        self.plate.top_centre_m + self.plate_to_world(sx * a, sz * a)
+    }
+
+    /// A horizontal offset `(u, w)` in the plate's own axes as an offset in the slave frame
+    /// (turned by `yaw_rad` about `+y`), m.
+    pub fn plate_to_world(&self, u: f64, w: f64) -> Vec3 {
+        let (s, c) = self.plate.yaw_rad.sin_cos();
+        Vec3::new(c * u + s * w, 0.0, -s * u + c * w)
+    }
+
+    /// The horizontal offset of `p` from the plate's top centre in the plate's own axes
+    /// `(u, w)`, m (the inverse of [`Self::plate_to_world`]).
+    pub fn world_to_plate(&self, p: &Vec3) -> (f64, f64) {
+        let (s, c) = self.plate.yaw_rad.sin_cos();
+        let (dx, dz) = (p.x - self.plate.top_centre_m.x, p.z - self.plate.top_centre_m.z);
+        (c * dx - s * dz, s * dx + c * dz)
     }
 
     /// Radial room the peg has in a hole: hole radius − peg radius, m.
@@ -242,6 +265,36 @@ mod tests {
         }
         assert!(w.validate().is_ok());
         assert!((w.clearance_m() - 0.001).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_turned_plate_turns_its_holes_about_its_centre() {
+        let mut w = WorldConfig::default();
+        w.plate.top_centre_m += Vec3::new(0.004, 0.0, -0.001);
+        w.plate.yaw_rad = 3f64.to_radians();
+        let flat = WorldConfig {
+            plate: PlateConfig {
+                yaw_rad: 0.0,
+                ..w.plate
+            },
+            ..w
+        };
+        for k in 0..4 {
+            let (a, b) = (
+                flat.hole_centre_m(k) - w.plate.top_centre_m,
+                w.hole_centre_m(k) - w.plate.top_centre_m,
+            );
+            // Same distance from the centre, turned by +3° about +y.
+            assert!((a.norm() - b.norm()).abs() < 1e-12);
+            let turn = a.cross(&b).y.atan2(a.dot(&b));
+            assert!((turn - 3f64.to_radians()).abs() < 1e-12, "hole {k}: {turn}");
+            let (u, v) = w.world_to_plate(&w.hole_centre_m(k));
+            let back = w.plate.top_centre_m + w.plate_to_world(u, v);
+            assert!((back - w.hole_centre_m(k)).norm() < 1e-15);
+        }
+        assert!(w.validate().is_ok());
+        w.plate.yaw_rad = f64::NAN;
+        assert!(matches!(w.validate(), Err(WorldError::NotPositive(_))));
     }
 
     #[test]

@@ -27,6 +27,7 @@ use crate::analysis::{self, autonomous_runs, switches, SwitchCounts, SwitchSumma
 use crate::config::Config;
 use crate::devices::{self, NetMode};
 use crate::error::{bail, Context, Result};
+use crate::moved_plate::{AdaptationSummary, MovedPlate};
 use crate::plot;
 use crate::session::{Driver, HandOver, Idle, RecordedTake, Session, SessionOut};
 use reprise_hal::net::Impairment;
@@ -75,6 +76,24 @@ pub struct DemoOptions {
     /// Stream every session to this live view (`reprise demo --live`; not part of the summary).
     #[serde(skip)]
     pub live: Option<LiveTap>,
+    /// What runs after the plain demo (default: nothing more).
+    #[serde(default)]
+    pub scenario: Scenario,
+    /// The moved plate of [`Scenario::MovedPlate`].
+    #[serde(default)]
+    pub moved_plate: MovedPlate,
+}
+
+/// A scenario run after the plain demo.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Scenario {
+    /// The plain demo only.
+    #[default]
+    Plain,
+    /// Then the plate is moved and the cell adapts to the operator's corrections
+    /// ([`crate::moved_plate`]).
+    MovedPlate,
 }
 
 /// (De)serialise an optional [`Impairment`] as its spec string ("loss=0.05,delay=2ms").
@@ -108,6 +127,8 @@ impl Default for DemoOptions {
             cycle_period_s: 8.0,
             impairment: None,
             live: None,
+            scenario: Scenario::Plain,
+            moved_plate: MovedPlate::default(),
         }
     }
 }
@@ -342,6 +363,9 @@ pub struct DemoSummary {
     pub sim_time_s: f64,
     /// Where the files are.
     pub files: DemoFiles,
+    /// The moved-plate scenario's adaptation (only with that scenario).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub adaptation: Option<AdaptationSummary>,
 }
 
 /// The operator's recording script: take `j` of `n`, the last a full take from hole 0 (the
@@ -416,6 +440,59 @@ fn session(
     notes: &str,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<SessionOut> {
+    session_inner(
+        cfg, world, operator, seed, opts, script, skill, None, driver, log, notes, progress,
+    )
+}
+
+/// [`session`] with `skill` loaded and version `offer = (number, skill, how it was made)`
+/// offered to the supervisor, which swaps it in before the first start.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn session_with_offer(
+    cfg: &Config,
+    world: WorldConfig,
+    operator: OperatorConfig,
+    seed: u64,
+    opts: &DemoOptions,
+    script: Vec<Action>,
+    skill: &Skill,
+    offer: (u32, &Skill, Option<&str>),
+    driver: impl Driver,
+    log: &Path,
+    notes: &str,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<SessionOut> {
+    session_inner(
+        cfg,
+        world,
+        operator,
+        seed,
+        opts,
+        script,
+        Some(skill),
+        Some(offer),
+        driver,
+        log,
+        notes,
+        progress,
+    )
+}
+
+#[allow(clippy::too_many_arguments)]
+fn session_inner(
+    cfg: &Config,
+    world: WorldConfig,
+    operator: OperatorConfig,
+    seed: u64,
+    opts: &DemoOptions,
+    script: Vec<Action>,
+    skill: Option<&Skill>,
+    offer: Option<(u32, &Skill, Option<&str>)>,
+    driver: impl Driver,
+    log: &Path,
+    notes: &str,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<SessionOut> {
     let bound_s = crate::session::script_bound_s(&script, &operator);
     let actions = script.len() as u64;
     let clock = make_clock(cfg, opts.realtime);
@@ -434,6 +511,9 @@ fn session(
     }
     if let Some(s) = skill {
         session.set_skill(s)?;
+    }
+    if let Some((version, s, method)) = offer {
+        session.offer_skill(version, s, method)?;
     }
     let out = session.run(driver, RunLimit::duration_s(bound_s), &mut |done| {
         progress(Progress::Advance(done.min(actions)))
@@ -722,6 +802,27 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         ),
     });
 
+    // 3b. The moved plate (scenario).
+    let adaptation = match opts.scenario {
+        Scenario::Plain => None,
+        Scenario::MovedPlate => Some(
+            crate::moved_plate::run(
+                opts,
+                &opts.moved_plate,
+                &crate::moved_plate::Learned {
+                    cfg: &cfg,
+                    world,
+                    operator,
+                    demos: &demos,
+                    learn_options: crate::experiment::learn_options(Method::EmDmp, reference),
+                    skill: &skill,
+                },
+                progress,
+            )
+            .context("stage `run` failed: the moved plate")?,
+        ),
+    };
+
     // 4. Report: figures, MCAP, summary.
     progress(Progress::Begin {
         stage: Stage::Report,
@@ -784,6 +885,9 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
             let out = l.with_extension("mcap");
             crate::viewing::export_mcap(l, &out, skill)?;
             mcap.push(out);
+        }
+        if let Some((_, f)) = &adaptation {
+            figures.push(f.clone());
         }
         Ok(DemoFiles {
             dir: dir.clone(),
@@ -870,6 +974,7 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         wall_time_s: wall.elapsed().as_secs_f64(),
         sim_time_s,
         files,
+        adaptation: adaptation.map(|a| a.0),
     };
     std::fs::write(
         &summary.files.summary,

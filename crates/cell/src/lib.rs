@@ -40,6 +40,7 @@ pub mod demo;
 pub mod devices;
 pub mod error;
 pub mod experiment;
+pub mod moved_plate;
 pub mod plot;
 pub mod session;
 pub mod viewing;

@@ -34,6 +34,7 @@ use reprise_hal::{Device, Vec3};
 use reprise_learn::{Demonstration, Skill};
 use reprise_runtime::config::LoopConfig;
 use reprise_runtime::executor::LearnedSkill;
+use reprise_runtime::supervisor::SkillOffer;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
 use reprise_runtime::stats::StatsSummary;
@@ -346,6 +347,19 @@ impl Session {
         Ok(())
     }
 
+    /// Offer `skill` as version `version` (made by `method`, `None` for a learned one) to the
+    /// supervisor: it is swapped in while no skill runs or at the next cycle boundary, and the
+    /// log's `SkillSwapped` event records it. Needs a skill loaded first
+    /// ([`Session::set_skill`]).
+    pub fn offer_skill(&self, version: u32, skill: &Skill, method: Option<&str>) -> Result<()> {
+        let _ = method;
+        self.supervisor.skill_slot().offer(SkillOffer {
+            version,
+            primitive: Box::new(LearnedSkill::new(skill)?),
+        });
+        Ok(())
+    }
+
     /// Stream this session's ticks to a live view ([`crate::viewing::start_live`]); the loop
     /// never waits for it. Call before [`Session::set_skill`] so the view follows the skill.
     pub fn set_live(&mut self, tap: LiveTap) {
@@ -488,6 +502,17 @@ pub(crate) fn script_bound_s(script: &[Action], op: &OperatorConfig) -> f64 {
             Action::Grab { push_s, .. } => push_s.max(0.0) + 1.0,
             Action::Release => 1.0,
             Action::MoveTo(_) => op.arrive_timeout_s + 5.0,
+            Action::WatchForMiss {
+                timeout_s, push_s, ..
+            } => {
+                // The watch, then at most one guided cycle.
+                timeout_s.max(0.0)
+                    + push_s.max(0.0)
+                    + op.cycle_period_s
+                    + 4.0 * op.align_timeout_s
+                    + 3.0 * op.arrive_timeout_s
+                    + 5.0
+            }
         })
         .sum::<f64>()
         + 10.0

@@ -2,7 +2,8 @@
 
 use anyhow::Result;
 use indicatif::{ProgressBar, ProgressStyle};
-use reprise_cell::demo::{self, DemoOptions, DemoSummary, Progress};
+use reprise_cell::demo::{self, DemoOptions, DemoSummary, Progress, Scenario};
+use reprise_cell::moved_plate::MovedPlate;
 use reprise_hal::net::Impairment;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -24,6 +25,8 @@ use std::path::PathBuf;
 ///   reprise demo
 ///
 ///   reprise demo --seed 7 --cycles 4 --out /tmp/demo --no-network --json
+///
+///   reprise demo --scenario moved-plate --seed 3 --out /tmp/moved
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct Args {
@@ -54,8 +57,23 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+    /// After the plain demo, `moved-plate`: move the simulated plate, let the operator correct
+    /// the misses and the cell adapt (summary.json gets `adaptation`).
+    #[arg(long, value_name = "NAME", default_value = "plain", value_parser = parse_scenario)]
+    pub scenario: Scenario,
+    /// Rounds (sessions) on the moved plate (`--scenario moved-plate`).
+    #[arg(long, value_name = "N", default_value_t = MovedPlate::default().rounds)]
+    pub rounds: u32,
     #[command(flatten)]
     pub live: super::LiveArgs,
+}
+
+fn parse_scenario(s: &str) -> Result<Scenario, String> {
+    match s {
+        "plain" => Ok(Scenario::Plain),
+        "moved-plate" => Ok(Scenario::MovedPlate),
+        _ => Err(format!("unknown scenario `{s}` (plain, moved-plate)")),
+    }
 }
 
 /// Runs `reprise demo`.
@@ -70,6 +88,11 @@ pub fn run(args: Args) -> Result<()> {
         cycle_period_s: args.period,
         impairment: args.impair,
         live: None,
+        scenario: args.scenario,
+        moved_plate: MovedPlate {
+            rounds: args.rounds,
+            ..MovedPlate::default()
+        },
     };
     if opts.impairment.is_some() && !opts.network {
         anyhow::bail!("--impair needs the network backend (drop --no-network)");
@@ -128,6 +151,15 @@ pub fn run(args: Args) -> Result<()> {
         && summary.autonomous_cycles > 0
         && summary.cycles_with_all_four == summary.autonomous_cycles
         && summary.worst_jump_m < 1e-3;
+    if let Some(a) = &summary.adaptation {
+        if a.corrections_until_recovered.is_none() {
+            anyhow::bail!(
+                "the moved plate was not recovered: {} (see {})",
+                a.line(),
+                summary.files.summary.display()
+            );
+        }
+    }
     if !ok {
         anyhow::bail!(
             "stage `run` did not meet its checks: {}/{} autonomous cycles entered all four holes, {} takeover(s), worst jump {:.3} mm (see {})",
@@ -229,6 +261,17 @@ pub fn render(s: &DemoSummary) -> String {
             l.sent, l.received, l.lost, l.late, l.rejected, l.states, l.links_lost,
             l.server_commands_applied, l.server_lost, l.server_late, l.server_commands_superseded,
             l.server_watchdog_trips, l.impair_dropped
+        ));
+    }
+    if let Some(a) = &s.adaptation {
+        o.push_str(&format!("\nMoved plate: {}\n", a.line()));
+        o.push_str(&format!(
+            "  holes per cycle: {}\n",
+            a.cycles
+                .iter()
+                .map(|c| format!("{} (v{})", c.holes, c.skill_version))
+                .collect::<Vec<_>>()
+                .join(", ")
         ));
     }
     let f = &s.files;
