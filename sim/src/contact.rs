@@ -72,7 +72,10 @@ pub fn penetration(world: &WorldConfig, p: &Vec3) -> Option<(f64, Vec3)> {
         }
         return Some(best);
     }
-    let (ex, ez) = (world.plate_to_world(1.0, 0.0), world.plate_to_world(0.0, 1.0));
+    let (ex, ez) = (
+        world.plate_to_world(1.0, 0.0),
+        world.plate_to_world(0.0, 1.0),
+    );
     consider(half - dx, ex);
     consider(half + dx, -ex);
     consider(half - dz, ez);

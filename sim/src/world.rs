@@ -222,7 +222,10 @@ impl WorldConfig {
     /// `(u, w)`, m (the inverse of [`Self::plate_to_world`]).
     pub fn world_to_plate(&self, p: &Vec3) -> (f64, f64) {
         let (s, c) = self.plate.yaw_rad.sin_cos();
-        let (dx, dz) = (p.x - self.plate.top_centre_m.x, p.z - self.plate.top_centre_m.z);
+        let (dx, dz) = (
+            p.x - self.plate.top_centre_m.x,
+            p.z - self.plate.top_centre_m.z,
+        );
         (c * dx - s * dz, s * dx + c * dz)
     }
 

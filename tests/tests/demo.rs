@@ -18,6 +18,7 @@ fn short(out: &std::path::Path, network: bool) -> DemoOptions {
         cycle_period_s: 8.0,
         impairment: None,
         live: None,
+        ..DemoOptions::default()
     }
 }
 

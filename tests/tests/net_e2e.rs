@@ -22,6 +22,7 @@ fn takes_and_skill_survive_five_percent_loss_and_two_ms_delay() {
         cycle_period_s: 8.0,
         impairment: Some(impairment),
         live: None,
+        ..DemoOptions::default()
     };
     let t0 = std::time::Instant::now();
     let s = demo::run(&opts, &mut |_| {}).unwrap();

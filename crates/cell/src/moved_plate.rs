@@ -10,8 +10,8 @@
 //!    `Command::Start` runs [`MovedPlate::cycles_per_round`] cycles;
 //! 2. the operator watches through the camera (its delay and noise,
 //!    [`reprise_sim::Action::WatchForMiss`]); at the first miss — the peg resting on the plate
-//!    beside a hole — they take over, guide the peg into the hole that was missed and on to
-//!    above the next one, and let go;
+//!    beside a hole — they take over, guide the peg into the hole that was missed and through
+//!    the next [`MovedPlate::guided_quarters`] − 1 holes, and let go;
 //! 3. the round's corrections are extracted from its log and exported like takes
 //!    ([`reprise_runtime::export::takes::export_takes`]) and each is given to the cell's
 //!    [`Adapter`] (mode `auto`); an accepted version runs from the next round's start.
@@ -50,6 +50,9 @@ pub struct MovedPlate {
     pub rounds: u32,
     /// Cycles the skill is started for in each round (default 2).
     pub cycles_per_round: u32,
+    /// Quarters of the cycle the operator guides from above the missed hole (default 2: into
+    /// the missed hole and the next one; one hole alone leaves the turn poorly determined).
+    pub guided_quarters: u32,
 }
 
 impl Default for MovedPlate {
@@ -59,6 +62,7 @@ impl Default for MovedPlate {
             yaw_deg: 3.0,
             rounds: 4,
             cycles_per_round: 2,
+            guided_quarters: 2,
         }
     }
 }
@@ -160,6 +164,7 @@ fn round_script(
     operator: &OperatorConfig,
     period_s: f64,
     cycles: u32,
+    quarters: u32,
 ) -> Vec<Action> {
     let start_m = CyclePath::new(*world, operator.cycle).position_at(0.0);
     vec![
@@ -168,12 +173,10 @@ fn round_script(
         Action::Idle(1.0),
         Action::Release,
         Action::WatchForMiss {
-            timeout_s: cfg.supervisor.executor.start_time_s
-                + f64::from(cycles) * period_s
-                + 2.0,
+            timeout_s: cfg.supervisor.executor.start_time_s + f64::from(cycles) * period_s + 2.0,
             push_n: Vec3::new(0.0, 1.5, 0.0),
             push_s: 0.4,
-            quarters: 1,
+            quarters,
         },
         Action::Idle(0.5),
         Action::Release,
@@ -211,7 +214,11 @@ impl crate::session::Driver for StartOnce {
 
 /// Holes per cycle of the first autonomous run of `frames`: the complete cycles of `period_s`,
 /// then, when a takeover ended the run, the cycle it cut short; and whether the last was cut.
-fn round_cycles(frames: &[Frame], period_s: f64, world: &WorldConfig) -> Result<Vec<(usize, bool)>> {
+fn round_cycles(
+    frames: &[Frame],
+    period_s: f64,
+    world: &WorldConfig,
+) -> Result<Vec<(usize, bool)>> {
     let Some(run) = autonomous_runs(frames).into_iter().next() else {
         return Ok(Vec::new());
     };
@@ -318,7 +325,14 @@ pub fn run(
             .find(|(v, _)| *v == version)
             .and_then(|(_, m)| m.clone());
         let log_path = dir.join(format!("round{round}.rlog"));
-        let script = round_script(cfg, &moved, &learned.operator, period_s, cycles);
+        let script = round_script(
+            cfg,
+            &moved,
+            &learned.operator,
+            period_s,
+            cycles,
+            plate.guided_quarters,
+        );
         session_with_offer(
             cfg,
             moved,
@@ -360,7 +374,13 @@ pub fn run(
                     x_m: run
                         .frames
                         .iter()
-                        .map(|f| [f.slave.position_m.x, f.slave.position_m.y, f.slave.position_m.z])
+                        .map(|f| {
+                            [
+                                f.slave.position_m.x,
+                                f.slave.position_m.y,
+                                f.slave.position_m.z,
+                            ]
+                        })
                         .collect(),
                 });
             }
@@ -370,7 +390,13 @@ pub fn run(
         let start = log
             .frames
             .last()
-            .map(|f| [f.slave.position_m.x, f.slave.position_m.y, f.slave.position_m.z])
+            .map(|f| {
+                [
+                    f.slave.position_m.x,
+                    f.slave.position_m.y,
+                    f.slave.position_m.z,
+                ]
+            })
             .unwrap_or_default();
         for seg in manifest
             .segments
@@ -404,12 +430,9 @@ pub fn run(
         .iter()
         .rposition(|c| c.holes < 4)
         .map_or(0, |i| i + 1);
-    let corrections_until_recovered = cycles_out.get(recovered_from).map(|c| {
-        outcomes
-            .iter()
-            .filter(|o| o.round < c.round)
-            .count()
-    });
+    let corrections_until_recovered = cycles_out
+        .get(recovered_from)
+        .map(|c| outcomes.iter().filter(|o| o.round < c.round).count());
     let figure = opts.out_dir.join("figures").join("moved-plate.svg");
     plot::reproductions_figure(
         &figure,

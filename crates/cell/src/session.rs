@@ -34,11 +34,12 @@ use reprise_hal::{Device, Vec3};
 use reprise_learn::{Demonstration, Skill};
 use reprise_runtime::config::LoopConfig;
 use reprise_runtime::executor::LearnedSkill;
-use reprise_runtime::supervisor::SkillOffer;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
 use reprise_runtime::stats::StatsSummary;
+use reprise_runtime::supervisor::SkillOffer;
 use reprise_runtime::supervisor::{Command, CommandSender, StatusBoard, Supervisor};
+use reprise_runtime::tick::SkillMethod;
 use reprise_runtime::viz::LiveTap;
 use reprise_runtime::{
     Clock, ControlLoop, LoopControl, Mode, Recorder, RecorderConfig, RecorderSink, RunLimit,
@@ -352,10 +353,10 @@ impl Session {
     /// log's `SkillSwapped` event records it. Needs a skill loaded first
     /// ([`Session::set_skill`]).
     pub fn offer_skill(&self, version: u32, skill: &Skill, method: Option<&str>) -> Result<()> {
-        let _ = method;
         self.supervisor.skill_slot().offer(SkillOffer {
             version,
             primitive: Box::new(LearnedSkill::new(skill)?),
+            method: method.map_or(SkillMethod::Loaded, SkillMethod::from_name),
         });
         Ok(())
     }

@@ -285,7 +285,12 @@ impl SkillExecutor {
     /// ([`SkillSlot::try_swap`]), `version` being the one running. While a run is in progress
     /// the new primitive is seeded from the measured state (as at an engage) and the run goes
     /// on: cycles already completed still count. Never waits, allocates or frees.
-    pub fn swap_skill(&mut self, slot: &SkillSlot, version: &mut u32, input: &TickInput) -> bool {
+    pub fn swap_skill(
+        &mut self,
+        slot: &SkillSlot,
+        version: &mut (u32, crate::tick::SkillMethod),
+        input: &TickInput,
+    ) -> bool {
         let done = self.primitive.cycles_completed();
         if !slot.try_swap(&mut self.primitive, version) {
             return false;

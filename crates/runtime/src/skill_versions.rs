@@ -14,6 +14,7 @@
 
 use crate::executor::LearnedSkill;
 use crate::supervisor::{SkillOffer, SkillSlot};
+use crate::tick::SkillMethod;
 use reprise_learn::{skill_file, Skill};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -212,9 +213,17 @@ impl SkillVersions {
             reason: e.to_string(),
         })?;
         drop(self.slot.take_retired());
+        let method = g
+            .manifest
+            .versions
+            .get(version.saturating_sub(1) as usize)
+            .map_or(SkillMethod::Unrecorded, |r| {
+                SkillMethod::from_name(&r.method)
+            });
         drop(self.slot.offer(SkillOffer {
             version,
             primitive: Box::new(primitive),
+            method,
         }));
         g.manifest.history.push(HistoryEntry {
             action: action.into(),

@@ -46,6 +46,10 @@ pub struct Status {
     pub skill_version: u32,
     /// Skill versions swapped in since the start.
     pub skill_swaps: u64,
+    /// How the version in the executor was made (the adaptation that produced it), as the
+    /// last `SkillSwapped` event says.
+    #[serde(default)]
+    pub skill_method: crate::tick::SkillMethod,
 }
 
 impl Default for Status {
@@ -67,6 +71,7 @@ impl Default for Status {
             commands_rejected: 0,
             skill_version: 0,
             skill_swaps: 0,
+            skill_method: crate::tick::SkillMethod::Unrecorded,
         }
     }
 }

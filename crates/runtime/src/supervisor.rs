@@ -443,9 +443,11 @@ impl Supervisor {
         } else {
             self.cycle_floor = 0.0;
         }
-        if !ex.swap_skill(&self.skill_slot, &mut self.skill_version, input) {
+        let mut id = (self.skill_version, self.status.skill_method);
+        if !ex.swap_skill(&self.skill_slot, &mut id, input) {
             return;
         }
+        (self.skill_version, self.status.skill_method) = id;
         if running {
             self.blend
                 .start(self.last_slave, input.t_s, self.cfg.transfer_blend_s);
@@ -455,6 +457,7 @@ impl Supervisor {
         self.mode_changed_this_tick = true;
         events.push(Event::SkillSwapped {
             version: self.skill_version,
+            method: self.status.skill_method,
         });
         tracing::info!(
             version = self.skill_version,

@@ -182,6 +182,65 @@ impl TripReason {
 }
 
 /// Something that happened at a tick and must be logged. `Copy` and allocation-free.
+/// How a skill version was made (the adaptation that preceded it, if any).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SkillMethod {
+    /// Not said (an offer without a method, or a log older than the method's byte).
+    #[default]
+    Unrecorded,
+    /// Learned from demonstrations and loaded.
+    Loaded,
+    /// Re-registered: moved by a rigid motion fitted to a correction.
+    ReRegister,
+    /// Learned again from the takes and the corrections.
+    ReLearn,
+}
+
+impl SkillMethod {
+    /// Its name as in the versions' manifest (`loaded`, `re-register`, `re-learn`,
+    /// `unrecorded`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SkillMethod::Unrecorded => "unrecorded",
+            SkillMethod::Loaded => "loaded",
+            SkillMethod::ReRegister => "re-register",
+            SkillMethod::ReLearn => "re-learn",
+        }
+    }
+
+    /// The method named `name` (as [`SkillMethod::as_str`]); anything else is `Unrecorded`.
+    pub fn from_name(name: &str) -> Self {
+        match name {
+            "loaded" => SkillMethod::Loaded,
+            "re-register" => SkillMethod::ReRegister,
+            "re-learn" => SkillMethod::ReLearn,
+            _ => SkillMethod::Unrecorded,
+        }
+    }
+
+    /// Its code in a log's event (0 unrecorded, 1 loaded, 2 re-register, 3 re-learn).
+    pub fn code(self) -> u8 {
+        match self {
+            SkillMethod::Unrecorded => 0,
+            SkillMethod::Loaded => 1,
+            SkillMethod::ReRegister => 2,
+            SkillMethod::ReLearn => 3,
+        }
+    }
+
+    /// The method of code `code` (unknown codes: `None`).
+    pub fn of_code(code: u8) -> Option<Self> {
+        Some(match code {
+            0 => SkillMethod::Unrecorded,
+            1 => SkillMethod::Loaded,
+            2 => SkillMethod::ReRegister,
+            3 => SkillMethod::ReLearn,
+            _ => return None,
+        })
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Event {
     /// The supervisor changed mode.
@@ -209,6 +268,9 @@ pub enum Event {
     SkillSwapped {
         /// The version now in use.
         version: u32,
+        /// How that version was made ([`SkillMethod::Unrecorded`] in logs older than this
+        /// field).
+        method: SkillMethod,
     },
     /// A device read or write failed.
     DeviceError {

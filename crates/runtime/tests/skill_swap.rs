@@ -17,7 +17,7 @@ const MAX_VELOCITY_JUMP_MPS: f64 = 0.05;
 
 fn swapped(ev: &Events) -> Option<u32> {
     ev.iter().find_map(|e| match e {
-        Event::SkillSwapped { version } => Some(*version),
+        Event::SkillSwapped { version, .. } => Some(*version),
         _ => None,
     })
 }
@@ -26,6 +26,7 @@ fn circle_offer(version: u32, centre: Vec3) -> SkillOffer {
     SkillOffer {
         version,
         primitive: Box::new(Circle::horizontal(centre, 0.02, 1.0)),
+        method: reprise_runtime::tick::SkillMethod::ReRegister,
     }
 }
 

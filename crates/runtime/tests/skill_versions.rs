@@ -62,7 +62,7 @@ fn versions_are_written_with_provenance_swapped_in_listed_and_rolled_back() {
         plant.master.velocity_mps = Default::default();
         let (_, ev) = step(&mut sup, &mut plant);
         swaps.extend(ev.iter().filter_map(|e| match e {
-            Event::SkillSwapped { version } => Some(*version),
+            Event::SkillSwapped { version, .. } => Some(*version),
             _ => None,
         }));
     }
@@ -109,7 +109,7 @@ fn versions_are_written_with_provenance_swapped_in_listed_and_rolled_back() {
     for _ in 0..10 {
         let (_, ev) = step(&mut sup, &mut plant);
         swaps.extend(ev.iter().filter_map(|e| match e {
-            Event::SkillSwapped { version } => Some(*version),
+            Event::SkillSwapped { version, .. } => Some(*version),
             _ => None,
         }));
     }

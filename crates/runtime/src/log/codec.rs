@@ -254,9 +254,10 @@ pub fn encode_event(e: &Event) -> [u8; EVENT_LEN] {
             };
             b[..3].copy_from_slice(&[6, role, kind_code(kind)]);
         }
-        Event::SkillSwapped { version } => {
+        Event::SkillSwapped { version, method } => {
             b[0] = 7;
             b[1..5].copy_from_slice(&version.to_le_bytes());
+            b[5] = method.code();
         }
     }
     b
@@ -289,6 +290,11 @@ pub fn decode_event(b: [u8; EVENT_LEN]) -> Result<Event, DecodeError> {
         },
         7 => Event::SkillSwapped {
             version: u32::from_le_bytes([b[1], b[2], b[3], b[4]]),
+            // Older logs leave this byte 0: unrecorded.
+            method: crate::tick::SkillMethod::of_code(b[5]).ok_or(DecodeError::UnknownCode {
+                what: "skill method",
+                code: b[5],
+            })?,
         },
         code => {
             return Err(DecodeError::UnknownCode {
@@ -544,7 +550,10 @@ mod tests {
             Event::TakeStopped,
             Event::Clamped { limit: 2 },
             Event::Tripped(TripReason::TrackingError),
-            Event::SkillSwapped { version: 70_000 },
+            Event::SkillSwapped {
+                version: 70_000,
+                method: crate::tick::SkillMethod::ReRegister,
+            },
             Event::ModeChanged {
                 from: Mode::Replay,
                 to: Mode::AutoFinishing,

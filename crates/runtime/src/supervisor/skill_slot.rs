@@ -13,6 +13,7 @@
 //! state with the same transfer blend as any switch of controller (`blend.rs`).
 
 use crate::executor::Primitive;
+use crate::tick::SkillMethod;
 use std::sync::Mutex;
 
 /// A skill version offered to the supervisor.
@@ -21,6 +22,8 @@ pub struct SkillOffer {
     pub version: u32,
     /// Its executor primitive, built outside the loop.
     pub primitive: Box<dyn Primitive + Send>,
+    /// How it was made (recorded in the `SkillSwapped` event and the status).
+    pub method: SkillMethod,
 }
 
 impl std::fmt::Debug for SkillOffer {
@@ -86,7 +89,11 @@ impl SkillSlot {
     /// From the loop: if an offer waits, the slot is free right now and the last retired
     /// version has been collected, exchange `current` (version `*version`) for the offer.
     /// Never waits, never allocates or frees.
-    pub fn try_swap(&self, current: &mut Box<dyn Primitive + Send>, version: &mut u32) -> bool {
+    pub fn try_swap(
+        &self,
+        current: &mut Box<dyn Primitive + Send>,
+        version: &mut (u32, SkillMethod),
+    ) -> bool {
         let Ok(mut g) = self.state.try_lock() else {
             return false;
         };
@@ -98,10 +105,11 @@ impl SkillSlot {
         };
         let old = std::mem::replace(current, offer.primitive);
         g.retired = Some(SkillOffer {
-            version: *version,
+            version: version.0,
             primitive: old,
+            method: version.1,
         });
-        *version = offer.version;
+        *version = (offer.version, offer.method);
         true
     }
 }

@@ -233,7 +233,10 @@ pub fn describe_event(e: &Event) -> (String, u8) {
             (format!("safety clamped the {what} limit"), 3)
         }
         Event::Tripped(r) => (format!("safety tripped: {r:?}"), 4),
-        Event::SkillSwapped { version } => (format!("skill version {version} took over"), 2),
+        Event::SkillSwapped { version, method } => (
+            format!("skill version {version} ({}) took over", method.as_str()),
+            2,
+        ),
         Event::DeviceError { role, kind } => (format!("{role:?} device error: {kind:?}"), 4),
     }
 }

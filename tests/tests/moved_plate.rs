@@ -1,0 +1,80 @@
+//! `reprise demo --scenario moved-plate` end to end (direct devices, virtual clock): after the
+//! plate is moved 4 mm and turned 3°, the learned skill misses; the operator takes over at the
+//! miss; the cell adapts from the corrections taken out of the round logs, and the last rounds
+//! enter all four holes in every cycle. The same seed gives the same adaptation.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use reprise_cell::demo::{self, DemoOptions, Scenario};
+use reprise_cell::moved_plate::{AdaptationSummary, MovedPlate};
+use reprise_runtime::log::read_log;
+use reprise_runtime::tick::SkillMethod;
+use reprise_runtime::Event;
+
+fn moved(out: &std::path::Path) -> DemoOptions {
+    DemoOptions {
+        seed: 2,
+        cycles: 1,
+        out_dir: out.to_path_buf(),
+        network: false,
+        scenario: Scenario::MovedPlate,
+        moved_plate: MovedPlate {
+            rounds: 3,
+            ..MovedPlate::default()
+        },
+        ..DemoOptions::default()
+    }
+}
+
+#[test]
+fn the_moved_plate_is_missed_corrected_and_entered_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let s = demo::run(&moved(dir.path()), &mut |_| {}).unwrap();
+    let a = s.adaptation.clone().expect("the scenario's adaptation");
+    println!("{}", a.line());
+    // The learned skill misses the moved plate, and the operator took over at the miss.
+    let first = a.cycles.first().unwrap();
+    assert!(first.holes < 4, "{:?}", a.cycles);
+    assert!(first.cut_by_takeover);
+    assert_eq!((first.skill_version, first.adapted.as_deref()), (1, None));
+    assert!(a.corrections >= 1);
+    // Recovered: the last cycles run an adapted version and enter all four holes.
+    let n = a.corrections_until_recovered.expect("recovered");
+    assert!(n >= 1 && n <= a.corrections, "{n} of {}", a.corrections);
+    let last = a.cycles.last().unwrap();
+    assert_eq!(last.holes, 4, "{:?}", a.cycles);
+    assert!(last.skill_version > 1 && last.adapted.is_some());
+    assert!(a.cycles.iter().rev().take(2).all(|c| c.holes == 4));
+    // The round logs say which version took over and how it was made.
+    let log = read_log(a.logs.last().unwrap()).unwrap();
+    let swapped: Vec<(u32, SkillMethod)> = log
+        .frames
+        .iter()
+        .flat_map(|f| f.events.iter())
+        .filter_map(|e| match e {
+            Event::SkillSwapped { version, method } => Some((*version, *method)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(swapped.len(), 1, "{swapped:?}");
+    assert_eq!(swapped[0].0, last.skill_version);
+    assert_eq!(Some(swapped[0].1.as_str()), last.adapted.as_deref());
+    assert!(a.versions_manifest.exists());
+    // The summary on disk carries the object; the figure was drawn.
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&s.files.summary).unwrap()).unwrap();
+    let back: AdaptationSummary = serde_json::from_value(json["adaptation"].clone()).unwrap();
+    assert_eq!(back, a);
+    assert!(json["adaptation"]["cycles"][0]["adapted"].is_null());
+    assert!(s
+        .files
+        .figures
+        .iter()
+        .any(|f| f.ends_with("moved-plate.svg") && f.exists()));
+
+    // Deterministic: the same seed adapts the same way.
+    let dir2 = tempfile::tempdir().unwrap();
+    let again = demo::run(&moved(dir2.path()), &mut |_| {}).unwrap();
+    let b = again.adaptation.unwrap();
+    assert_eq!(a.cycles, b.cycles);
+    assert_eq!(a.corrections, b.corrections);
+}
