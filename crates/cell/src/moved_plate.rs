@@ -292,7 +292,7 @@ pub fn run(
     let mut adapter = Adapter::new(
         crate::adapt::AdaptConfig {
             mode: AdaptMode::Auto,
-            ..cfg.adapt.clone()
+            ..cfg.adapt
         },
         learned.demos.to_vec(),
         learned.learn_options.clone(),

@@ -2,7 +2,7 @@
 //! plate (the operator's guidance, recorded through the loop) is re-registered by the cell's
 //! adapter, checked and recorded; the new version enters the moved holes.
 //!
-//! The simulator's plate can be translated, not turned, so the motion here is a translation.
+//! The motion here is a translation (`reprise demo --scenario moved-plate` also turns the plate).
 //! `cargo test -p reprise-cell --test moved_plate -- --ignored --nocapture` measures ten seeds.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
