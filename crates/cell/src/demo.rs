@@ -425,61 +425,10 @@ fn net_mode(opts: &DemoOptions) -> NetMode {
 
 /// Runs one session of the loop on the simulated cell (`opts`' network mode and clock), the
 /// operator playing `script`, `driver` handing over to `skill` (when given), recording to `log`
-/// (replaced).
+/// (replaced). With `offer = (number, skill, how it was made)`, that version is offered to the
+/// supervisor, which swaps it in before the first start.
 #[allow(clippy::too_many_arguments)]
-fn session(
-    cfg: &Config,
-    world: WorldConfig,
-    operator: OperatorConfig,
-    seed: u64,
-    opts: &DemoOptions,
-    script: Vec<Action>,
-    skill: Option<&Skill>,
-    driver: impl Driver,
-    log: &Path,
-    notes: &str,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<SessionOut> {
-    session_inner(
-        cfg, world, operator, seed, opts, script, skill, None, driver, log, notes, progress,
-    )
-}
-
-/// [`session`] with `skill` loaded and version `offer = (number, skill, how it was made)`
-/// offered to the supervisor, which swaps it in before the first start.
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn session_with_offer(
-    cfg: &Config,
-    world: WorldConfig,
-    operator: OperatorConfig,
-    seed: u64,
-    opts: &DemoOptions,
-    script: Vec<Action>,
-    skill: &Skill,
-    offer: (u32, &Skill, Option<&str>),
-    driver: impl Driver,
-    log: &Path,
-    notes: &str,
-    progress: &mut dyn FnMut(Progress),
-) -> Result<SessionOut> {
-    session_inner(
-        cfg,
-        world,
-        operator,
-        seed,
-        opts,
-        script,
-        Some(skill),
-        Some(offer),
-        driver,
-        log,
-        notes,
-        progress,
-    )
-}
-
-#[allow(clippy::too_many_arguments)]
-fn session_inner(
+pub(crate) fn session(
     cfg: &Config,
     world: WorldConfig,
     operator: OperatorConfig,
@@ -606,6 +555,7 @@ pub fn handover_session(
         opts,
         script,
         Some(skill),
+        None,
         HandOver::new(&[cycles, cycles - k + 1]),
         log,
         "reprise demo: skill run with a takeover",
@@ -679,6 +629,7 @@ pub fn run(opts: &DemoOptions, progress: &mut dyn FnMut(Progress)) -> Result<Dem
         opts.seed,
         opts,
         script,
+        None,
         None,
         Idle,
         &record_log,

@@ -22,7 +22,7 @@
 use crate::adapt::{envelope_of, AdaptMode, Adapter, Outcome};
 use crate::analysis::{autonomous_runs, holes_per_window};
 use crate::config::Config;
-use crate::demo::{session_with_offer, DemoOptions, Progress, Stage};
+use crate::demo::{session, DemoOptions, Progress, Stage};
 use crate::error::{Context, Result};
 use crate::plot;
 use reprise_hal::{DeviceInfo, Vec3};
@@ -333,15 +333,15 @@ pub fn run(
             cycles,
             plate.guided_quarters,
         );
-        session_with_offer(
+        session(
             cfg,
             moved,
             learned.operator,
             opts.seed.wrapping_add(100 + u64::from(round)),
             opts,
             script,
-            learned.skill,
-            (version, &skill, adapted.as_deref()),
+            Some(learned.skill),
+            Some((version, &skill, adapted.as_deref())),
             StartOnce {
                 cycles,
                 sent: false,
@@ -374,13 +374,7 @@ pub fn run(
                     x_m: run
                         .frames
                         .iter()
-                        .map(|f| {
-                            [
-                                f.slave.position_m.x,
-                                f.slave.position_m.y,
-                                f.slave.position_m.z,
-                            ]
-                        })
+                        .map(|f| f.slave.position_m.into())
                         .collect(),
                 });
             }
@@ -390,13 +384,7 @@ pub fn run(
         let start = log
             .frames
             .last()
-            .map(|f| {
-                [
-                    f.slave.position_m.x,
-                    f.slave.position_m.y,
-                    f.slave.position_m.z,
-                ]
-            })
+            .map(|f| f.slave.position_m.into())
             .unwrap_or_default();
         for seg in manifest
             .segments
