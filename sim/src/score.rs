@@ -74,6 +74,9 @@ pub struct Score {
     pub holes_per_cycle: Vec<usize>,
     /// Distinct holes entered over the whole trajectory.
     pub distinct_holes: usize,
+    /// Per hole, how far beyond the insertion threshold the deepest entry went, m (`-∞` if the
+    /// hole was never entered).
+    pub hole_depth_margin_m: [f64; 4],
     /// Smallest margin among the entered holes' best margins, m (`None` if none entered).
     pub smallest_entry_margin_m: Option<f64>,
     /// Consecutive entries that went on counter-clockwise (`next = prev + 1 mod 4`).
@@ -190,6 +193,12 @@ pub fn score_trajectory(
         holes_per_cycle.push(group.iter().filter(|b| **b).count());
     }
     let entered = hole_margin_m.map(|m| m > 0.0);
+    let mut hole_depth_margin_m = [f64::NEG_INFINITY; 4];
+    for e in &entries {
+        if let Some(d) = hole_depth_margin_m.get_mut(e.hole) {
+            *d = d.max(e.max_depth_m - cfg.insertion_threshold_m);
+        }
+    }
     let smallest_entry_margin_m = hole_margin_m
         .iter()
         .filter(|m| **m > 0.0)
@@ -205,6 +214,7 @@ pub fn score_trajectory(
         entries,
         order,
         hole_margin_m,
+        hole_depth_margin_m,
         entered,
         holes_per_cycle,
         smallest_entry_margin_m,

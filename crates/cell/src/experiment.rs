@@ -140,6 +140,9 @@ pub struct MethodResult {
     pub smallest_margin_m: Option<f64>,
     /// Best margin per hole, m (negative: how far it stayed from entering).
     pub hole_margin_m: [f64; 4],
+    /// Of the entered holes, the shallowest one's depth beyond the insertion threshold, m.
+    #[serde(default)]
+    pub shallowest_depth_margin_m: Option<f64>,
     /// Phase-recovery RMS error over the non-reference takes, rad.
     pub phase_rms_rad: Option<f64>,
     /// Landmark error: RMS over the non-reference takes' dips of the estimated phase of each
@@ -217,6 +220,13 @@ pub struct Cell {
     pub method: String,
     /// Holes entered.
     pub holes: Option<Spread>,
+    /// Trials in which the method entered all four holes, and trials.
+    #[serde(default)]
+    pub all_four: (usize, usize),
+    /// Of each trial's entered holes, the shallowest one's depth beyond the insertion
+    /// threshold, m.
+    #[serde(default)]
+    pub shallowest_depth_margin_m: Option<Spread>,
     /// Phase-recovery RMS error, rad.
     pub phase_rms_rad: Option<Spread>,
     /// Landmark (dip-bottom) phase RMS error, rad.
@@ -486,6 +496,7 @@ fn evaluate_method(
         order: Vec::new(),
         smallest_margin_m: None,
         hole_margin_m: [f64::NEG_INFINITY; 4],
+        shallowest_depth_margin_m: None,
         phase_rms_rad: None,
         landmark_rms_rad: None,
         traj_rmse_m: None,
@@ -523,6 +534,12 @@ fn evaluate_method(
             res.order = s.order;
             res.smallest_margin_m = s.smallest_entry_margin_m;
             res.hole_margin_m = s.hole_margin_m;
+            res.shallowest_depth_margin_m = s
+                .hole_depth_margin_m
+                .iter()
+                .filter(|d| d.is_finite())
+                .copied()
+                .reduce(f64::min);
         }
         Err(e) => res.error = Some(format!("score: {e}")),
     }
@@ -762,6 +779,8 @@ pub fn summarise(opts: &ExperimentOptions, trials: &[Trial]) -> Vec<Cell> {
                 experiment: e,
                 method: m.as_str().to_string(),
                 holes: col(&|r| Some(r.holes as f64)),
+                all_four: (rs.iter().filter(|r| r.holes == 4).count(), rs.len()),
+                shallowest_depth_margin_m: col(&|r| r.shallowest_depth_margin_m),
                 phase_rms_rad: col(&|r| r.phase_rms_rad),
                 landmark_rms_rad: col(&|r| r.landmark_rms_rad),
                 traj_rmse_m: col(&|r| r.traj_rmse_m),
@@ -832,6 +851,14 @@ pub fn table_markdown(report: &ExperimentReport) -> String {
         }
         v
     });
+    section(&mut s, "Trials entering all four holes", &|c| {
+        format!("{}/{}", c.all_four.0, c.all_four.1)
+    });
+    section(
+        &mut s,
+        "Shallowest entered hole: depth beyond the insertion threshold (mm)",
+        &|c| fmt_spread(&c.shallowest_depth_margin_m, 1e3, 1),
+    );
     section(&mut s, "Phase-recovery RMS error (deg)", &|c| {
         fmt_spread(&c.phase_rms_rad, 180.0 / std::f64::consts::PI, 1)
     });

@@ -10,13 +10,15 @@
 use reprise_learn::synth::{
     draw_takes, evaluate, landmarks_and_fidelity, sample_takes, SynthOptions,
 };
-use reprise_learn::{learn, AlignOn, ComponentChoice, LearnOptions, PhaseUpdate};
+use reprise_learn::{learn, AlignOn, ComponentChoice, ForcingTargets, LearnOptions, PhaseUpdate};
 
 fn variants() -> Vec<(&'static str, LearnOptions)> {
     let ours = LearnOptions::default();
+    let mut each = ours.clone();
+    each.forcing = ForcingTargets::EachTake;
     let mut positions = ours.clone();
     positions.em.align_on = AlignOn::Positions;
-    let mut retime = ours.clone();
+    let mut retime = each.clone();
     retime.retime_forcing = true;
     let mut retime_k = retime.clone();
     retime_k.em.components = ComponentChoice::Bic {
@@ -39,6 +41,7 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     k100.em.components = ComponentChoice::Fixed(100);
     vec![
         ("default", ours.clone()),
+        ("each take's own forcing terms", each),
         ("align on positions only", positions),
         ("re-timed forcing terms", retime),
         ("re-timed, BIC over 40..80", retime_k.clone()),
@@ -55,7 +58,11 @@ fn main() {
     let rate: f64 = args.next().and_then(|s| s.parse().ok()).unwrap_or(100.0);
     println!("| variant | dip-bottom phase RMS, rad (median, worst) | phase RMS, rad (median) | reproduction vs median of takes, mm (median, worst) | worst dip error, mm (median, worst) |");
     println!("|---|---|---|---|---|");
-    for (name, opts) in variants() {
+    let only: usize = std::env::var("ONLY")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(usize::MAX);
+    for (name, opts) in variants().into_iter().take(only) {
         let (mut lm, mut ph, mut rms, mut dip) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for seed in 0..seeds {
             let mut so = SynthOptions::realistic();

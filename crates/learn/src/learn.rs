@@ -13,11 +13,15 @@
 //! ```
 
 use crate::baselines;
+use crate::canonical::SkillKind;
 use crate::demo::Demonstration;
 use crate::error::{LearnError, Result};
 use crate::gmm::fit_from_weighted;
-use crate::options::{LearnOptions, Method};
-use crate::phase_em::{assemble, phase_em_weighted, EmProgress, ModelForm};
+use crate::mean_path::{MeanPath, TakeSamples};
+use crate::options::{ForcingTargets, LearnOptions, Method};
+use crate::phase_em::{
+    assemble, fit_fresh, phase_em_weighted, ComponentChoice, EmProgress, ModelForm,
+};
 use crate::prepare::Prepared;
 pub use crate::prepare::{LearnReport, Learned, TakeReport};
 use crate::preprocess::{Processed, SavitzkyGolay};
@@ -91,6 +95,64 @@ fn retimed_rows(
     Ok(rows)
 }
 
+/// Rows `[F_dofs.., x_dofs..]` of every take with the forcing term of the takes' mean path
+/// ([`crate::mean_path`]) at each sample's estimated progress, and the sample's own position.
+/// `bandwidth` is the kernel's standard deviation in cycles.
+fn mean_path_rows(
+    prep: &Prepared,
+    opts: &LearnOptions,
+    dofs: &[usize],
+    progress: &[Vec<f64>],
+    bandwidth: f64,
+) -> Result<Vec<Vec<f64>>> {
+    let nd = dofs.len();
+    let positions: Vec<Vec<f64>> = prep
+        .processed
+        .iter()
+        .map(|p| {
+            (0..p.len())
+                .flat_map(|i| dofs.iter().map(move |&d| p.x[d][i]))
+                .collect()
+        })
+        .collect();
+    let takes: Vec<TakeSamples<'_>> = positions
+        .iter()
+        .zip(progress)
+        .enumerate()
+        .map(|(j, (x, u))| TakeSamples {
+            u: &u[..u.len().min(x.len() / nd.max(1))],
+            x,
+            w: opts.take_weights.get(j).copied().unwrap_or(1.0),
+        })
+        .collect();
+    let periodic = opts.kind == SkillKind::Rhythmic;
+    let path = MeanPath::fit(&takes, nd, bandwidth, periodic)?;
+    let tau = prep.tau;
+    Ok(positions
+        .iter()
+        .zip(progress)
+        .map(|(x, u)| {
+            let mut rows = Vec::with_capacity(x.len() * 2);
+            for (xi, &ui) in x.chunks_exact(nd).zip(u) {
+                for (c, &d) in dofs.iter().enumerate() {
+                    let (m, m1, m2) = path.at(ui, c);
+                    rows.push(forcing_target(
+                        opts.gains,
+                        tau,
+                        prep.goal[d],
+                        prep.amplitude[d],
+                        m,
+                        m1 * tau,
+                        m2 * tau * tau,
+                    ));
+                }
+                rows.extend_from_slice(xi);
+            }
+            rows
+        })
+        .collect())
+}
+
 /// Learns a skill from `demos` with `opts`: the alignment and encoding of `opts.method` after
 /// the shared preparation. `progress` is called at each alignment stage and iteration. Refuses
 /// options the method does not allow ([`LearnOptions::validate`]).
@@ -154,46 +216,79 @@ fn em_dmp(
             (gi, n_groups),
             progress,
         )?;
-        if opts.retime_forcing && demos.len() > 1 {
-            // Forcing terms of every take re-timed to the reference's phase rate, then a final
-            // M-step on them (docs/method.md, "Re-timed forcing terms").
-            let retimed: Vec<Vec<f64>> = processed
-                .iter()
-                .enumerate()
-                .map(|(j, p)| {
-                    if j == r {
-                        Ok(takes[j].clone())
-                    } else {
-                        retimed_rows(
-                            p,
-                            &res.progress[j],
-                            period,
-                            dofs,
-                            opts.gains,
-                            tau,
-                            goal,
-                            amplitude,
-                        )
-                    }
-                })
-                .collect::<Result<_>>()?;
-            let data = assemble(&retimed, cols.len(), &res.progress, canonical);
+        let refit_rows: Option<Vec<Vec<f64>>> = match opts.forcing {
+            ForcingTargets::MeanPath { bandwidth_s, .. } => Some(mean_path_rows(
+                prep,
+                opts,
+                dofs,
+                &res.progress,
+                bandwidth_s / period,
+            )?),
+            ForcingTargets::EachTake if opts.retime_forcing && demos.len() > 1 => {
+                // Forcing terms of every take re-timed to the reference's phase rate, then a
+                // final M-step on them (docs/method.md, "Re-timed forcing terms").
+                Some(
+                    processed
+                        .iter()
+                        .enumerate()
+                        .map(|(j, p)| {
+                            if j == r {
+                                Ok(takes[j].clone())
+                            } else {
+                                retimed_rows(
+                                    p,
+                                    &res.progress[j],
+                                    period,
+                                    dofs,
+                                    opts.gains,
+                                    tau,
+                                    goal,
+                                    amplitude,
+                                )
+                            }
+                        })
+                        .collect::<Result<_>>()?,
+                )
+            }
+            ForcingTargets::EachTake => None,
+        };
+        if let Some(rows) = refit_rows {
+            let data = assemble(&rows, cols.len(), &res.progress, canonical);
             let row_w: Vec<f64> = if opts.take_weights.is_empty() {
                 Vec::new()
             } else {
-                retimed
-                    .iter()
+                rows.iter()
                     .zip(&opts.take_weights)
                     .flat_map(|(t, &w)| std::iter::repeat_n(w, t.len() / cols.len()))
                     .collect()
             };
-            res.gmm = fit_from_weighted(
-                &res.gmm,
-                &data,
-                &row_w,
-                &opts.em.fit_options(opts.em.inner_iterations.max(20)),
-            )?
-            .0;
+            // The mean path's forcing term gets a model of its own size (one component per
+            // `component_spacing_s` of the cycle), unless K is fixed.
+            let k_enc = match opts.em.components {
+                ComponentChoice::Fixed(_) => None,
+                ComponentChoice::Bic { .. } => opts.forcing.encoding_components(period),
+            };
+            res.gmm = match k_enc {
+                Some(k) if k != res.gmm.k() => fit_fresh(
+                    &data,
+                    cols.len() + 1,
+                    canonical.is_circular(),
+                    k,
+                    &opts.em,
+                    &res.progress,
+                    50,
+                    &row_w,
+                )?,
+                _ => {
+                    fit_from_weighted(
+                        &res.gmm,
+                        &data,
+                        &row_w,
+                        &opts.em.fit_options(opts.em.inner_iterations.max(20)),
+                    )?
+                    .0
+                }
+            };
         }
         groups.push(ModelGroup {
             gmm: res.gmm.clone(),

@@ -48,6 +48,7 @@ pub mod gmm;
 pub mod gmr;
 pub mod kmeans;
 pub mod learn;
+pub(crate) mod mean_path;
 pub mod options;
 pub mod phase_em;
 pub mod phase_path;
@@ -67,7 +68,7 @@ pub use error::{LearnError, Location, Result};
 pub use gmm::{fit, fit_from, fit_from_weighted, fit_weighted, FitOptions, FitReport, Gmm};
 pub use gmr::GmrQuery;
 pub use learn::learn;
-pub use options::{Amplitude, LearnOptions, Method, StartPhaseMethod};
+pub use options::{Amplitude, ForcingTargets, LearnOptions, Method, StartPhaseMethod};
 pub use phase_em::{
     AlignOn, ComponentChoice, EmProgress, GlobalAlignment, GmmInit, IterationStat, ModelForm,
     PhaseEmOptions, PhaseSpan, PhaseUpdate, Stage,

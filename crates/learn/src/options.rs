@@ -102,6 +102,61 @@ pub enum StartPhaseMethod {
     Posterior,
 }
 
+/// Where the forcing-term targets the model encodes come from (docs/method.md, "Mean-path
+/// forcing terms").
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum ForcingTargets {
+    /// Each sample's own derivatives with the reference's `τ` (the paper): a take performed at
+    /// another tempo brings forcing terms scaled by the square of its speed ratio.
+    EachTake,
+    /// After alignment, the forcing term of the takes' phase-indexed mean path at the
+    /// reference's tempo, at every sample's phase: the term whose rollout is that mean path.
+    MeanPath {
+        /// Standard deviation of the kernel that averages the takes along the phase, in seconds
+        /// of the reference's time; in (0, 1].
+        bandwidth_s: f64,
+        /// The model that encodes the mean path's forcing term gets one component per this
+        /// many seconds of the reference's cycle (20 to 200 components), unless the number of
+        /// components is fixed (`PhaseEmOptions::components`); in [0.01, 10].
+        component_spacing_s: f64,
+    },
+}
+
+impl Default for ForcingTargets {
+    /// [`ForcingTargets::EachTake`]: what a skill recorded without this setting was learned with.
+    fn default() -> Self {
+        ForcingTargets::EachTake
+    }
+}
+
+impl ForcingTargets {
+    /// Our default for rhythmic skills: the mean path with a 30 ms kernel, one component per
+    /// 0.1 s.
+    pub const MEAN_PATH: ForcingTargets = ForcingTargets::MeanPath {
+        bandwidth_s: 0.03,
+        component_spacing_s: 0.1,
+    };
+
+    /// Components of the model that encodes a mean path's forcing term for a reference period
+    /// of `period_s` (for [`ForcingTargets::MeanPath`]; `None` for `EachTake`).
+    pub fn encoding_components(&self, period_s: f64) -> Option<usize> {
+        match *self {
+            ForcingTargets::EachTake => None,
+            ForcingTargets::MeanPath {
+                component_spacing_s,
+                ..
+            } => {
+                let k = (period_s / component_spacing_s).round();
+                Some(if k.is_finite() {
+                    k.clamp(20.0, 200.0) as usize
+                } else {
+                    20
+                })
+            }
+        }
+    }
+}
+
 /// Everything that configures learning.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LearnOptions {
@@ -132,6 +187,10 @@ pub struct LearnOptions {
     /// After phase-EM, re-time every take's forcing terms to the reference's phase rate and refit
     /// (ours; the paper keeps each take's own timing).
     pub retime_forcing: bool,
+    /// Where the encoded forcing-term targets come from (EM methods; the paper: each take's
+    /// own).
+    #[serde(default)]
+    pub forcing: ForcingTargets,
     /// Weight of each demonstration in the EM's M-steps, in the order given (empty: equal
     /// weights). Only the ratios matter; a re-learn from corrections gives recent corrections
     /// more weight ([`crate::adapt::RecencyWeights`]). EM-DMP only.
@@ -162,6 +221,13 @@ impl LearnOptions {
             units: "m".into(),
             start_phase: StartPhaseMethod::Posterior,
             retime_forcing: false,
+            // A discrete stroke has no repeated landmarks to average onto one phase, and the
+            // mean of takes that start apart is not the reference's path: each take's own
+            // forcing terms stay closer to it there (docs/method.md).
+            forcing: match kind {
+                SkillKind::Rhythmic => ForcingTargets::MEAN_PATH,
+                SkillKind::Discrete => ForcingTargets::EachTake,
+            },
             take_weights: Vec::new(),
         }
     }
@@ -194,6 +260,7 @@ impl LearnOptions {
             em: PhaseEmOptions::paper(),
             start_phase: StartPhaseMethod::LeastAcceleration,
             retime_forcing: false,
+            forcing: ForcingTargets::EachTake,
             gains: Gains::critically_damped(25.0),
             ..Self::new(kind)
         }
@@ -224,6 +291,22 @@ impl LearnOptions {
                 self.method.as_str()
             ));
         }
+        if let ForcingTargets::MeanPath {
+            bandwidth_s,
+            component_spacing_s,
+        } = self.forcing
+        {
+            if !(bandwidth_s > 0.0 && bandwidth_s <= 1.0) {
+                return bad(format!(
+                    "mean-path bandwidth {bandwidth_s} s must be in (0, 1]"
+                ));
+            }
+            if !(0.01..=10.0).contains(&component_spacing_s) {
+                return bad(format!(
+                    "mean-path component spacing {component_spacing_s} s must be in [0.01, 10]"
+                ));
+            }
+        }
         if let Some((j, w)) = self
             .take_weights
             .iter()
@@ -243,6 +326,7 @@ impl LearnOptions {
                 ("gains", self.gains == p.gains),
                 ("start-phase method", self.start_phase == p.start_phase),
                 ("re-timing", self.retime_forcing == p.retime_forcing),
+                ("forcing targets", self.forcing == p.forcing),
             ];
             if let Some((what, _)) = fixed.iter().find(|(_, same)| !same) {
                 return bad(format!(

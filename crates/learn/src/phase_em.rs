@@ -432,6 +432,7 @@ pub fn phase_em_weighted(
             k_align,
             opts,
             &prog[reference..=reference],
+            50,
             &[],
         )?;
         let pm = path_model(&gmm, grid)?;
@@ -469,7 +470,7 @@ pub fn phase_em_weighted(
                     (m, ll)
                 }
                 (None, _) => {
-                    let m = fit_group_capped(
+                    let m = fit_group(
                         &data,
                         d,
                         &circ,
@@ -575,7 +576,7 @@ pub fn phase_em_weighted(
                 .map(|&cand| {
                     let (data, circ, prog, row_w) = (&data, &circ, &prog, &row_w);
                     scope.spawn(move || -> Result<(usize, f64, Gmm)> {
-                        let m = fit_group_capped(
+                        let m = fit_group(
                             data,
                             d,
                             circ,
@@ -626,7 +627,7 @@ pub fn phase_em_weighted(
             }
             PhaseUpdate::Expectation { .. } => g,
         },
-        None => fit_group(&data, d, &circ, k, opts, &prog, &row_w)?,
+        None => fit_group(&data, d, &circ, k, opts, &prog, 50, &row_w)?,
     };
     report(progress, Stage::Done, None, opts.max_iterations);
     let spans = prog
@@ -708,22 +709,31 @@ fn incomplete_rows(lens: &[usize], reference: usize) -> Vec<bool> {
         .collect()
 }
 
-/// Fits a fresh model to `[o, s]` data with the configured initialisation; `row_w`: a weight
-/// per row, or empty for equal weights.
-fn fit_group(
+/// Fits a fresh model of `k` components to `[o, s]` data (`d` columns, the phase last, `prog`
+/// every take's progress) with the configured initialisation and `max_iterations`; `row_w`: a
+/// weight per row, or empty for equal weights.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn fit_fresh(
     data: &[f64],
     d: usize,
-    circ: &[bool],
+    circular_phase: bool,
     k: usize,
     opts: &PhaseEmOptions,
     prog: &[Vec<f64>],
+    max_iterations: usize,
     row_w: &[f64],
 ) -> Result<Gmm> {
-    fit_group_capped(data, d, circ, k, opts, prog, 50, row_w)
+    let mut circ = vec![false; d];
+    if let Some(c) = circ.last_mut() {
+        *c = circular_phase;
+    }
+    fit_group(data, d, &circ, k, opts, prog, max_iterations, row_w)
 }
 
+/// Fits a fresh model to `[o, s]` data with the configured initialisation and at most
+/// `max_iterations`; `row_w`: a weight per row, or empty for equal weights.
 #[allow(clippy::too_many_arguments)]
-fn fit_group_capped(
+fn fit_group(
     data: &[f64],
     d: usize,
     circ: &[bool],

@@ -25,11 +25,12 @@ fn dips_of_every_take_land_on_the_reference_phase_and_the_reproduction_follows_t
     assert!(e.dips >= 6, "too few dips compared: {e:?}");
     assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
     assert!(f.dip_errors.len() >= 8, "two cycles of four dips");
-    // Regression bounds, not the goal: the goal is 1.5 mm for both, which the default does not
-    // meet yet (measured 2.05 mm RMS and dips 0.5–5.5 mm shallow on this seed; docs/method.md).
-    assert!(f.rms <= 0.0025, "reproduction RMS {} m", f.rms);
+    // The goal for the cycle: 1.5 mm RMS from the takes' median (measured 1.02 mm on this
+    // seed). The dips: the goal is 1.5 mm, not met yet (measured 0.7–2.1 mm shallow on this
+    // seed; docs/method.md), so this bound is a regression bound.
+    assert!(f.rms <= 0.0015, "reproduction RMS {} m", f.rms);
     assert!(
-        f.worst_dip() <= 0.0065,
+        f.worst_dip() <= 0.0025,
         "dip depth error {} m",
         f.worst_dip()
     );

@@ -1,0 +1,382 @@
+//! The phase-indexed mean path of aligned takes, and the forcing term that reproduces it.
+//!
+//! Once phase-EM has placed every sample of every take at a phase of the reference, each take
+//! is a path `x_j(u)` over the reference's progress `u` (cycles). The cycle the skill should
+//! repeat is their (weighted) mean `x̄(u)`, performed at the reference's tempo: `du/dt = τ`. Its
+//! forcing term `F(u)`, computed from `x̄`, `x̄' τ` and `x̄'' τ²`, is the one whose DMP rollout is
+//! `x̄` itself. Computing each take's forcing term from its own derivatives instead mixes
+//! tempos: a segment performed `k×` faster has `ẍ` about `k²` larger, so averaging the takes'
+//! forcing terms at one phase over- or undershoots the dips (docs/method.md, "Mean-path forcing
+//! terms").
+//!
+//! `x̄` is a local-linear kernel regression of the samples' positions on their progress (a
+//! Gaussian kernel, circular for rhythmic skills), evaluated on an even grid; its derivatives
+//! are cubic Savitzky–Golay derivatives along that grid.
+
+use crate::error::{LearnError, Result};
+use crate::preprocess::SavitzkyGolay;
+
+/// Grid points per cycle (rhythmic) or over the movement (discrete).
+const GRID: usize = 2048;
+
+/// The mean path on its grid.
+#[derive(Debug, Clone)]
+pub(crate) struct MeanPath {
+    periodic: bool,
+    dof: usize,
+    /// Grid spacing in progress units.
+    du: f64,
+    /// Row-major `GRID × dof`: `x̄`, `dx̄/du`, `d²x̄/du²`.
+    value: Vec<f64>,
+    d1: Vec<f64>,
+    d2: Vec<f64>,
+}
+
+/// One take's samples: progress (cycles, unwrapped for rhythmic) and positions (row-major,
+/// `dof` values per sample), and the take's weight.
+pub(crate) struct TakeSamples<'a> {
+    pub u: &'a [f64],
+    pub x: &'a [f64],
+    pub w: f64,
+}
+
+/// Fraction of a cycle over which a take's weight ramps in from its first sample and out to
+/// its last, so a clipped take enters and leaves the mean without a step.
+const END_RAMP: f64 = 0.03;
+
+impl MeanPath {
+    /// Fits the mean path of `takes` with a Gaussian kernel of standard deviation `bandwidth`
+    /// (progress units). Each take is first regressed on its own; at every grid point the takes
+    /// present there are averaged by their weights, so a take that lingers at a phase (a pause,
+    /// a hover) counts once, as every other take. `periodic`: progress is taken modulo 1 and
+    /// the path closes on itself; otherwise progress is clamped to `[0, 1]`.
+    pub(crate) fn fit(
+        takes: &[TakeSamples<'_>],
+        dof: usize,
+        bandwidth: f64,
+        periodic: bool,
+    ) -> Result<Self> {
+        if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < 0.25) {
+            return Err(LearnError::InvalidOption(format!(
+                "mean-path bandwidth {bandwidth} cycles must be in (0, 0.25)"
+            )));
+        }
+        if dof == 0 {
+            return Err(LearnError::Usage("mean path of no DOF".into()));
+        }
+        let du = if periodic {
+            1.0 / GRID as f64
+        } else {
+            1.0 / (GRID - 1) as f64
+        };
+        // Weighted sums over takes of (presence · x̄_j) and presence.
+        let mut num = vec![0.0; GRID * dof];
+        let mut den = vec![0.0; GRID];
+        let mut xj = vec![0.0; dof];
+        for take in takes {
+            if !(take.w > 0.0 && take.w.is_finite()) {
+                continue;
+            }
+            let (first, last) = match (take.u.first(), take.u.last()) {
+                (Some(&a), Some(&b)) if a.is_finite() && b.is_finite() => (a, b),
+                _ => continue,
+            };
+            // (wrapped progress, position, weight), sorted by progress. A sample's weight is
+            // the progress it stands for (half the distance to its neighbours), so samples where
+            // the take lingers share the little progress they cover, times the end ramp.
+            let n = take.u.len().min(take.x.len() / dof);
+            let mut pts: Vec<(f64, &[f64], f64)> = Vec::with_capacity(n);
+            for i in 0..n {
+                let u = take.u[i];
+                let x = &take.x[i * dof..(i + 1) * dof];
+                if !(u.is_finite() && x.iter().all(|v| v.is_finite())) {
+                    continue;
+                }
+                let before = take.u[i.saturating_sub(1)];
+                let after = take.u[(i + 1).min(n - 1)];
+                let span = if n > 1 {
+                    ((after - before) / ((i + 1).min(n - 1) - i.saturating_sub(1)) as f64).abs()
+                } else {
+                    bandwidth
+                };
+                if !(span.is_finite() && span > 0.0) {
+                    continue;
+                }
+                let inside = ((u - first).min(last - u) / END_RAMP).clamp(0.0, 1.0);
+                let ramp = (inside * inside * (3.0 - 2.0 * inside)).max(1e-3);
+                let u = if periodic {
+                    u.rem_euclid(1.0)
+                } else {
+                    u.clamp(0.0, 1.0)
+                };
+                pts.push((u, x, ramp * span.min(0.25)));
+            }
+            if pts.is_empty() {
+                continue;
+            }
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let us: Vec<f64> = pts.iter().map(|p| p.0).collect();
+            for g in 0..GRID {
+                let ug = g as f64 * du;
+                let Some((presence, _)) = local_linear(&pts, &us, ug, bandwidth, periodic, &mut xj)
+                else {
+                    continue;
+                };
+                let wp = take.w * presence;
+                den[g] += wp;
+                for c in 0..dof {
+                    num[g * dof + c] += wp * xj[c];
+                }
+            }
+        }
+        let mut value = vec![0.0; GRID * dof];
+        let mut valid = vec![false; GRID];
+        for g in 0..GRID {
+            if den[g] > 1e-9 {
+                for c in 0..dof {
+                    value[g * dof + c] = num[g * dof + c] / den[g];
+                }
+                valid[g] = (0..dof).all(|c| value[g * dof + c].is_finite());
+            }
+        }
+        fill_gaps(&mut value, &valid, dof, periodic)?;
+        // Derivatives along the grid: cubic Savitzky–Golay over about ±1 bandwidth.
+        let m = ((bandwidth / du).round() as usize).clamp(3, GRID / 8);
+        let sg = SavitzkyGolay::new(m, 3)?;
+        let mut d1 = vec![0.0; GRID * dof];
+        let mut d2 = vec![0.0; GRID * dof];
+        let mut col = Vec::with_capacity(GRID + 2 * m);
+        for c in 0..dof {
+            col.clear();
+            if periodic {
+                col.extend((GRID - m..GRID).map(|g| value[g * dof + c]));
+                col.extend((0..GRID).map(|g| value[g * dof + c]));
+                col.extend((0..m).map(|g| value[g * dof + c]));
+            } else {
+                col.extend((0..GRID).map(|g| value[g * dof + c]));
+            }
+            let off = if periodic { m } else { 0 };
+            let c1 = sg.centre_weights(1);
+            let c2 = sg.centre_weights(2);
+            for g in 0..GRID {
+                d1[g * dof + c] = sg.apply_at(&col, 1, du, g + off, &c1);
+                d2[g * dof + c] = sg.apply_at(&col, 2, du, g + off, &c2);
+            }
+        }
+        if value.iter().chain(&d1).chain(&d2).any(|v| !v.is_finite()) {
+            return Err(LearnError::Numerical("mean path is not finite".into()));
+        }
+        Ok(Self {
+            periodic,
+            dof,
+            du,
+            value,
+            d1,
+            d2,
+        })
+    }
+
+    /// `(x̄, dx̄/du, d²x̄/du²)` of DOF `c` at progress `u`, linearly interpolated on the grid.
+    pub(crate) fn at(&self, u: f64, c: usize) -> (f64, f64, f64) {
+        let u = if self.periodic {
+            u.rem_euclid(1.0)
+        } else {
+            u.clamp(0.0, 1.0)
+        };
+        let pos = u / self.du;
+        let i = (pos.floor() as usize).min(GRID - 1);
+        let frac = pos - i as f64;
+        let j = if self.periodic {
+            (i + 1) % GRID
+        } else {
+            (i + 1).min(GRID - 1)
+        };
+        let lerp = |v: &[f64]| {
+            let a = v.get(i * self.dof + c).copied().unwrap_or(0.0);
+            let b = v.get(j * self.dof + c).copied().unwrap_or(a);
+            a + (b - a) * frac
+        };
+        (lerp(&self.value), lerp(&self.d1), lerp(&self.d2))
+    }
+}
+
+/// Local-linear Gaussian-kernel estimate at `ug` from `pts` (sorted by progress `us`) into
+/// `out`; returns how fully the take is present there (in `[0, 1]`) and its kernel mass, or
+/// `None` when no sample is within reach.
+fn local_linear(
+    pts: &[(f64, &[f64], f64)],
+    us: &[f64],
+    ug: f64,
+    bandwidth: f64,
+    periodic: bool,
+    out: &mut [f64],
+) -> Option<(f64, f64)> {
+    let dof = out.len();
+    let reach = 4.0 * bandwidth;
+    let inv2h2 = 0.5 / (bandwidth * bandwidth);
+    let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
+    let mut t0 = [0.0f64; 8];
+    let mut t1 = [0.0f64; 8];
+    if dof > t0.len() {
+        return None;
+    }
+    let shifts: &[f64] = if periodic { &[-1.0, 0.0, 1.0] } else { &[0.0] };
+    for &shift in shifts {
+        let lo = ug - reach - shift;
+        let hi = ug + reach - shift;
+        if hi < 0.0 || lo > 1.0 {
+            continue;
+        }
+        let start = us.partition_point(|&u| u < lo);
+        for &(u, x, weight) in pts.iter().skip(start) {
+            if u > hi {
+                break;
+            }
+            let d = u + shift - ug;
+            let k = (-d * d * inv2h2).exp();
+            let kr = k * weight;
+            s0 += kr;
+            s1 += kr * d;
+            s2 += kr * d * d;
+            for c in 0..dof {
+                t0[c] += kr * x[c];
+                t1[c] += kr * d * x[c];
+            }
+        }
+    }
+    if !(s0 > 0.0) {
+        return None;
+    }
+    let det = s0 * s2 - s1 * s1;
+    let linear = det > 1e-9 * s0 * s2;
+    for c in 0..dof {
+        out[c] = if linear {
+            (s2 * t0[c] - s1 * t1[c]) / det
+        } else {
+            t0[c] / s0
+        };
+    }
+    // Presence: the share of the kernel's mass the take covers (1 where it passes once, ramped
+    // at its ends), so a take counts as much as every other wherever it is present.
+    let mass = bandwidth * (2.0 * std::f64::consts::PI).sqrt();
+    Some(((s0 / mass).min(1.0), s0))
+}
+
+/// Grid points without data take the linear interpolation of the nearest valid ones on each
+/// side (circularly when `periodic`), or the nearest valid one at an open end.
+fn fill_gaps(value: &mut [f64], valid: &[bool], dof: usize, periodic: bool) -> Result<()> {
+    let n = valid.len();
+    let known: Vec<usize> = (0..n).filter(|&g| valid[g]).collect();
+    let (Some(&first), Some(&last)) = (known.first(), known.last()) else {
+        return Err(LearnError::Numerical(
+            "mean path: no grid point has data".into(),
+        ));
+    };
+    if known.len() == n {
+        return Ok(());
+    }
+    for g in 0..n {
+        if valid[g] {
+            continue;
+        }
+        let next = known.iter().copied().find(|&k| k > g);
+        let prev = known.iter().copied().rev().find(|&k| k < g);
+        let (a, b, ga, gb) = match (prev, next) {
+            (Some(a), Some(b)) => (a, b, a as f64, b as f64),
+            (None, Some(b)) if periodic => (last, b, last as f64 - n as f64, b as f64),
+            (Some(a), None) if periodic => (a, first, a as f64, (first + n) as f64),
+            (None, Some(b)) => (b, b, b as f64, b as f64 + 1.0),
+            (Some(a), None) => (a, a, a as f64, a as f64 + 1.0),
+            (None, None) => continue,
+        };
+        let f = if gb > ga {
+            ((g as f64 - ga) / (gb - ga)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        for c in 0..dof {
+            let va = value[a * dof + c];
+            let vb = value[b * dof + c];
+            value[g * dof + c] = va + (vb - va) * f;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::f64::consts::TAU;
+
+    #[test]
+    fn a_sampled_cycle_gives_back_its_path_and_derivatives() {
+        // x(u) = sin(2πu) sampled by three "takes" at shifted points, one of them lingering
+        // (many samples) over [0.3, 0.31].
+        let mut data = Vec::new();
+        for j in 0..3 {
+            let mut us = Vec::new();
+            for i in 0..400 {
+                let u = (i as f64 + j as f64 / 3.0) / 400.0;
+                us.push(u);
+                if j == 1 && (0.3..0.31).contains(&u) {
+                    us.extend(std::iter::repeat_n(u, 30));
+                }
+            }
+            let xs: Vec<f64> = us.iter().map(|u| (TAU * u).sin()).collect();
+            data.push((us, xs));
+        }
+        let takes: Vec<TakeSamples<'_>> = data
+            .iter()
+            .map(|(u, x)| TakeSamples { u, x, w: 1.0 })
+            .collect();
+        let mp = MeanPath::fit(&takes, 1, 0.004, true).unwrap();
+        for k in 0..50 {
+            let u = k as f64 / 50.0 + 0.003;
+            let (x, d1, d2) = mp.at(u, 0);
+            assert!((x - (TAU * u).sin()).abs() < 2e-3, "x at {u}: {x}");
+            assert!((d1 - TAU * (TAU * u).cos()).abs() < 0.05, "x' at {u}: {d1}");
+            // The takes' own ends (the seam at u = 0) are ramped, which bends x'' there.
+            if (END_RAMP..1.0 - END_RAMP).contains(&u) {
+                let want = -TAU * TAU * (TAU * u).sin();
+                assert!(
+                    (d2 - want).abs() < 0.5 + 0.03 * want.abs(),
+                    "x'' at {u}: {d2}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn takes_count_once_by_weight_and_a_clipped_take_enters_smoothly() {
+        // A full take at 0 and a take at 1 over [0.2, 0.6] only, weight 3.
+        let u0: Vec<f64> = (0..400).map(|i| i as f64 / 400.0).collect();
+        let x0 = vec![0.0; 400];
+        // The clipped take samples its range four times as densely.
+        let u1: Vec<f64> = (0..640).map(|i| 0.2 + 0.4 * i as f64 / 640.0).collect();
+        let x1 = vec![1.0; 640];
+        let takes = [
+            TakeSamples {
+                u: &u0,
+                x: &x0,
+                w: 1.0,
+            },
+            TakeSamples {
+                u: &u1,
+                x: &x1,
+                w: 3.0,
+            },
+        ];
+        let mp = MeanPath::fit(&takes, 1, 0.002, true).unwrap();
+        let (x, _, _) = mp.at(0.4, 0);
+        assert!((x - 0.75).abs() < 1e-3, "{x}");
+        let (x, _, _) = mp.at(0.8, 0);
+        assert!(x.abs() < 1e-3, "{x}");
+        // No step where the clipped take enters: the slope stays bounded by the ramp's.
+        let worst = (0..400)
+            .map(|k| mp.at(0.15 + k as f64 * 1e-4, 0).1.abs())
+            .fold(0.0, f64::max);
+        assert!(worst < 3.0 * 0.75 / END_RAMP, "slope {worst}");
+        assert!(MeanPath::fit(&takes[..0], 1, 0.002, true).is_err());
+        assert!(MeanPath::fit(&takes, 1, 0.0, true).is_err());
+    }
+}
