@@ -459,6 +459,18 @@ mod range_tests {
             ("[safety]\nmax_speed_mps = nan\n", "safety.max_speed_mps"),
             ("[safety]\nstale_ticks = 0\n", "safety.stale_ticks"),
             (
+                "[safety]\ntrip_push_force_n = 0.0\n",
+                "safety.trip_push_force_n",
+            ),
+            (
+                "[safety]\ntrip_push_speed_mps = nan\n",
+                "safety.trip_push_speed_mps",
+            ),
+            (
+                "[safety]\ntrip_push_time_ms = -1.0\n",
+                "safety.trip_push_time_ms",
+            ),
+            (
                 "[recording]\nqueue_capacity = 10000000000\n",
                 "recording.queue_capacity",
             ),
@@ -514,7 +526,7 @@ mod range_tests {
         assert!(e.contains("max_force_n") && e.contains("8.5"), "{e}");
     }
 
-    const KEYS: [(&str, &str); 24] = [
+    const KEYS: [(&str, &str); 27] = [
         ("safety", "workspace_margin_m"),
         ("safety", "workspace_trip_m"),
         ("safety", "max_speed_mps"),
@@ -522,6 +534,9 @@ mod range_tests {
         ("safety", "max_force_n"),
         ("safety", "trip_contact_force_n"),
         ("safety", "trip_contact_time_ms"),
+        ("safety", "trip_push_force_n"),
+        ("safety", "trip_push_speed_mps"),
+        ("safety", "trip_push_time_ms"),
         ("safety", "trip_tracking_error_m"),
         ("safety", "watchdog_ms"),
         ("safety", "master_peak_time_s"),

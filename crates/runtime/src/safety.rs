@@ -84,6 +84,16 @@ pub struct SafetyConfig {
     /// How long the contact force must stay above `trip_contact_force_n` to trip, ms (default
     /// 20: an impact's transient, shorter, does not trip; a push the slave cannot resist does).
     pub trip_contact_time_ms: f64,
+    /// Trip when the force the active controller's command asks for at the measured state,
+    /// before the force limit (`|K (x_d − x) + D (v_d − v) + F_ff|`), exceeds this while the slave
+    /// moves slower than `trip_push_speed_mps`, for `trip_push_time_ms`, N (default 20): the
+    /// slave is blocked by something it keeps being driven into. Range (0, 1000].
+    pub trip_push_force_n: f64,
+    /// Below this measured speed the slave counts as blocked for the push trip, m/s (default
+    /// 0.01). Range (0, 1].
+    pub trip_push_speed_mps: f64,
+    /// How long the push must last to trip, ms (default 100). Range [0, 10 000].
+    pub trip_push_time_ms: f64,
     /// Trip when a controller's setpoint is further than this from the measured slave, m
     /// (default 0.05).
     pub trip_tracking_error_m: f64,
@@ -107,7 +117,8 @@ impl SafetyConfig {
     /// [−2, 2] with min < max, `workspace_trip_m` (0, 0.5], `max_speed_mps` (0, 5],
     /// `trip_speed_mps` (0, 10] and at least `max_speed_mps`, `max_force_n` (0, 1000],
     /// `trip_contact_force_n` (0, 1000], `trip_contact_time_ms` [0, 10 000],
-    /// `trip_tracking_error_m` (0, 1], `watchdog_ms` (0, 10 000], `stale_ticks` [1, 1000],
+    /// `trip_push_force_n` (0, 1000], `trip_push_speed_mps` (0, 1], `trip_push_time_ms`
+    /// [0, 10 000], `trip_tracking_error_m` (0, 1], `watchdog_ms` (0, 10 000], `stale_ticks` [1, 1000],
     /// `master_peak_time_s` and `slave_peak_time_s` (0, 600].
     pub fn validate(&self) -> Result<(), SafetyError> {
         use crate::config::check_range as r;
@@ -194,6 +205,30 @@ impl SafetyConfig {
             "[0, 10000]",
         )?;
         r(
+            "safety.trip_push_force_n",
+            self.trip_push_force_n,
+            0.0,
+            1000.0,
+            true,
+            "(0, 1000]",
+        )?;
+        r(
+            "safety.trip_push_speed_mps",
+            self.trip_push_speed_mps,
+            0.0,
+            1.0,
+            true,
+            "(0, 1]",
+        )?;
+        r(
+            "safety.trip_push_time_ms",
+            self.trip_push_time_ms,
+            0.0,
+            10_000.0,
+            false,
+            "[0, 10000]",
+        )?;
+        r(
             "safety.trip_tracking_error_m",
             self.trip_tracking_error_m,
             0.0,
@@ -249,6 +284,9 @@ impl Default for SafetyConfig {
             max_force_n: None,
             trip_contact_force_n: None,
             trip_contact_time_ms: 20.0,
+            trip_push_force_n: 20.0,
+            trip_push_speed_mps: 0.01,
+            trip_push_time_ms: 100.0,
             trip_tracking_error_m: 0.05,
             watchdog_ms: 20.0,
             stale_ticks: 5,
@@ -338,6 +376,18 @@ fn reason_index(r: TripReason) -> usize {
     usize::from(r.code())
 }
 
+/// Whether `condition` has held without a break since `*since` for at least `time_s` at time
+/// `t_s`; `*since` is the start of the current run (reset when the condition breaks).
+fn held_for(since: &mut Option<f64>, condition: bool, t_s: f64, time_s: f64) -> bool {
+    if condition {
+        let t0 = *since.get_or_insert(t_s);
+        t_s - t0 >= time_s
+    } else {
+        *since = None;
+        false
+    }
+}
+
 fn finite(v: &Vec3) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -355,6 +405,8 @@ pub struct Safety {
     slave_thermal: ThermalBudget,
     trip_contact_force_n: f64,
     contact_since_s: Option<f64>,
+    push_since_s: Option<f64>,
+    requested_force_n: f64,
     slave_watchdog: Watchdog,
     master_watchdog: Watchdog,
     slave_stale: StaleDetector,
@@ -422,6 +474,8 @@ impl Safety {
             ),
             trip_contact_force_n: cfg.trip_contact_force_n.unwrap_or(peak),
             contact_since_s: None,
+            push_since_s: None,
+            requested_force_n: 0.0,
             slave_watchdog: Watchdog::default(),
             master_watchdog: Watchdog::default(),
             slave_stale: StaleDetector::default(),
@@ -464,6 +518,12 @@ impl Safety {
         self.trip_contact_force_n
     }
 
+    /// The force the last filtered slave command asked for at the measured state before the
+    /// force limit, N (0 for `Idle`, a refused command or a non-finite measurement).
+    pub fn requested_force_n(&self) -> f64 {
+        self.requested_force_n
+    }
+
     /// Forget the last setpoint: the next command is not rate-limited against it. Called when the
     /// supervisor goes to Hold after a trip, so the hold setpoint lands on the measured slave at
     /// once instead of walking there from a setpoint that may have caused the trip.
@@ -491,13 +551,12 @@ impl Safety {
         let s = &input.slave;
         let m = &input.master;
         let limit = self.cfg.stale_ticks;
-        let pushed = if s.contact_force_n.norm() > self.trip_contact_force_n {
-            let since = *self.contact_since_s.get_or_insert(input.t_s);
-            input.t_s - since >= self.cfg.trip_contact_time_ms * 1e-3
-        } else {
-            self.contact_since_s = None;
-            false
-        };
+        let pushed = held_for(
+            &mut self.contact_since_s,
+            s.contact_force_n.norm() > self.trip_contact_force_n,
+            input.t_s,
+            self.cfg.trip_contact_time_ms * 1e-3,
+        );
         let slave_stale = self.slave_stale.observe(input.slave_fresh, &s.stamp, limit);
         let master_stale = self
             .master_stale
@@ -539,6 +598,7 @@ impl Safety {
     ) -> Filtered {
         let mut trip = None;
         let mut clamped = [false; 4];
+        self.requested_force_n = 0.0;
 
         // Master: finite, then the thermal budget (peak → continuous).
         let master = if finite(&master.force_n) {
@@ -569,6 +629,20 @@ impl Safety {
                     self.safe_command(input)
                 }
             },
+        };
+        // Blocked: the command asks for more than the push threshold while the slave stands still.
+        let blocked = held_for(
+            &mut self.push_since_s,
+            self.requested_force_n > self.cfg.trip_push_force_n
+                && input.slave.velocity_mps.norm() < self.cfg.trip_push_speed_mps,
+            input.t_s,
+            self.cfg.trip_push_time_ms * 1e-3,
+        );
+        let slave = if blocked {
+            trip = trip.or(Some(TripReason::Force));
+            self.safe_command(input)
+        } else {
+            slave
         };
         let slave = if slave.validate(&self.slave_info).is_ok() {
             slave
@@ -721,6 +795,11 @@ impl Safety {
             }
         }
 
+        // What the command asks for at the measured state before the force limit: it keeps
+        // growing while a blocked slave's setpoint goes on (the push trip in `filter`).
+        if measured_ok {
+            self.requested_force_n = c.force_at(&x, &v).norm();
+        }
         self.limit_force(&mut c, input, clamped);
         Ok(c)
     }
@@ -989,6 +1068,71 @@ mod tests {
         let first = (100..200)
             .find(|&k| at(k, si.peak_force_n + 0.5, &mut safety) == Some(TripReason::Force));
         assert!(matches!(first, Some(120..=121)), "{first:?}");
+    }
+
+    /// A command asking for `k · 25 mm` at a slave standing (or moving at `v`) at `p`, from
+    /// `t0_ms` for `n` ticks: the tick of the first trip, if any, and the command that went out.
+    fn push(
+        safety: &mut Safety,
+        k: f64,
+        v: Vec3,
+        t0_ms: u32,
+        n: u32,
+    ) -> Option<(u32, SlaveCommand)> {
+        let p = Vec3::new(0.0, -0.03, 0.0);
+        let mut ev = Events::default();
+        (t0_ms..t0_ms + n).find_map(|t| {
+            let mut inp = input(f64::from(t) * 1e-3, p);
+            inp.slave.velocity_mps = v;
+            let c = SlaveCommand::Impedance(ImpedanceCommand {
+                velocity_mps: v,
+                ..ImpedanceCommand::hold(
+                    p + Vec3::new(0.0, -0.025, 0.0),
+                    Vec3::repeat(k),
+                    Vec3::repeat(16.0),
+                )
+            });
+            let out = safety.filter(c, MasterCommand::zero(), &inp, &mut ev);
+            ev.clear();
+            (out.trip == Some(TripReason::Force)).then_some((t, out.slave))
+        })
+    }
+
+    #[test]
+    fn a_blocked_slave_asked_for_more_than_the_push_force_trips_after_the_push_time() {
+        let (si, mi) = infos();
+        let cfg = SafetyConfig::default();
+        let mut safety = Safety::new(&cfg, &si, &mi).unwrap();
+        // 1200 N/m × 25 mm = 30 N asked of a slave that does not move: above 20 N for 100 ms.
+        let (at, out) = push(&mut safety, 1200.0, Vec3::zeros(), 0, 500).expect("a trip");
+        assert!((100..=101).contains(&at), "{at}");
+        assert!((safety.requested_force_n() - 30.0).abs() < 1e-9);
+        // The trip's command is the safe one: a hold on the measured slave.
+        assert_eq!(setpoint(&out), Vec3::new(0.0, -0.03, 0.0));
+        assert_eq!(
+            safety.stats().trips_by_reason[usize::from(TripReason::Force.code())],
+            1
+        );
+    }
+
+    #[test]
+    fn a_push_below_the_threshold_or_a_moving_slave_never_trips_and_a_break_restarts_the_time() {
+        let (si, mi) = infos();
+        let cfg = SafetyConfig::default();
+        // 700 N/m × 25 mm = 17.5 N: below the 20 N threshold, for 2 s.
+        let mut safety = Safety::new(&cfg, &si, &mi).unwrap();
+        assert!(push(&mut safety, 700.0, Vec3::zeros(), 0, 2000).is_none());
+        // 30 N asked of a slave moving at 2 cm/s (faster than `trip_push_speed_mps`): it is
+        // being dragged, not blocked.
+        let mut safety = Safety::new(&cfg, &si, &mi).unwrap();
+        let v = Vec3::new(0.02, 0.0, 0.0);
+        assert!(push(&mut safety, 1200.0, v, 0, 2000).is_none());
+        // 99 ms blocked, one tick moving, then blocked again: the time starts again.
+        let mut safety = Safety::new(&cfg, &si, &mi).unwrap();
+        assert!(push(&mut safety, 1200.0, Vec3::zeros(), 0, 99).is_none());
+        assert!(push(&mut safety, 1200.0, v, 99, 1).is_none());
+        let at = push(&mut safety, 1200.0, Vec3::zeros(), 100, 500).map(|(t, _)| t);
+        assert!(matches!(at, Some(200..=201)), "{at:?}");
     }
 
     #[test]
