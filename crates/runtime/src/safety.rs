@@ -10,7 +10,11 @@
 //! 2. [`Safety::filter`] — make the active controller's command safe. A **limit clamps**: the
 //!    command still goes out, limited, and the clamp is counted and reported as
 //!    [`Event::Clamped`]. A **trip threshold** (non-finite command, setpoint further than the trip
-//!    distance from the measured slave) replaces the command by a safe one and reports a trip.
+//!    distance from the measured slave, or a **push**: the force the command asks for at the
+//!    measured state before the force limit above `trip_push_force_n` while the slave stands
+//!    still, for `trip_push_time_ms` — a slave blocked by something, which the contact estimate
+//!    of a slave without a force sensor cannot show) replaces the command by a safe one and
+//!    reports a trip.
 //!
 //! The clamps, in order, each on the output of the previous one (slave base frame):
 //!
@@ -519,7 +523,9 @@ impl Safety {
     }
 
     /// The force the last filtered slave command asked for at the measured state before the
-    /// force limit, N (0 for `Idle`, a refused command or a non-finite measurement).
+    /// force limit, N (0 for `Idle`, a refused command or a non-finite measurement). The push
+    /// trip fires when this stays above `trip_push_force_n` while the slave moves slower than
+    /// `trip_push_speed_mps`, for `trip_push_time_ms`.
     pub fn requested_force_n(&self) -> f64 {
         self.requested_force_n
     }
