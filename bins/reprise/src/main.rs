@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
 mod cmd;
+mod stop_signal;
 
 /// Teach a robot a repetitive teleoperation task from a few sloppy demonstrations, then let it
 /// repeat the task alone, with the operator able to take over at any instant.

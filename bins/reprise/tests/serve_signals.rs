@@ -2,6 +2,10 @@
 //! the client gets a Bye, the commanded slave is held, the final statistics are printed (before,
 //! SIGTERM killed the server outright and Ctrl-C was handled only without `--duration-s`). A
 //! Hello for a role the server does not serve is counted in `--json`.
+//!
+//! Unix only: the signals are sent with `kill`. On Windows the same stop is Ctrl-C or Ctrl-Break
+//! in the server's console, which a test cannot send to a child without sharing its console.
+#![cfg(unix)]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_hal::net::{ClientConfig, Key, NetError, NetLink, Roles};

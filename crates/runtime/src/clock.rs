@@ -9,6 +9,10 @@
 //! - [`MonotonicClock`] reads `CLOCK_MONOTONIC` and sleeps with
 //!   `clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`; with `spin_ns > 0` it sleeps until
 //!   `spin_ns` before the deadline and spins on the clock for the rest, trading CPU for jitter.
+//!   Elsewhere (Windows) it reads `std::time::Instant` (the performance counter) and sleeps with
+//!   `std::thread::sleep` to the deadline (on Windows 10 1803 and later a high-resolution
+//!   waitable timer; before, a `Sleep` of whole timer periods, 1 ms with the `[loop.realtime]`
+//!   priority, see [`crate::realtime`]), then spins to the deadline as above.
 
 use reprise_hal::{SharedTime, TimeSource, VirtualTime};
 use std::sync::Arc;
@@ -68,6 +72,7 @@ impl Clock for VirtualClock {
 }
 
 /// Nanoseconds of `CLOCK_MONOTONIC`.
+#[cfg(target_os = "linux")]
 fn monotonic_raw_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
@@ -81,6 +86,48 @@ fn monotonic_raw_ns() -> u64 {
     (ts.tv_sec as u64)
         .saturating_mul(1_000_000_000)
         .saturating_add(ts.tv_nsec as u64)
+}
+
+/// Sleep until `CLOCK_MONOTONIC` reads `abs_raw_ns` (absolute, so a late wake-up never drifts).
+#[cfg(target_os = "linux")]
+fn sleep_until_raw_ns(abs_raw_ns: u64) {
+    let ts = libc::timespec {
+        tv_sec: (abs_raw_ns / 1_000_000_000) as libc::time_t,
+        tv_nsec: (abs_raw_ns % 1_000_000_000) as libc::c_long,
+    };
+    loop {
+        // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with
+        // TIMER_ABSTIME. The call only blocks the calling thread.
+        let rc = unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                core::ptr::null_mut(),
+            )
+        };
+        // Interrupted by a signal: sleep again to the same absolute time.
+        if rc != libc::EINTR {
+            break;
+        }
+    }
+}
+
+/// Nanoseconds of `Instant` (the performance counter on Windows) since the first call in this process.
+#[cfg(not(target_os = "linux"))]
+fn monotonic_raw_ns() -> u64 {
+    static EPOCH: std::sync::OnceLock<std::time::Instant> = std::sync::OnceLock::new();
+    let elapsed = EPOCH.get_or_init(std::time::Instant::now).elapsed();
+    u64::try_from(elapsed.as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// Sleep until [`monotonic_raw_ns`] reads about `abs_raw_ns`; the caller spins for the rest.
+#[cfg(not(target_os = "linux"))]
+fn sleep_until_raw_ns(abs_raw_ns: u64) {
+    let now = monotonic_raw_ns();
+    if abs_raw_ns > now {
+        std::thread::sleep(std::time::Duration::from_nanos(abs_raw_ns - now));
+    }
 }
 
 /// `CLOCK_MONOTONIC` counted from an origin, as a [`TimeSource`].
@@ -127,27 +174,7 @@ impl Clock for MonotonicClock {
     fn sleep_until(&mut self, deadline_ns: u64) {
         let wake_ns = deadline_ns.saturating_sub(self.spin_ns);
         if self.now_ns() < wake_ns {
-            let abs = self.source.origin_raw_ns.saturating_add(wake_ns);
-            let ts = libc::timespec {
-                tv_sec: (abs / 1_000_000_000) as libc::time_t,
-                tv_nsec: (abs % 1_000_000_000) as libc::c_long,
-            };
-            loop {
-                // SAFETY: `ts` is a valid timespec; the remainder pointer may be null with
-                // TIMER_ABSTIME. The call only blocks the calling thread.
-                let rc = unsafe {
-                    libc::clock_nanosleep(
-                        libc::CLOCK_MONOTONIC,
-                        libc::TIMER_ABSTIME,
-                        &ts,
-                        core::ptr::null_mut(),
-                    )
-                };
-                // Interrupted by a signal: sleep again to the same absolute time.
-                if rc != libc::EINTR {
-                    break;
-                }
-            }
+            sleep_until_raw_ns(self.source.origin_raw_ns.saturating_add(wake_ns));
         }
         while self.now_ns() < deadline_ns {
             core::hint::spin_loop();

@@ -1,6 +1,10 @@
 //! The supervisor's command socket: newline-delimited JSON over a Unix domain socket (mode 0600,
 //! only the operator's account can connect), or TCP with a token.
 //!
+//! On Windows, which has no Unix domain sockets here, the default is TCP on the loopback address
+//! ([`DEFAULT_TCP_ADDR`]) with a token read from a file in the user's local application data
+//! directory ([`default_token_file`]), created with a fresh random token when missing.
+//!
 //! Not real-time: it runs on tokio and talks to the loop only through the supervisor's
 //! [`CommandSender`] (commands are queued, never waited for) and its [`StatusBoard`] (the latest
 //! published status). The protocol is in `docs/command-socket.md`:
@@ -28,12 +32,13 @@ use crate::skill_versions::{SkillVersions, VersionRecord};
 use crate::status::{Status, StatusBoard};
 use serde::{Deserialize, Serialize};
 use std::net::SocketAddr;
-use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::io::{AsyncBufRead, AsyncBufReadExt, AsyncRead, AsyncWrite, AsyncWriteExt, BufReader};
-use tokio::net::{TcpListener, UnixListener};
+use tokio::net::TcpListener;
+#[cfg(unix)]
+use tokio::net::UnixListener;
 
 /// Longest request line accepted, bytes.
 pub const MAX_LINE_BYTES: usize = 4096;
@@ -43,18 +48,37 @@ pub const MIN_TOKEN_BYTES: usize = 32;
 pub const DEFAULT_SOCKET_NAME: &str = "reprise-command.sock";
 /// Longest Unix socket path accepted by the OS, bytes (`sun_path` is 108 with its terminator).
 pub const MAX_SOCKET_PATH: usize = 107;
+/// Where the command socket listens by default on Windows (loopback only).
+pub const DEFAULT_TCP_ADDR: &str = "127.0.0.1:47100";
+/// File name of the default token file (Windows), in `%LOCALAPPDATA%\Reprise`.
+pub const DEFAULT_TOKEN_NAME: &str = "command-token";
+
+/// The token file used when `token_file` is not set: on Windows
+/// `%LOCALAPPDATA%\Reprise\command-token` (the user's own profile directory, whose inherited
+/// access list admits the user, SYSTEM and Administrators); `None` elsewhere, where TCP needs an
+/// explicit `token_file`, or when `LOCALAPPDATA` is not set.
+pub fn default_token_file() -> Option<PathBuf> {
+    if cfg!(windows) {
+        std::env::var_os("LOCALAPPDATA")
+            .filter(|d| !d.is_empty())
+            .map(|d| PathBuf::from(d).join("Reprise").join(DEFAULT_TOKEN_NAME))
+    } else {
+        None
+    }
+}
 
 /// `[supervisor.socket]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CommandSocketConfig {
     /// Where to listen: `""` (default) a Unix socket `reprise-command.sock` in the run's
-    /// directory (in `$XDG_RUNTIME_DIR` when that path would be too long for a socket address);
-    /// `unix:PATH` a Unix socket at
-    /// PATH; `tcp:ADDR` (or a bare `ADDR` such as `127.0.0.1:47100`) TCP, which needs
-    /// `token_file`.
+    /// directory (in `$XDG_RUNTIME_DIR` when that path would be too long for a socket address),
+    /// on Windows TCP on [`DEFAULT_TCP_ADDR`]; `unix:PATH` a Unix socket at PATH (Unix only);
+    /// `tcp:ADDR` (or a bare `ADDR` such as `127.0.0.1:47100`) TCP, which needs a token file.
     pub listen: String,
-    /// File holding the token a TCP client must send first (mode 0600, at least 32 characters).
+    /// File holding the token a TCP client must send first (at least 32 characters; on Unix of
+    /// mode 0600). Default: none on Unix (TCP then refuses to start), [`default_token_file`] on
+    /// Windows.
     pub token_file: Option<PathBuf>,
     /// Interval of the status stream of `subscribe`, ms (default 100, range 1 to 60 000).
     pub status_interval_ms: u64,
@@ -84,6 +108,14 @@ impl CommandSocketConfig {
     /// `$XDG_RUNTIME_DIR` is not set.
     pub fn endpoint(&self, run_dir: &Path) -> Result<Endpoint, CommandSocketError> {
         let l = self.listen.trim();
+        if l.is_empty() && cfg!(windows) {
+            return Ok(Endpoint::Tcp(DEFAULT_TCP_ADDR.parse().map_err(
+                |source| CommandSocketError::Address {
+                    addr: DEFAULT_TCP_ADDR.into(),
+                    source,
+                },
+            )?));
+        }
         if l.is_empty() {
             // The run's directory (one socket per run directory, so concurrent runs in
             // different directories do not collide), unless its path is too long for a Unix
@@ -110,8 +142,13 @@ impl CommandSocketConfig {
             })
     }
 
-    /// Check the ranges: `status_interval_ms` in 1..=60 000, `listen` well formed, a token file
-    /// for TCP.
+    /// The token file of a TCP endpoint: `token_file`, else [`default_token_file`].
+    pub fn token_path(&self) -> Option<PathBuf> {
+        self.token_file.clone().or_else(default_token_file)
+    }
+
+    /// Check the ranges: `status_interval_ms` in 1..=60 000, `listen` well formed (a Unix socket
+    /// only on Unix), a token file for TCP.
     pub fn validate(&self) -> Result<(), CommandSocketError> {
         if !(1..=60_000).contains(&self.status_interval_ms) {
             return Err(CommandSocketError::Config(format!(
@@ -119,12 +156,30 @@ impl CommandSocketConfig {
                 self.status_interval_ms
             )));
         }
-        if let Endpoint::Tcp(_) = self.endpoint(Path::new("."))? {
-            if self.token_file.is_none() {
+        let endpoint = self.endpoint(Path::new("."))?;
+        if cfg!(not(unix)) && matches!(endpoint, Endpoint::Unix(_)) {
+            return Err(CommandSocketError::Config(format!(
+                "supervisor.socket.listen = {:?}: Unix domain sockets are not available on this \
+                 platform; use tcp:{DEFAULT_TCP_ADDR} (or leave listen empty for that)",
+                self.listen
+            )));
+        }
+        if let Endpoint::Tcp(_) = endpoint {
+            if self.token_path().is_none() {
+                let (file, hint) = if cfg!(windows) {
+                    (
+                        "a file only your account can read",
+                        "; LOCALAPPDATA is not set, so there is no default token file",
+                    )
+                } else {
+                    (
+                        "a file of mode 0600",
+                        "; or leave listen empty for a Unix socket only your account can use",
+                    )
+                };
                 return Err(CommandSocketError::Config(format!(
                     "supervisor.socket.listen = {:?} is TCP, which needs supervisor.socket.token_file \
-                     (a file of mode 0600 holding at least {MIN_TOKEN_BYTES} characters); \
-                     or leave listen empty for a Unix socket only your account can use",
+                     ({file} holding at least {MIN_TOKEN_BYTES} characters){hint}",
                     self.listen
                 )));
             }
@@ -165,8 +220,9 @@ pub enum CommandSocketError {
     },
 }
 
-/// Read a token file: a regular file of mode 0600 (no permission for group or others), at most
-/// 4 KiB, whose trimmed content is at least [`MIN_TOKEN_BYTES`] printable characters.
+/// Read a token file: a regular file of mode 0600 (no permission for group or others; Windows
+/// has no modes, and the file's directory must protect it), at most 4 KiB, whose trimmed content
+/// is at least [`MIN_TOKEN_BYTES`] printable characters.
 pub fn read_token_file(path: &Path) -> Result<String, CommandSocketError> {
     let err = |reason: String| CommandSocketError::Token {
         path: path.to_path_buf(),
@@ -176,11 +232,15 @@ pub fn read_token_file(path: &Path) -> Result<String, CommandSocketError> {
     if !meta.file_type().is_file() {
         return Err(err("not a regular file".into()));
     }
-    if meta.mode() & 0o077 != 0 {
-        return Err(err(format!(
-            "mode {:o} grants access to group or others; chmod 600 it",
-            meta.mode() & 0o777
-        )));
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if meta.mode() & 0o077 != 0 {
+            return Err(err(format!(
+                "mode {:o} grants access to group or others; chmod 600 it",
+                meta.mode() & 0o777
+            )));
+        }
     }
     if meta.len() > 4096 {
         return Err(err(format!("{} bytes, more than 4096", meta.len())));
@@ -195,6 +255,36 @@ pub fn read_token_file(path: &Path) -> Result<String, CommandSocketError> {
     Ok(token.to_owned())
 }
 
+/// Make the default token file ([`default_token_file`]) if it does not exist: its directory,
+/// then a new file holding 64 hex digits from the OS random source (created with mode 0600 on
+/// Unix; on Windows it inherits its directory's access list). An existing file is left alone.
+pub fn create_token_file_if_missing(path: &Path) -> Result<(), CommandSocketError> {
+    let err = |reason: String| CommandSocketError::Token {
+        path: path.to_path_buf(),
+        reason,
+    };
+    if std::fs::symlink_metadata(path).is_ok() {
+        return Ok(());
+    }
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| err(format!("creating its directory: {e}")))?;
+    }
+    let key = reprise_hal::net::key::Key::generate().map_err(|e| err(e.to_string()))?;
+    match key.write_new_file(path) {
+        Ok(()) => {
+            tracing::info!(path = %path.display(), "command socket: created a new token file");
+            Ok(())
+        }
+        // Another run created it in the meantime: use that one.
+        Err(reprise_hal::net::key::KeyError::Io { source, .. })
+            if source.kind() == std::io::ErrorKind::AlreadyExists =>
+        {
+            Ok(())
+        }
+        Err(e) => Err(err(e.to_string())),
+    }
+}
+
 /// A bound command socket. A Unix socket's file is removed when this is dropped.
 #[derive(Debug)]
 pub struct CommandListener {
@@ -204,6 +294,7 @@ pub struct CommandListener {
 
 #[derive(Debug)]
 enum ListenerKind {
+    #[cfg(unix)]
     Unix {
         listener: UnixListener,
         path: PathBuf,
@@ -212,6 +303,7 @@ enum ListenerKind {
     Tcp {
         listener: TcpListener,
         token: Arc<str>,
+        token_file: PathBuf,
     },
 }
 
@@ -225,6 +317,16 @@ impl CommandListener {
     pub fn tcp_addr(&self) -> Option<SocketAddr> {
         match &self.kind {
             ListenerKind::Tcp { listener, .. } => listener.local_addr().ok(),
+            #[cfg(unix)]
+            ListenerKind::Unix { .. } => None,
+        }
+    }
+
+    /// The file of the token a TCP client must send, when listening on TCP.
+    pub fn token_file(&self) -> Option<&Path> {
+        match &self.kind {
+            ListenerKind::Tcp { token_file, .. } => Some(token_file),
+            #[cfg(unix)]
             ListenerKind::Unix { .. } => None,
         }
     }
@@ -232,6 +334,7 @@ impl CommandListener {
     /// The Unix socket's path, when listening on one.
     pub fn unix_path(&self) -> Option<&Path> {
         match &self.kind {
+            #[cfg(unix)]
             ListenerKind::Unix { path, .. } => Some(path),
             ListenerKind::Tcp { .. } => None,
         }
@@ -240,6 +343,7 @@ impl CommandListener {
 
 impl Drop for CommandListener {
     fn drop(&mut self) {
+        #[cfg(unix)]
         if let ListenerKind::Unix { path, .. } = &self.kind {
             let _ = std::fs::remove_file(path);
         }
@@ -248,7 +352,9 @@ impl Drop for CommandListener {
 
 /// Bind a Unix socket at `path` with mode 0600. A socket file left by a run that is gone is
 /// replaced; a live one (something answers) or a file that is not a socket is an error.
+#[cfg(unix)]
 fn bind_unix(path: &Path) -> Result<CommandListener, CommandSocketError> {
+    use std::os::unix::fs::{FileTypeExt, MetadataExt, PermissionsExt};
     let io = |source| CommandSocketError::Io {
         addr: path.display().to_string(),
         source,
@@ -427,12 +533,27 @@ impl CommandSocket {
     ) -> Result<CommandListener, CommandSocketError> {
         cfg.validate()?;
         match cfg.endpoint(run_dir)? {
+            #[cfg(unix)]
             Endpoint::Unix(path) => bind_unix(&path),
+            #[cfg(not(unix))]
+            Endpoint::Unix(path) => Err(CommandSocketError::Config(format!(
+                "{}: Unix domain sockets are not available on this platform",
+                path.display()
+            ))),
             Endpoint::Tcp(addr) => {
-                let token_file = cfg.token_file.as_deref().ok_or_else(|| {
-                    CommandSocketError::Config("TCP needs supervisor.socket.token_file".into())
-                })?;
-                let token: Arc<str> = read_token_file(token_file)?.into();
+                let token_file = match &cfg.token_file {
+                    Some(f) => f.clone(),
+                    None => {
+                        let f = default_token_file().ok_or_else(|| {
+                            CommandSocketError::Config(
+                                "TCP needs supervisor.socket.token_file".into(),
+                            )
+                        })?;
+                        create_token_file_if_missing(&f)?;
+                        f
+                    }
+                };
+                let token: Arc<str> = read_token_file(&token_file)?.into();
                 let listener =
                     TcpListener::bind(addr)
                         .await
@@ -445,7 +566,11 @@ impl CommandSocket {
                     .map_or_else(|_| addr.to_string(), |a| a.to_string());
                 Ok(CommandListener {
                     name,
-                    kind: ListenerKind::Tcp { listener, token },
+                    kind: ListenerKind::Tcp {
+                        listener,
+                        token,
+                        token_file,
+                    },
                 })
             }
         }
@@ -463,6 +588,7 @@ impl CommandSocket {
         loop {
             let me = self.clone();
             match &listener.kind {
+                #[cfg(unix)]
                 ListenerKind::Unix { listener, uid, .. } => {
                     let (stream, _) = listener.accept().await.map_err(io)?;
                     let peer_uid = stream.peer_cred().map(|c| c.uid()).ok();
@@ -480,7 +606,9 @@ impl CommandSocket {
                         }
                     });
                 }
-                ListenerKind::Tcp { listener, token } => {
+                ListenerKind::Tcp {
+                    listener, token, ..
+                } => {
                     let (stream, peer) = listener.accept().await.map_err(io)?;
                     let token = token.clone();
                     tokio::spawn(async move {
@@ -706,4 +834,31 @@ fn to_line<T: Serialize>(v: &T) -> String {
         serde_json::to_string(v).unwrap_or_else(|e| format!("{{\"ok\":false,\"error\":\"{e}\"}}"));
     s.push('\n');
     s
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_missing_token_file_is_created_readable_only_by_its_owner_and_then_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("Reprise").join(DEFAULT_TOKEN_NAME);
+        create_token_file_if_missing(&path).unwrap();
+        // On Unix `read_token_file` also refuses a file group or others may read.
+        let token = read_token_file(&path).unwrap();
+        assert_eq!(token.len(), 64, "32 random bytes as hex");
+        assert!(token.len() >= MIN_TOKEN_BYTES);
+        create_token_file_if_missing(&path).unwrap();
+        assert_eq!(read_token_file(&path).unwrap(), token, "never replaced");
+    }
+
+    #[test]
+    fn the_default_token_file_exists_only_on_windows() {
+        assert_eq!(
+            default_token_file().is_some(),
+            cfg!(windows) && std::env::var_os("LOCALAPPDATA").is_some_and(|d| !d.is_empty())
+        );
+    }
 }

@@ -214,8 +214,9 @@ live_every_ticks = 100
 
 [loop.realtime]
 # SCHED_FIFO priority of the loop thread (1..99); absent = normal scheduling.
+# On Windows any value asks for the time-critical thread priority and a 1 ms timer resolution.
 # fifo_priority = 80
-# Lock all pages in memory (mlockall) before the first tick.
+# Lock all pages in memory (mlockall) before the first tick (Linux; Windows has no equivalent).
 mlockall = false
 # Pin the loop thread to this CPU; absent = no pinning.
 # cpu = 1
@@ -348,7 +349,8 @@ impl LoopConfig {
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RealtimeConfig {
-    /// SCHED_FIFO priority 1..=99 (default: none, normal scheduling).
+    /// SCHED_FIFO priority 1..=99 (default: none, normal scheduling); on Windows any value asks
+    /// for the time-critical thread priority ([`crate::realtime`]).
     pub fifo_priority: Option<i32>,
     /// `mlockall(MCL_CURRENT | MCL_FUTURE)` before the first tick (default false).
     pub mlockall: bool,

@@ -94,9 +94,8 @@ fn a_recording_killed_with_sigkill_keeps_every_flushed_frame() {
         }
     }
     assert!(last_flushed >= 300, "the child never flushed 300 frames");
-    // SAFETY: kill(2) with a pid we spawned and still own (not yet waited for).
-    let rc = unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGKILL) };
-    assert_eq!(rc, 0);
+    // SIGKILL on Unix (TerminateProcess on Windows): the child gets no chance to finish the log.
+    child.kill().unwrap();
     let status = child.wait().unwrap();
     assert!(!status.success());
     let log = read_log(&path).unwrap();

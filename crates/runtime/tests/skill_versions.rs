@@ -1,5 +1,9 @@
 //! Skill versions of a run: each is written next to the log with its provenance, offered to
 //! the supervisor, which swaps it in; the command socket lists them and rolls back to one.
+//!
+//! Unix only: it talks to the command socket over a Unix socket (the requests do not depend on
+//! the transport; TCP, the default on Windows, is tested in `supervisor_socket.rs`).
+#![cfg(unix)]
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod supervisor_common;

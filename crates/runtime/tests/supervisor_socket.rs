@@ -2,6 +2,9 @@
 //! the supervisor, the status comes back, subscribers get a stream; the Unix socket is 0600, TCP
 //! wants the token first, a line that is no request (HTTP, garbage) ends the connection, and a
 //! command split over two reads of a subscribed connection is obeyed.
+//!
+//! The Unix-socket tests run on Unix only; TCP with its token (the default on Windows) is tested
+//! everywhere.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod supervisor_common;
@@ -9,11 +12,13 @@ mod supervisor_common;
 use reprise_hal::Vec3;
 use reprise_runtime::command_socket::{CommandSocket, CommandSocketConfig};
 use reprise_runtime::{Config, Mode};
+#[cfg(unix)]
 use std::os::unix::fs::PermissionsExt;
 use std::time::Duration;
 use supervisor_common::*;
 use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
 
+#[cfg(unix)]
 #[test]
 fn commands_and_status_go_through_the_socket() {
     let rt = tokio::runtime::Builder::new_multi_thread()
@@ -99,6 +104,7 @@ fn engaged() -> (reprise_runtime::supervisor::Supervisor, Plant) {
 }
 
 /// Serve `sup`'s command socket on a Unix socket in a new temporary directory.
+#[cfg(unix)]
 fn serve_unix(
     rt: &tokio::runtime::Runtime,
     sup: &reprise_runtime::supervisor::Supervisor,
@@ -148,6 +154,7 @@ fn queued_commands(
 
 /// The status tick used to win the `select!` while half a line was read, and the half was lost:
 /// `{"cmd":` then, 250 ms later, `"hold"}` got an error and the slave was not held.
+#[cfg(unix)]
 #[test]
 fn a_hold_split_over_two_reads_of_a_subscribed_connection_is_obeyed() {
     let rt = runtime();
@@ -178,6 +185,7 @@ fn a_hold_split_over_two_reads_of_a_subscribed_connection_is_obeyed() {
 /// An HTTP request (what a web page's `fetch` sends to a local port) and garbage are no
 /// requests: the connection is closed at the first such line, before the body that would have
 /// been a command is read.
+#[cfg(unix)]
 #[test]
 fn a_line_that_is_no_request_ends_the_connection_before_anything_is_obeyed() {
     let rt = runtime();
@@ -200,7 +208,8 @@ fn a_line_that_is_no_request_ends_the_connection_before_anything_is_obeyed() {
     assert!(!queued_commands(&mut sup, &mut plant).contains(&Mode::Hold));
 }
 
-/// TCP is an option only with a token from a 0600 file; the first line must carry it.
+/// TCP is an option only with a token from a 0600 file (Unix; on Windows any token file, and
+/// the default one when none is configured); the first line must carry it.
 #[test]
 fn tcp_wants_the_token_first_and_a_private_token_file() {
     let rt = runtime();
@@ -214,17 +223,21 @@ fn tcp_wants_the_token_first_and_a_private_token_file() {
         status_interval_ms: 10,
         token_file: None,
     };
-    let e = rt
-        .block_on(CommandSocket::bind(&cfg, dir.path()))
-        .unwrap_err();
-    assert!(e.to_string().contains("token_file"), "{e}");
+    #[cfg(unix)]
+    {
+        let e = rt
+            .block_on(CommandSocket::bind(&cfg, dir.path()))
+            .unwrap_err();
+        assert!(e.to_string().contains("token_file"), "{e}");
+        cfg.token_file = Some(token_file.clone());
+        std::fs::set_permissions(&token_file, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let e = rt
+            .block_on(CommandSocket::bind(&cfg, dir.path()))
+            .unwrap_err();
+        assert!(e.to_string().contains("chmod 600"), "{e}");
+        std::fs::set_permissions(&token_file, std::fs::Permissions::from_mode(0o600)).unwrap();
+    }
     cfg.token_file = Some(token_file.clone());
-    std::fs::set_permissions(&token_file, std::fs::Permissions::from_mode(0o644)).unwrap();
-    let e = rt
-        .block_on(CommandSocket::bind(&cfg, dir.path()))
-        .unwrap_err();
-    assert!(e.to_string().contains("chmod 600"), "{e}");
-    std::fs::set_permissions(&token_file, std::fs::Permissions::from_mode(0o600)).unwrap();
     let server = CommandSocket::new(sup.command_sender(), sup.status_board(), 10);
     let listener = rt.block_on(CommandSocket::bind(&cfg, dir.path())).unwrap();
     let addr = listener.tcp_addr().unwrap();
@@ -266,6 +279,7 @@ fn tcp_wants_the_token_first_and_a_private_token_file() {
 
 /// The default is a Unix socket in the run's directory (so runs in different directories do not
 /// collide), and a stale socket file of a run that is gone is replaced.
+#[cfg(unix)]
 #[test]
 fn the_default_is_a_unix_socket_and_a_stale_file_is_replaced() {
     let dir = tempfile::tempdir().unwrap();
@@ -291,4 +305,33 @@ fn the_default_is_a_unix_socket_and_a_stale_file_is_replaced() {
         !path.exists(),
         "the socket file is removed when the listener is dropped"
     );
+}
+
+/// On Windows the default is TCP on the loopback address with the token file in the user's local
+/// application data directory; a Unix socket is refused at validation, naming the key.
+#[cfg(windows)]
+#[test]
+fn the_default_on_windows_is_loopback_tcp_with_a_token_in_the_profile() {
+    use reprise_runtime::command_socket::{Endpoint, DEFAULT_TCP_ADDR};
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = CommandSocketConfig::default();
+    let ep = cfg.endpoint(dir.path()).unwrap();
+    assert_eq!(ep, Endpoint::Tcp(DEFAULT_TCP_ADDR.parse().unwrap()));
+    if let Some(base) = std::env::var_os("LOCALAPPDATA") {
+        assert_eq!(
+            cfg.token_path(),
+            Some(
+                std::path::PathBuf::from(base)
+                    .join("Reprise")
+                    .join("command-token")
+            )
+        );
+        cfg.validate().unwrap();
+    }
+    let unix = CommandSocketConfig {
+        listen: "unix:C:\\reprise.sock".into(),
+        ..CommandSocketConfig::default()
+    };
+    let e = unix.validate().unwrap_err();
+    assert!(e.to_string().contains("supervisor.socket.listen"), "{e}");
 }

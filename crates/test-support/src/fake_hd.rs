@@ -34,6 +34,12 @@ pub fn source() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../hal/tests/fake_hd/fake_hd.c")
 }
 
+/// The platform's file name of the shared library `stem` (`libstem.so`, `stem.dll`, ...).
+fn library_file_name(stem: &str) -> String {
+    use std::env::consts::{DLL_PREFIX, DLL_SUFFIX};
+    format!("{DLL_PREFIX}{stem}{DLL_SUFFIX}")
+}
+
 /// Compile the stand-in once per process into `dir`; the path of the built library.
 pub fn built(dir: &Path) -> &'static Path {
     static LIB: OnceLock<PathBuf> = OnceLock::new();
@@ -41,7 +47,8 @@ pub fn built(dir: &Path) -> &'static Path {
         let src = source();
         let dir = dir.join(format!("fake_hd-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let out = dir.join("libfakehd.so");
+        // `libfakehd.so` on Linux, `fakehd.dll` on Windows.
+        let out = dir.join(library_file_name("fakehd"));
         let cc = std::env::var("CC").unwrap_or_else(|_| "cc".to_owned());
         let status = std::process::Command::new(&cc)
             .args(["-shared", "-fPIC", "-O1", "-pthread", "-Wall", "-o"])
@@ -68,7 +75,7 @@ pub struct Fake {
 impl Fake {
     /// A fresh copy named after `test`, built under `dir` (the test's `CARGO_TARGET_TMPDIR`).
     pub fn new(dir: &Path, test: &str) -> Self {
-        let path = built(dir).with_file_name(format!("libfakehd-{test}.so"));
+        let path = built(dir).with_file_name(library_file_name(&format!("fakehd-{test}")));
         std::fs::copy(built(dir), &path).unwrap();
         // SAFETY: the fake library's initialisers are the C runtime's only.
         let lib = unsafe { libloading::Library::new(&path) }.unwrap();

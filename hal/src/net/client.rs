@@ -14,7 +14,7 @@
 use super::error::NetError;
 use super::header::{Header, MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
-use super::key::{os_random, Key};
+use super::key::{os_random, Key, OS_RANDOM_OP};
 use super::message::{
     Bye, ByeReason, Challenge, CommandMsg, Cookie, DeviceReport, Heartbeat, Hello, LifecycleOp,
     LifecycleReply, LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
@@ -192,7 +192,7 @@ impl Core {
         let server = self.cfg.server;
         let mut nonce_bytes = [0u8; 8];
         os_random(&mut nonce_bytes).map_err(|source| NetError::Io {
-            op: "read /dev/urandom",
+            op: OS_RANDOM_OP,
             source,
         })?;
         let nonce = u64::from_le_bytes(nonce_bytes) | 1;

@@ -67,7 +67,7 @@ pub enum KeyError {
         reason: String,
     },
     /// The OS random source failed.
-    #[error("reading the OS random source /dev/urandom")]
+    #[error("reading the OS random source {OS_RANDOM_SOURCE}")]
     Random(#[source] std::io::Error),
 }
 
@@ -91,7 +91,7 @@ impl Key {
         seen.iter().filter(|s| **s).count()
     }
 
-    /// A fresh random key from the OS (`/dev/urandom`).
+    /// A fresh random key from the OS ([`OS_RANDOM_SOURCE`]).
     pub fn generate() -> Result<Self, KeyError> {
         let mut b = [0u8; KEY_LEN];
         os_random(&mut b).map_err(KeyError::Random)?;
@@ -209,9 +209,33 @@ impl Key {
     }
 }
 
+/// The OS random source [`os_random`] reads.
+#[cfg(unix)]
+pub const OS_RANDOM_SOURCE: &str = "/dev/urandom";
+/// The OS random source [`os_random`] reads.
+#[cfg(not(unix))]
+pub const OS_RANDOM_SOURCE: &str = "getrandom (ProcessPrng on Windows)";
+
+/// The operation named in a network error when [`os_random`] fails.
+#[cfg(unix)]
+pub(crate) const OS_RANDOM_OP: &str = "read /dev/urandom";
+/// The operation named in a network error when [`os_random`] fails.
+#[cfg(not(unix))]
+pub(crate) const OS_RANDOM_OP: &str = "read the OS random source";
+
 /// Fill `buf` from the OS random source.
+#[cfg(unix)]
 pub(crate) fn os_random(buf: &mut [u8]) -> std::io::Result<()> {
     std::fs::File::open("/dev/urandom")?.read_exact(buf)
+}
+
+/// Fill `buf` from the OS random source.
+#[cfg(not(unix))]
+pub(crate) fn os_random(buf: &mut [u8]) -> std::io::Result<()> {
+    use rand::TryRngCore;
+    rand::rngs::OsRng
+        .try_fill_bytes(buf)
+        .map_err(std::io::Error::other)
 }
 
 #[cfg(test)]
@@ -249,37 +273,32 @@ mod tests {
         ));
     }
 
-    #[cfg(unix)]
     #[test]
     fn wrong_length_key_file_is_refused() {
-        use std::os::unix::fs::OpenOptionsExt;
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("k");
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .mode(0o600)
-            .open(&p)
-            .unwrap();
-        f.write_all(b"abcd").unwrap();
+        write_0600(&p, b"abcd");
         assert!(matches!(
             Key::from_file(&p),
             Err(KeyError::Format { len: 4, .. })
         ));
     }
 
+    /// A new file of mode 0600 (on Unix; elsewhere with its directory's permissions).
     fn write_0600(path: &Path, bytes: &[u8]) {
-        use std::os::unix::fs::OpenOptionsExt;
-        let mut f = std::fs::OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .mode(0o600)
-            .open(path)
-            .unwrap();
+        let mut opts = std::fs::OpenOptions::new();
+        opts.write(true).create_new(true);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::OpenOptionsExt;
+            opts.mode(0o600);
+        }
+        let mut f = opts.open(path).unwrap();
         f.write_all(bytes).unwrap();
     }
 
     /// Before: `open` on a FIFO blocked until a writer came (forever).
+    #[cfg(unix)]
     #[test]
     fn a_fifo_as_key_file_is_refused_without_blocking() {
         let dir = tempfile::tempdir().unwrap();

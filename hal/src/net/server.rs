@@ -20,7 +20,7 @@ use super::envelope::{EnvelopeConfig, MasterEnvelope, SlaveEnvelope};
 use super::error::NetError;
 use super::header::{MessageKind, PROTOCOL_VERSION};
 use super::impair::{ImpairStats, Impairment};
-use super::key::{os_random, Key};
+use super::key::{os_random, Key, OS_RANDOM_OP};
 use super::message::{
     Bye, ByeReason, Challenge, CommandMsg, Cookie, DeviceReport, Heartbeat, Hello, LifecycleOp,
     LifecycleReply, LifecycleRequest, RefuseReason, Reject, Roles, StateMsg, Target, Welcome,
@@ -512,7 +512,7 @@ impl<M: Master, S: Slave> DeviceServer<M, S> {
         let mut secret = [0u8; 32];
         for b in [&mut seed, &mut secret] {
             os_random(b).map_err(|source| NetError::Io {
-                op: "read /dev/urandom",
+                op: OS_RANDOM_OP,
                 source,
             })?;
         }

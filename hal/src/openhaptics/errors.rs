@@ -84,6 +84,11 @@ fn hint_of(code: HdErrorCode) -> &'static str {
     }
 }
 
+/// The HD library's file name on this platform, for messages.
+const HD_LIBRARY_FILE: &str = if cfg!(windows) { "hd.dll" } else { "libHD.so" };
+/// The OpenHaptics edition to install on this platform, for messages.
+const HD_PLATFORM: &str = if cfg!(windows) { "Windows" } else { "Linux" };
+
 /// The OpenHaptics backend's error.
 ///
 /// The variants returned by `read` and `command` at the servo rate ([`OhError::Fault`],
@@ -93,8 +98,8 @@ fn hint_of(code: HdErrorCode) -> &'static str {
 pub enum OhError {
     /// The HD library could not be loaded.
     #[error(
-        "the OpenHaptics HD library (libHD.so) is not available: tried {tried}. Install OpenHaptics for Linux \
-         (docs/openhaptics.md) or point {env} at libHD.so"
+        "the OpenHaptics HD library ({HD_LIBRARY_FILE}) is not available: tried {tried}. Install \
+         OpenHaptics for {HD_PLATFORM} (docs/openhaptics.md) or point {env} at {HD_LIBRARY_FILE}"
     )]
     LibraryNotFound {
         /// Each path tried, with the loader's reason.

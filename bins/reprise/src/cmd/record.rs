@@ -37,8 +37,9 @@ pub struct Args {
     pub live: super::LiveArgs,
 }
 
-/// Stop the loop on Ctrl-C (real-time runs).
-pub(crate) fn stop_on_ctrl_c(control: std::sync::Arc<reprise_runtime::LoopControl>) {
+/// Stop the loop on the operator's stop request (real-time runs): Ctrl-C or SIGTERM (Windows:
+/// Ctrl-C, Ctrl-Break, closing the console).
+pub(crate) fn stop_on_request(control: std::sync::Arc<reprise_runtime::LoopControl>) {
     let _ = std::thread::Builder::new()
         .name("ctrl-c".into())
         .spawn(move || {
@@ -46,7 +47,7 @@ pub(crate) fn stop_on_ctrl_c(control: std::sync::Arc<reprise_runtime::LoopContro
                 .enable_all()
                 .build()
             {
-                if rt.block_on(tokio::signal::ctrl_c()).is_ok() {
+                if rt.block_on(crate::stop_signal::requested()).is_ok() {
                     control.stop();
                 }
             }
@@ -75,7 +76,7 @@ pub fn run(args: Args) -> Result<()> {
         session.set_live(l.tap());
     }
     if !is_virtual {
-        stop_on_ctrl_c(session.control());
+        stop_on_request(session.control());
     }
     let limit = RunLimit {
         max_ticks: None,

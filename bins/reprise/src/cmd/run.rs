@@ -55,11 +55,12 @@ pub struct Args {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Where the command socket listens (overrides `[supervisor.socket] listen`): `unix:PATH`, or
-    /// `tcp:ADDR`, which needs --socket-token.
+    /// Where the command socket listens (overrides `[supervisor.socket] listen`): `unix:PATH`
+    /// (Unix), or `tcp:ADDR`, which needs --socket-token (on Windows the default is
+    /// `tcp:127.0.0.1:47100` with the token in `%LOCALAPPDATA%\Reprise\command-token`).
     #[arg(long, value_name = "SPEC")]
     pub socket: Option<String>,
-    /// File (mode 0600) of the token a TCP client must send first (overrides
+    /// File (on Unix of mode 0600) of the token a TCP client must send first (overrides
     /// `[supervisor.socket] token_file`).
     #[arg(long, value_name = "FILE")]
     pub socket_token: Option<PathBuf>,
@@ -154,12 +155,18 @@ pub fn run(args: Args) -> Result<()> {
     if let Some(a) = &socket_addr {
         eprintln!("command socket on {a} (newline-delimited JSON, e.g. {{\"cmd\":\"status\"}})");
     }
+    if let Some(t) = listener.token_file() {
+        eprintln!(
+            "  TCP: send {{\"cmd\":\"auth\",\"token\":\"...\"}} first, with the token in {}",
+            t.display()
+        );
+    }
     let socket_task = rt.spawn(socket.serve(listener));
     if !is_virtual {
         let c = session.control();
         // Detached: the task ends with the runtime.
         drop(rt.spawn(async move {
-            if tokio::signal::ctrl_c().await.is_ok() {
+            if crate::stop_signal::requested().await.is_ok() {
                 c.stop();
             }
         }));

@@ -198,10 +198,11 @@ where
         .build()
         .context("starting the tokio runtime")?;
     let why = rt.block_on(async {
-        // SIGINT and SIGTERM stop the server the same way as the end of `--duration-s`, in
-        // every mode: Bye to the client, commanded devices held, final statistics printed.
-        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
-            .context("installing the SIGTERM handler")?;
+        // SIGINT and SIGTERM (Windows: Ctrl-C, Ctrl-Break, closing the console) stop the
+        // server the same way as the end of `--duration-s`, in every mode: Bye to the client,
+        // commanded devices held, final statistics printed.
+        let stop = crate::stop_signal::requested();
+        tokio::pin!(stop);
         let duration = async {
             match args.duration_s {
                 Some(s) => tokio::time::sleep(Duration::from_secs_f64(s.max(0.0))).await,
@@ -215,11 +216,7 @@ where
         let why = loop {
             tokio::select! {
                 _ = &mut duration => break "duration",
-                r = tokio::signal::ctrl_c() => {
-                    r.context("waiting for SIGINT")?;
-                    break "SIGINT";
-                }
-                _ = term.recv() => break "SIGTERM",
+                r = &mut stop => break r.context("installing the stop-signal handlers")?,
                 _ = ticker.tick() => if args.status_every_s > 0.0 { eprintln!("{}", status_line(&handle.stats())) },
             }
         };
