@@ -1,13 +1,15 @@
 //! `reprise demo --scenario moved-plate` end to end (direct devices, virtual clock): after the
 //! plate is moved 4 mm and turned 3°, the learned skill misses; the operator takes over at the
-//! miss; the cell adapts from the corrections taken out of the round logs, and the last rounds
-//! enter all four holes in every cycle. The same seed gives the same adaptation.
+//! miss; the cell adapts online, inside the one session (each correction is written beside the
+//! log as it closes, adapted to on the adaptation thread, and the new version swapped in when
+//! the skill is handed back), and the last rounds enter all four holes in every cycle. Every
+//! decision and every swap is in the log. The same seed gives the same adaptation.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_cell::demo::{self, DemoOptions, Scenario};
 use reprise_cell::moved_plate::{AdaptationSummary, MovedPlate};
 use reprise_runtime::log::read_log;
-use reprise_runtime::tick::SkillMethod;
+use reprise_runtime::tick::{AdaptVerdict, SkillMethod};
 use reprise_runtime::Event;
 
 fn moved(out: &std::path::Path) -> DemoOptions {
@@ -44,20 +46,44 @@ fn the_moved_plate_is_missed_corrected_and_entered_again() {
     assert_eq!(last.holes, 4, "{:?}", a.cycles);
     assert!(last.skill_version > 1 && last.adapted.is_some());
     assert!(a.cycles.iter().rev().take(2).all(|c| c.holes == 4));
-    // The round logs say which version took over and how it was made.
+    // One session: its log says which versions took over, how they were made, and every
+    // decision of the adaptation.
+    assert_eq!(a.logs.len(), 1);
     let log = read_log(a.logs.last().unwrap()).unwrap();
-    let swapped: Vec<(u32, SkillMethod)> = log
+    let events: Vec<Event> = log
         .frames
         .iter()
-        .flat_map(|f| f.events.iter())
+        .flat_map(|f| f.events.iter().copied())
+        .collect();
+    let swapped: Vec<(u32, SkillMethod)> = events
+        .iter()
         .filter_map(|e| match e {
             Event::SkillSwapped { version, method } => Some((*version, *method)),
             _ => None,
         })
         .collect();
-    assert_eq!(swapped.len(), 1, "{swapped:?}");
-    assert_eq!(swapped[0].0, last.skill_version);
-    assert_eq!(Some(swapped[0].1.as_str()), last.adapted.as_deref());
+    let decided: Vec<(AdaptVerdict, u32)> = events
+        .iter()
+        .filter_map(|e| match e {
+            Event::Adapted {
+                verdict, version, ..
+            } => Some((*verdict, *version)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(decided.len(), a.corrections, "{decided:?}");
+    let accepted: Vec<u32> = decided
+        .iter()
+        .filter(|(v, _)| *v == AdaptVerdict::Accepted)
+        .map(|(_, n)| *n)
+        .collect();
+    let swapped_in: Vec<u32> = swapped.iter().map(|s| s.0).collect();
+    assert_eq!(swapped_in, accepted, "every accepted version was swapped in");
+    let (v, m) = *swapped.last().unwrap();
+    assert_eq!(v, last.skill_version);
+    assert_eq!(Some(m.as_str()), last.adapted.as_deref());
+    // Each correction was written beside the log as it closed.
+    assert!(a.outcomes.iter().all(|o| o.csv.exists()), "{:?}", a.outcomes);
     assert!(a.versions_manifest.exists());
     // The summary on disk carries the object; the figure was drawn.
     let json: serde_json::Value =

@@ -15,12 +15,21 @@
 use crate::config::ConfigError;
 use crate::error::{CellError, Result};
 use reprise_learn::adapt::{
-    check_candidate, register_correction, transform_skill, AcceptOptions, Envelope, PlanarRigid,
+    check_candidate, register_corrections, transform_skill, AcceptOptions, Envelope, PlanarRigid,
     RecencyWeights, Refusal, RegisterOptions,
 };
-use reprise_learn::{learn, Demonstration, LearnOptions, Skill};
+use reprise_learn::{learn, Demonstration, LearnOptions};
 use reprise_runtime::skill_versions::SkillVersions;
 use serde::{Deserialize, Serialize};
+use reprise_hal::Buttons;
+use reprise_runtime::export::csv::{write_take_csv, Signal};
+use reprise_runtime::log::corrections::is_takeover;
+use reprise_runtime::log::Frame;
+use reprise_runtime::supervisor::SkillSlot;
+use reprise_runtime::tick::{AdaptVerdict, Event, SkillMethod};
+use reprise_runtime::Mode;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
 
@@ -179,10 +188,14 @@ pub fn envelope_of(
 pub enum Method {
     /// Moved by a rigid motion.
     ReRegister {
-        /// The motion.
+        /// The motion, applied to version `from_version`.
         transform: PlanarRigid,
-        /// RMS residual of the fit, m.
+        /// RMS residual of the newest correction under it, m.
         rms_m: f64,
+        /// The registration base the motion moves (the last version not re-registered).
+        from_version: u32,
+        /// Corrections registered jointly (every one since that base).
+        corrections: usize,
     },
     /// Learned again.
     ReLearn {
@@ -192,6 +205,14 @@ pub enum Method {
 }
 
 impl Method {
+    /// The log's code of it.
+    pub fn skill_method(&self) -> SkillMethod {
+        match self {
+            Method::ReRegister { .. } => SkillMethod::ReRegister,
+            Method::ReLearn { .. } => SkillMethod::ReLearn,
+        }
+    }
+
     /// `re-register` or `re-learn`.
     pub fn as_str(&self) -> &'static str {
         match self {
@@ -236,6 +257,8 @@ pub struct Adapter {
     corrections: Vec<Demonstration>,
     versions: Arc<SkillVersions>,
     current: u32,
+    base: u32,
+    since_base: Vec<Demonstration>,
     envelope: Envelope,
 }
 
@@ -268,6 +291,8 @@ impl Adapter {
             corrections: Vec::new(),
             versions,
             current,
+            base: current,
+            since_base: Vec::new(),
             envelope,
         })
     }
@@ -279,6 +304,15 @@ impl Adapter {
 
     /// Adapts to `correction` (positions `x, y, z`, m); `start_m` is where the slave is, the
     /// start of the check's rollouts.
+    ///
+    /// The correction is registered jointly with every correction since the registration base
+    /// (the last version not made by re-registration: the loaded skill or the last re-learn),
+    /// against that base, the newer ones weighing more (`weights.half_life`): one rigid motion
+    /// of the set-up explains them all, and an angle poorly determined by one short correction
+    /// is pinned down by the others. `auto` re-registers when that motion explains the new
+    /// correction within `register_tolerance_m`; otherwise it re-learns, and falls back to the
+    /// re-registration when the re-learned candidate fails the check (both refusals are
+    /// recorded). Every candidate is checked against the running version.
     pub fn correct(&mut self, correction: Demonstration, start_m: [f64; 3]) -> Result<Outcome> {
         if self.cfg.mode == AdaptMode::Off {
             return Ok(Outcome::Ignored {
@@ -294,90 +328,140 @@ impl Adapter {
                 ),
             });
         }
-        let skill = self.versions.skill(self.current).ok_or_else(|| {
-            CellError::Invalid(format!("skill version {} is not recorded", self.current))
-        })?;
-        let reg = register_correction(&skill, &correction, &[], &self.cfg.register)?;
-        let name = correction.name.clone();
-        self.corrections.push(correction);
-        let register = match self.cfg.mode {
-            AdaptMode::ReRegister => true,
-            AdaptMode::Auto => reg.fit.rms_m <= self.cfg.register_tolerance_m,
-            AdaptMode::ReLearn | AdaptMode::Off => false,
-        };
-        let (candidate, method): (Skill, Method) = if register {
-            (
-                transform_skill(&skill, &reg.fit.transform)?,
-                Method::ReRegister {
-                    transform: reg.fit.transform,
-                    rms_m: reg.fit.rms_m,
-                },
-            )
-        } else {
-            let weights = self
-                .cfg
-                .weights
-                .weights(self.originals.len(), self.corrections.len());
-            let demos: Vec<Demonstration> = self
-                .originals
-                .iter()
-                .chain(&self.corrections)
-                .cloned()
-                .collect();
-            let opts = LearnOptions {
-                take_weights: weights.clone(),
-                ..self.learn_options.clone()
-            };
-            (
-                learn(&demos, &opts, &mut |_| {})?.skill,
-                Method::ReLearn { weights },
-            )
-        };
-        let region = corrected_region(&reg.phases);
-        let verdict = check_candidate(
-            &skill,
-            &candidate,
-            &start_m,
-            &self.envelope,
-            &region,
-            &self.cfg.accept,
-        )?;
-        if let Some(refusal) = verdict.refusal {
+        let recorded = |v: u32| {
             self.versions
-                .refused(
+                .skill(v)
+                .ok_or_else(|| CellError::Invalid(format!("skill version {v} is not recorded")))
+        };
+        let running = recorded(self.current)?;
+        let base = recorded(self.base)?;
+        self.since_base.push(correction.clone());
+        self.corrections.push(correction);
+        let n = self.since_base.len();
+        let half_life = self.cfg.weights.half_life;
+        let joint: Vec<(&Demonstration, &[f64], f64)> = self
+            .since_base
+            .iter()
+            .enumerate()
+            .map(|(j, d)| {
+                let age = (n - 1 - j) as f64;
+                (d, &[][..], (-age / half_life).exp2())
+            })
+            .collect();
+        let reg = match register_corrections(&base, &joint, &self.cfg.register) {
+            Ok(r) => r,
+            Err(e) => {
+                // A correction that cannot be registered is no evidence for the next ones.
+                self.since_base.pop();
+                return Err(e.into());
+            }
+        };
+        let newest_rms_m = reg.rms_each_m.last().copied().unwrap_or(reg.fit.rms_m);
+        let fits = newest_rms_m <= self.cfg.register_tolerance_m;
+        let order: &[bool] = match self.cfg.mode {
+            AdaptMode::ReRegister => &[true],
+            AdaptMode::ReLearn => &[false],
+            AdaptMode::Auto if fits || self.originals.is_empty() => &[true],
+            AdaptMode::Auto => &[false, true],
+            AdaptMode::Off => &[],
+        };
+        if order == [false] && self.originals.is_empty() {
+            return Ok(Outcome::Ignored {
+                reason: "re-learning needs the takes the skill was learned from (none were given)"
+                    .into(),
+            });
+        }
+        let region: Vec<(f64, f64)> = reg
+            .phases_each
+            .iter()
+            .flat_map(|p| corrected_region(p))
+            .collect();
+        let mut last_refusal = None;
+        for &register in order {
+            let (candidate, method) = if register {
+                (
+                    transform_skill(&base, &reg.fit.transform)?,
+                    Method::ReRegister {
+                        transform: reg.fit.transform,
+                        rms_m: newest_rms_m,
+                        from_version: self.base,
+                        corrections: n,
+                    },
+                )
+            } else {
+                let weights = self
+                    .cfg
+                    .weights
+                    .weights(self.originals.len(), self.corrections.len());
+                let demos: Vec<Demonstration> = self
+                    .originals
+                    .iter()
+                    .chain(&self.corrections)
+                    .cloned()
+                    .collect();
+                let opts = LearnOptions {
+                    take_weights: weights.clone(),
+                    ..self.learn_options.clone()
+                };
+                (
+                    learn(&demos, &opts, &mut |_| {})?.skill,
+                    Method::ReLearn { weights },
+                )
+            };
+            let verdict = check_candidate(
+                &running,
+                &candidate,
+                &start_m,
+                &self.envelope,
+                &region,
+                &self.cfg.accept,
+            )?;
+            if let Some(refusal) = verdict.refusal {
+                self.versions
+                    .refused(
+                        self.current,
+                        format!("{}: {}", method.as_str(), serde_json::to_string(&refusal)?),
+                    )
+                    .map_err(CellError::other)?;
+                last_refusal = Some(Outcome::Refused { method, refusal });
+                continue;
+            }
+            let inputs = match method {
+                Method::ReRegister { .. } => self.since_base.iter().map(|d| d.name.clone()).collect(),
+                Method::ReLearn { .. } => self
+                    .originals
+                    .iter()
+                    .chain(&self.corrections)
+                    .map(|d| d.name.clone())
+                    .collect(),
+            };
+            let note = serde_json::to_string(&method)?;
+            let version = self
+                .versions
+                .add(
+                    candidate,
                     self.current,
-                    format!("{}: {}", method.as_str(), serde_json::to_string(&refusal)?),
+                    method.as_str(),
+                    inputs,
+                    note,
+                    Some(serde_json::to_value(&verdict)?),
                 )
                 .map_err(CellError::other)?;
-            return Ok(Outcome::Refused { method, refusal });
+            self.current = version;
+            if !register {
+                // A re-learned version is the new base; its corrections are in it.
+                self.base = version;
+                self.since_base.clear();
+            }
+            return Ok(Outcome::Accepted {
+                version,
+                method,
+                max_deviation_m: verdict.max_deviation_m,
+            });
         }
-        let inputs = match method {
-            Method::ReRegister { .. } => vec![name],
-            Method::ReLearn { .. } => self
-                .originals
-                .iter()
-                .chain(&self.corrections)
-                .map(|d| d.name.clone())
-                .collect(),
-        };
-        let note = serde_json::to_string(&method)?;
-        let version = self
-            .versions
-            .add(
-                candidate,
-                self.current,
-                method.as_str(),
-                inputs,
-                note,
-                Some(serde_json::to_value(&verdict)?),
-            )
-            .map_err(CellError::other)?;
-        self.current = version;
-        Ok(Outcome::Accepted {
-            version,
-            method,
-            max_deviation_m: verdict.max_deviation_m,
-        })
+        Ok(last_refusal.unwrap_or(Outcome::Ignored {
+            reason: "no method to try".into(),
+        }))
     }
 }
 
@@ -399,64 +483,438 @@ pub struct Job {
     pub start_m: [f64; 3],
 }
 
-/// An [`Adapter`] on its own thread: jobs in, outcomes out, never blocking the sender.
+/// One decision of an [`AdaptWorker`]: which correction, and what became of it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Decision {
+    /// The correction's name (its CSV file's name when it was exported).
+    pub correction: String,
+    /// Its duration, s.
+    pub duration_s: f64,
+    /// What it led to (an error: why the adaptation failed; the running version stays).
+    pub outcome: std::result::Result<Outcome, String>,
+}
+
+impl Decision {
+    /// The verdict and version as the log's [`Event::Adapted`] records them (`current`: the
+    /// version the adapter derives from, for refusals and failures).
+    pub fn event(&self, current: u32) -> Event {
+        let (verdict, version, method) = match &self.outcome {
+            Ok(Outcome::Accepted {
+                version, method, ..
+            }) => (AdaptVerdict::Accepted, *version, method.skill_method()),
+            Ok(Outcome::Refused { method, refusal }) => (
+                match refusal {
+                    Refusal::OutsideEnvelope { .. } => AdaptVerdict::RefusedOutsideEnvelope,
+                    Refusal::TooFast { .. } => AdaptVerdict::RefusedTooFast,
+                    Refusal::TooFarFromLastGood { .. } => AdaptVerdict::RefusedTooFar,
+                    Refusal::Rollout { .. } => AdaptVerdict::RefusedRollout,
+                },
+                current,
+                method.skill_method(),
+            ),
+            Ok(Outcome::Ignored { .. }) => {
+                (AdaptVerdict::Ignored, current, SkillMethod::Unrecorded)
+            }
+            Err(_) => (AdaptVerdict::Failed, current, SkillMethod::Unrecorded),
+        };
+        Event::Adapted {
+            verdict,
+            version,
+            method,
+        }
+    }
+}
+
+/// One line for people: "run-001-correction0.csv (2.9 s): accepted, re-register → version 2".
+pub fn describe(d: &Decision) -> String {
+    let what = match &d.outcome {
+        Ok(Outcome::Accepted {
+            version, method, ..
+        }) => format!("accepted, {} → version {version}", method.as_str()),
+        Ok(Outcome::Refused { method, refusal }) => format!(
+            "refused ({}): {}",
+            method.as_str(),
+            serde_json::to_string(refusal).unwrap_or_default()
+        ),
+        Ok(Outcome::Ignored { reason }) => format!("ignored: {reason}"),
+        Err(e) => format!("failed: {e}"),
+    };
+    format!("{} ({:.1} s): {what}", d.correction, d.duration_s)
+}
+
+/// Called on the worker's thread after each decision (before the next job).
+pub type OnDecision = Box<dyn FnMut(&Decision, u32) + Send>;
+
+/// An [`Adapter`] on its own thread: jobs in, decisions out, never blocking the sender.
 #[derive(Debug)]
 pub struct AdaptWorker {
-    jobs: mpsc::Sender<Job>,
-    outcomes: mpsc::Receiver<Result<Outcome>>,
+    jobs: Option<mpsc::Sender<Job>>,
+    decisions: mpsc::Receiver<Decision>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl AdaptWorker {
     /// Starts `adapter` on a thread named `adapt`.
-    pub fn spawn(mut adapter: Adapter) -> Result<Self> {
+    pub fn spawn(adapter: Adapter) -> Result<Self> {
+        Self::spawn_with(adapter, Box::new(|_, _| {}))
+    }
+
+    /// Starts `adapter` on a thread named `adapt`; `on_decision` hears every decision there,
+    /// with the version the adapter derives from afterwards.
+    pub fn spawn_with(mut adapter: Adapter, mut on_decision: OnDecision) -> Result<Self> {
         let (jobs, rx) = mpsc::channel::<Job>();
-        let (tx, outcomes) = mpsc::channel();
+        let (tx, decisions) = mpsc::channel();
         let thread = std::thread::Builder::new()
             .name("adapt".into())
             .spawn(move || {
                 for job in rx {
-                    if tx
-                        .send(adapter.correct(job.correction, job.start_m))
-                        .is_err()
-                    {
+                    let correction = job.correction.name.clone();
+                    let duration_s = job.correction.duration_s();
+                    let d = Decision {
+                        correction,
+                        duration_s,
+                        outcome: adapter
+                            .correct(job.correction, job.start_m)
+                            .map_err(|e| e.to_string()),
+                    };
+                    on_decision(&d, adapter.current());
+                    if tx.send(d).is_err() {
                         break;
                     }
                 }
             })?;
         Ok(Self {
-            jobs,
-            outcomes,
+            jobs: Some(jobs),
+            decisions,
             thread: Some(thread),
         })
+    }
+
+    /// A sender of jobs for another thread (the worker stops once every sender is gone).
+    pub fn sender(&self) -> Option<mpsc::Sender<Job>> {
+        self.jobs.clone()
     }
 
     /// Queues a correction (never waits).
     pub fn submit(&self, job: Job) -> Result<()> {
         self.jobs
+            .as_ref()
+            .ok_or_else(|| CellError::Invalid("the adaptation thread has stopped".into()))?
             .send(job)
             .map_err(|_| CellError::Invalid("the adaptation thread has stopped".into()))
     }
 
-    /// The next outcome, waiting for it.
-    pub fn next_outcome(&self) -> Option<Result<Outcome>> {
-        self.outcomes.recv().ok()
+    /// The next decision, waiting for it.
+    pub fn next_decision(&self) -> Option<Decision> {
+        self.decisions.recv().ok()
     }
 
-    /// An outcome if one is ready.
-    pub fn try_outcome(&self) -> Option<Result<Outcome>> {
-        self.outcomes.try_recv().ok()
+    /// A decision if one is ready.
+    pub fn try_decision(&self) -> Option<Decision> {
+        self.decisions.try_recv().ok()
+    }
+
+    /// Stops taking jobs, waits for the queued ones (once every other sender is gone) and
+    /// returns every decision not read yet.
+    pub fn finish(mut self) -> Vec<Decision> {
+        self.jobs = None;
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+        self.decisions.try_iter().collect()
     }
 }
 
 impl Drop for AdaptWorker {
     fn drop(&mut self) {
         // Closing the job channel ends the thread's loop.
-        let (dead, _) = mpsc::channel();
-        drop(std::mem::replace(&mut self.jobs, dead));
+        self.jobs = None;
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+/// Shared between the loop, the recorder's writer and the worker of an online adaptation: how
+/// far the writer has read the run and how many corrections wait for a decision. On a virtual
+/// clock the loop waits on it after a mode change or a stylus-button change until the
+/// adaptation has caught up ([`OnlineWait`]), so a simulated run adapts at the same tick on
+/// every machine; on a real clock the loop never looks at it.
+#[derive(Debug, Default)]
+pub struct OnlineGate {
+    frames_seen: AtomicU64,
+    jobs_pending: AtomicU64,
+    waits_given_up: AtomicU64,
+}
+
+impl OnlineGate {
+    /// Frames the collector has seen.
+    pub fn frames_seen(&self) -> u64 {
+        self.frames_seen.load(Ordering::Acquire)
+    }
+
+    /// Corrections submitted and not decided yet.
+    pub fn jobs_pending(&self) -> u64 {
+        self.jobs_pending.load(Ordering::Acquire)
+    }
+
+    /// Waits of a virtual loop that gave up after [`OnlineWait::MAX_WAIT`].
+    pub fn waits_given_up(&self) -> u64 {
+        self.waits_given_up.load(Ordering::Acquire)
+    }
+
+    /// The worker's half: a decision was taken.
+    pub fn decided(&self) {
+        let _ = self
+            .jobs_pending
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| n.checked_sub(1));
+    }
+}
+
+/// The loop's half of an [`OnlineGate`] (called from the session's probe, every tick).
+#[derive(Debug)]
+pub struct OnlineWait {
+    gate: Arc<OnlineGate>,
+    virtual_clock: bool,
+    ticks: u64,
+    last: Option<(Mode, Buttons)>,
+    wait_ticks: u8,
+}
+
+impl OnlineWait {
+    /// Longest a virtual loop waits for the adaptation, wall time (then it goes on, counted).
+    pub const MAX_WAIT: std::time::Duration = std::time::Duration::from_secs(300);
+
+    /// The loop's half of `gate`; it waits only when `virtual_clock`.
+    pub fn new(gate: Arc<OnlineGate>, virtual_clock: bool) -> Self {
+        Self {
+            gate,
+            virtual_clock,
+            ticks: 0,
+            last: None,
+            wait_ticks: 0,
+        }
+    }
+
+    /// One tick: `mode` the supervisor's, `buttons` the stylus's. On a virtual clock, during
+    /// the two ticks after a change of either, first waits until the writer has seen every
+    /// earlier frame and no correction waits for its decision. Never allocates; on a real
+    /// clock it only counts.
+    pub fn tick(&mut self, mode: Mode, buttons: Buttons) {
+        let before = self.ticks;
+        self.ticks += 1;
+        if !self.virtual_clock {
+            return;
+        }
+        if self.wait_ticks > 0 {
+            self.wait_ticks -= 1;
+            let t0 = std::time::Instant::now();
+            while self.gate.frames_seen() < before || self.gate.jobs_pending() > 0 {
+                if t0.elapsed() > Self::MAX_WAIT {
+                    self.gate.waits_given_up.fetch_add(1, Ordering::AcqRel);
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_micros(200));
+            }
+        }
+        if self.last.is_some_and(|l| l != (mode, buttons)) {
+            self.wait_ticks = 2;
+        }
+        self.last = Some((mode, buttons));
+    }
+}
+
+/// Whether `mode` is one of teleoperation's modes.
+fn is_teleop(mode: Mode) -> bool {
+    matches!(
+        mode,
+        Mode::TeleopEngaged | Mode::TeleopClutched | Mode::TeleopAligning
+    )
+}
+
+/// The recorder's observer of an online adaptation: it follows the run frame by frame (on the
+/// writer thread), collects every correction — a takeover until the supervisor leaves
+/// teleoperation, as [`reprise_runtime::log::corrections`] defines it, and every take marked
+/// with the stylus button in teleoperation outside a takeover — and, as each closes, writes
+/// it as `DIR/STEM-correctionN.csv` or `DIR/STEM-takeN.csv` (the names and bytes
+/// `reprise export --takes` gives the same log) and submits it to the worker.
+pub struct CorrectionCollector {
+    jobs: mpsc::Sender<Job>,
+    gate: Arc<OnlineGate>,
+    dir: PathBuf,
+    stem: String,
+    correction: Option<Vec<Frame>>,
+    take: Option<Vec<Frame>>,
+    corrections: usize,
+    takes: usize,
+    errors: Vec<String>,
+}
+
+impl std::fmt::Debug for CorrectionCollector {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CorrectionCollector")
+            .field("dir", &self.dir)
+            .field("corrections", &self.corrections)
+            .field("takes", &self.takes)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CorrectionCollector {
+    /// A collector submitting to `jobs`, writing beside the log `log_path`.
+    pub fn new(jobs: mpsc::Sender<Job>, gate: Arc<OnlineGate>, log_path: &Path) -> Self {
+        Self {
+            jobs,
+            gate,
+            dir: log_path.parent().map(Path::to_path_buf).unwrap_or_default(),
+            stem: log_path
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("log")
+                .to_owned(),
+            correction: None,
+            take: None,
+            corrections: 0,
+            takes: 0,
+            errors: Vec::new(),
+        }
+    }
+
+    /// One frame of the run, in order.
+    pub fn push(&mut self, f: &Frame) {
+        if is_takeover(f) {
+            if let Some(frames) = self.correction.take() {
+                // A takeover inside a correction closes it and opens the next.
+                self.close("correction", frames);
+            }
+            self.correction = Some(vec![f.clone()]);
+            // A take marked inside a takeover is part of the correction.
+            self.take = None;
+        } else if let Some(frames) = self.correction.as_mut() {
+            if is_teleop(f.mode) {
+                frames.push(f.clone());
+            } else if let Some(frames) = self.correction.take() {
+                self.close("correction", frames);
+            }
+        }
+        match (&mut self.take, f.in_take) {
+            (None, true) => {
+                self.take = (self.correction.is_none() && is_teleop(f.mode)).then(|| vec![f.clone()]);
+                self.takes += 1;
+            }
+            (Some(frames), true) => {
+                if is_teleop(f.mode) {
+                    frames.push(f.clone());
+                }
+            }
+            (Some(_), false) => {
+                if let Some(frames) = self.take.take() {
+                    self.close("take", frames);
+                }
+            }
+            (None, false) => {}
+        }
+        self.gate.frames_seen.fetch_add(1, Ordering::AcqRel);
+    }
+
+    /// Problems met so far (a correction that could not be written or read back).
+    pub fn errors(&self) -> &[String] {
+        &self.errors
+    }
+
+    fn close(&mut self, kind: &str, frames: Vec<Frame>) {
+        let index = if kind == "correction" {
+            self.corrections += 1;
+            self.corrections - 1
+        } else {
+            self.takes.saturating_sub(1)
+        };
+        if let Err(e) = self.submit(kind, index, &frames) {
+            self.errors.push(format!("{kind} {index}: {e}"));
+        }
+    }
+
+    fn submit(&mut self, kind: &str, index: usize, frames: &[Frame]) -> Result<()> {
+        let Some(last) = frames.last() else {
+            return Ok(());
+        };
+        let mut csv = Vec::new();
+        write_take_csv(frames, index, Signal::SlavePosition, &mut csv)?;
+        let name = format!("{}-{kind}{index}.csv", self.stem);
+        let path = self.dir.join(&name);
+        std::fs::write(&path, &csv)
+            .map_err(|e| CellError::Invalid(format!("cannot write {}: {e}", path.display())))?;
+        let correction = Demonstration::from_csv_bytes(&name, &csv)?;
+        self.gate.jobs_pending.fetch_add(1, Ordering::AcqRel);
+        let job = Job {
+            correction,
+            start_m: last.slave.position_m.into(),
+        };
+        if self.jobs.send(job).is_err() {
+            self.gate.decided();
+            return Err(CellError::Invalid(
+                "the adaptation thread has stopped".into(),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// What a session needs to adapt online ([`crate::session::Session::adapt_online`]).
+#[derive(Debug, Clone)]
+pub struct OnlineAdapt<'a> {
+    /// `[adapt]`.
+    pub cfg: &'a AdaptConfig,
+    /// The takes the skill was learned from.
+    pub originals: &'a [Demonstration],
+    /// The options it was learned with.
+    pub learn_options: LearnOptions,
+}
+
+/// An online adaptation of one run: the worker, the gate the loop waits on (virtual clocks),
+/// the versions beside the log.
+#[derive(Debug)]
+pub struct Online {
+    /// The adaptation thread.
+    pub worker: AdaptWorker,
+    /// Shared with the loop and the collector.
+    pub gate: Arc<OnlineGate>,
+    /// The run's skill versions.
+    pub versions: Arc<SkillVersions>,
+}
+
+impl Online {
+    /// Starts adapting the run logged at `log_path`: `adapter` (deriving from version 1 of
+    /// `versions`) on its thread, reporting each decision into `slot` (the supervisor logs it
+    /// as an [`Event::Adapted`]); returns it with the collector to install as the recorder's
+    /// observer.
+    pub fn start(
+        adapter: Adapter,
+        versions: Arc<SkillVersions>,
+        slot: Arc<SkillSlot>,
+        log_path: &Path,
+    ) -> Result<(Self, CorrectionCollector)> {
+        let gate = Arc::new(OnlineGate::default());
+        let g = gate.clone();
+        let on_decision: OnDecision = Box::new(move |d: &Decision, current: u32| {
+            // A full buffer (16 decisions not yet logged) loses the event; the decision itself
+            // is still returned by the worker and, when a candidate was made, in the manifest.
+            let _ = slot.report(d.event(current));
+            g.decided();
+        });
+        let worker = AdaptWorker::spawn_with(adapter, on_decision)?;
+        let jobs = worker
+            .sender()
+            .ok_or_else(|| CellError::Invalid("the adaptation thread has stopped".into()))?;
+        let collector = CorrectionCollector::new(jobs, gate.clone(), log_path);
+        Ok((
+            Self {
+                worker,
+                gate,
+                versions,
+            },
+            collector,
+        ))
     }
 }
 

@@ -425,8 +425,8 @@ fn net_mode(opts: &DemoOptions) -> NetMode {
 
 /// Runs one session of the loop on the simulated cell (`opts`' network mode and clock), the
 /// operator playing `script`, `driver` handing over to `skill` (when given), recording to `log`
-/// (replaced). With `offer = (number, skill, how it was made)`, that version is offered to the
-/// supervisor, which swaps it in before the first start.
+/// (replaced). With `adapt`, the session adapts `skill` to the operator's corrections while it
+/// runs ([`crate::session::Session::adapt_online`]).
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn session(
     cfg: &Config,
@@ -436,7 +436,7 @@ pub(crate) fn session(
     opts: &DemoOptions,
     script: Vec<Action>,
     skill: Option<&Skill>,
-    offer: Option<(u32, &Skill, Option<&str>)>,
+    adapt: Option<crate::adapt::OnlineAdapt<'_>>,
     driver: impl Driver,
     log: &Path,
     notes: &str,
@@ -461,8 +461,8 @@ pub(crate) fn session(
     if let Some(s) = skill {
         session.set_skill(s)?;
     }
-    if let Some((version, s, method)) = offer {
-        session.offer_skill(version, s, method)?;
+    if let (Some(a), Some(s)) = (adapt, skill) {
+        session.adapt_online(a.cfg, s, a.originals.to_vec(), a.learn_options)?;
     }
     let out = session.run(driver, RunLimit::duration_s(bound_s), &mut |done| {
         progress(Progress::Advance(done.min(actions)))

@@ -2,41 +2,39 @@
 //!
 //! After the demo's skill is learned (on the plate where the takes were recorded), the simulated
 //! plate is moved by [`MovedPlate::shift_m`] and turned by [`MovedPlate::yaw_deg`] about the
-//! vertical through its top centre. Then [`MovedPlate::rounds`] rounds, one session each:
+//! vertical through its top centre. Then one session, with the online adaptation of
+//! `reprise run` ([`crate::session::Session::adapt_online`], mode `auto`), for
+//! [`MovedPlate::rounds`] rounds:
 //!
-//! 1. the operator brings the slave above hole 0 of the moved plate and lets go; the skill's
-//!    current version is offered to the supervisor, which swaps it in before the start (the
-//!    `SkillSwapped` event in the round's log names the version and how it was made);
-//!    `Command::Start` runs [`MovedPlate::cycles_per_round`] cycles;
+//! 1. the operator brings the slave above hole 0 of the moved plate and lets go; the skill is
+//!    started for [`MovedPlate::cycles_per_round`] cycles;
 //! 2. the operator watches through the camera (its delay and noise,
 //!    [`reprise_sim::Action::WatchForMiss`]); at the first miss — the peg resting on the plate
 //!    beside a hole — they take over, guide the peg into the hole that was missed and through
-//!    the next [`MovedPlate::guided_quarters`] − 1 holes, and let go;
-//! 3. the round's corrections are extracted from its log and exported like takes
-//!    ([`reprise_runtime::export::takes::export_takes`]) and each is given to the cell's
-//!    [`Adapter`] (mode `auto`); an accepted version runs from the next round's start.
+//!    the next [`MovedPlate::guided_quarters`] − 1 holes, and let go; the skill is started
+//!    again from there (the next round);
+//! 3. as the supervisor leaves teleoperation the correction is written beside the log and
+//!    adapted to; an accepted version is swapped in during that start's fade-in (the
+//!    `SkillSwapped` event in the log names the version and how it was made) and the
+//!    decision is logged as an `Adapted` event.
 //!
 //! Every autonomous cycle is scored against the moved plate: the complete ones, and the one the
 //! takeover cut short (scored up to the takeover: the holes it entered before the miss).
 
-use crate::adapt::{envelope_of, AdaptMode, Adapter, Outcome};
-use crate::analysis::{autonomous_runs, holes_per_window};
+use crate::adapt::{AdaptConfig, AdaptMode, OnlineAdapt, Outcome};
+use crate::analysis::{autonomous_runs, holes_per_window, AutonomousRun};
 use crate::config::Config;
 use crate::demo::{session, DemoOptions, Progress, Stage};
 use crate::error::{Context, Result};
 use crate::plot;
-use reprise_hal::{DeviceInfo, Vec3};
+use crate::session::HandOver;
+use reprise_hal::Vec3;
 use reprise_learn::{Demonstration, LearnOptions, Skill};
-use reprise_runtime::export::csv::Signal;
-use reprise_runtime::export::takes::export_takes;
 use reprise_runtime::log::{read_log, Frame};
-use reprise_runtime::safety::Safety;
-use reprise_runtime::skill_versions::SkillVersions;
-use reprise_runtime::supervisor::SkillSlot;
+use reprise_runtime::tick::{Event, SkillMethod};
 use reprise_sim::{score_trajectory, Action, CyclePath, OperatorConfig, ScoreConfig, WorldConfig};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use std::sync::Arc;
 
 /// How the plate is moved and how long the cell works on it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -46,7 +44,8 @@ pub struct MovedPlate {
     pub shift_m: [f64; 3],
     /// Turn of the plate about the vertical through its top centre, degrees (default 3).
     pub yaw_deg: f64,
-    /// Rounds (sessions) on the moved plate (default 4).
+    /// Rounds on the moved plate, all in one session (default 4): each is one start of the
+    /// skill that the operator watches, taking over at a miss.
     pub rounds: u32,
     /// Cycles the skill is started for in each round (default 2).
     pub cycles_per_round: u32,
@@ -92,7 +91,7 @@ pub struct AdaptedCycle {
     /// The adaptation that made that version (`re-register`, `re-learn`), `None` for the
     /// learned skill.
     pub adapted: Option<String>,
-    /// The round (0-based).
+    /// The round: the start of the skill it belongs to (0-based).
     pub round: u32,
     /// Whether the operator's takeover cut it short.
     pub cut_by_takeover: bool,
@@ -101,14 +100,16 @@ pub struct AdaptedCycle {
 /// What became of one correction.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CorrectionSummary {
-    /// The round it was made in.
+    /// The round it was made in (the start of the skill it took over from).
     pub round: u32,
-    /// Its CSV (exported from the round's log).
+    /// Its CSV, written beside the log as it closed.
     pub csv: PathBuf,
     /// Duration, s.
     pub duration_s: f64,
-    /// The adapter's outcome.
-    pub outcome: Outcome,
+    /// Loop time at which it began, s.
+    pub start_s: f64,
+    /// The adapter's outcome (an error message when the adaptation failed).
+    pub outcome: std::result::Result<Outcome, String>,
 }
 
 /// The `adaptation` object of the moved-plate scenario's summary.
@@ -129,7 +130,7 @@ pub struct AdaptationSummary {
     /// Corrections made before the first cycle of the first run of 4/4 cycles that lasts to the
     /// end (`None`: the last cycle missed).
     pub corrections_until_recovered: Option<usize>,
-    /// The round logs.
+    /// The session's log (one session for every round).
     pub logs: Vec<PathBuf>,
     /// The versions' manifest (`STEM.skills.json` beside the versions).
     pub versions_manifest: PathBuf,
@@ -156,74 +157,56 @@ impl AdaptationSummary {
     }
 }
 
-/// The operator's script of one round: bring the slave above hole 0 of `world`, let go, watch
-/// for a miss over the cycles (taking over and guiding the peg into the missed hole), let go.
-fn round_script(
+/// The operator's script of the session: bring the slave above hole 0 of `world`, let go,
+/// then `rounds` times: watch for a miss over a start of `cycles` cycles (taking over and
+/// guiding the peg into the missed hole), let go.
+fn script(
     cfg: &Config,
     world: &WorldConfig,
     operator: &OperatorConfig,
     period_s: f64,
-    cycles: u32,
-    quarters: u32,
+    plate: &MovedPlate,
 ) -> Vec<Action> {
     let start_m = CyclePath::new(*world, operator.cycle).position_at(0.0);
-    vec![
+    let cycles = plate.cycles_per_round.max(1);
+    let mut s = vec![
         Action::Idle(3.0),
         Action::MoveTo(start_m),
         Action::Idle(1.0),
         Action::Release,
-        Action::WatchForMiss {
-            timeout_s: cfg.supervisor.executor.start_time_s + f64::from(cycles) * period_s + 2.0,
-            push_n: Vec3::new(0.0, 1.5, 0.0),
-            push_s: 0.4,
-            quarters,
-        },
-        Action::Idle(0.5),
-        Action::Release,
-        Action::Idle(1.0),
-    ]
-}
-
-/// Hands the slave to the skill once, when the operator first lets go in teleoperation; the
-/// session then ends with the operator's script.
-#[derive(Debug, Clone, Copy)]
-struct StartOnce {
-    cycles: u32,
-    sent: bool,
-}
-
-impl crate::session::Driver for StartOnce {
-    fn tick(
-        &mut self,
-        out: &reprise_runtime::TickOutput,
-        operator: Option<&reprise_sim::OperatorTruth>,
-        ctl: &crate::session::DriverControl,
-    ) {
-        let let_go = operator.is_some_and(|t| !t.gripping());
-        if !self.sent
-            && let_go
-            && out.mode == reprise_runtime::Mode::TeleopEngaged
-            && ctl.send(reprise_runtime::supervisor::Command::Start {
-                cycles: Some(self.cycles),
-            })
-        {
-            self.sent = true;
-        }
+    ];
+    for _ in 0..plate.rounds.max(1) {
+        s.extend([
+            Action::WatchForMiss {
+                timeout_s: cfg.supervisor.executor.start_time_s
+                    + f64::from(cycles) * period_s
+                    + 2.0,
+                push_n: Vec3::new(0.0, 1.5, 0.0),
+                push_s: 0.4,
+                quarters: plate.guided_quarters,
+            },
+            Action::Idle(0.5),
+            Action::Release,
+        ]);
     }
+    s.push(Action::Idle(1.0));
+    s
 }
 
-/// Holes per cycle of the first autonomous run of `frames`: the complete cycles of `period_s`,
-/// then, when a takeover ended the run, the cycle it cut short; and whether the last was cut.
-fn round_cycles(
-    frames: &[Frame],
+/// Holes per cycle of one autonomous run: the complete cycles of `period_s`, then, when a
+/// takeover ended the run, the cycle it cut short; with the time of each cycle's middle from
+/// the run's start, s, and whether it was cut.
+fn run_cycles(
+    run: &AutonomousRun<'_>,
     period_s: f64,
     world: &WorldConfig,
-) -> Result<Vec<(usize, bool)>> {
-    let Some(run) = autonomous_runs(frames).into_iter().next() else {
-        return Ok(Vec::new());
-    };
+) -> Result<Vec<(usize, f64, bool)>> {
     let full = holes_per_window(&run.frames, period_s, world)?;
-    let mut out: Vec<(usize, bool)> = full.iter().map(|h| (*h, false)).collect();
+    let mut out: Vec<(usize, f64, bool)> = full
+        .iter()
+        .enumerate()
+        .map(|(i, h)| (*h, (i as f64 + 0.5) * period_s, false))
+        .collect();
     if run.ended_by == "takeover" {
         let t0 = run.frames.first().map(|f| f.time_ns).unwrap_or(0);
         let from_s = full.len() as f64 * period_s;
@@ -236,10 +219,29 @@ fn round_cycles(
             let t: Vec<f64> = rest.iter().map(|f| f.time_s()).collect();
             let p: Vec<Vec3> = rest.iter().map(|f| f.slave.position_m).collect();
             let s = score_trajectory(&t, &p, world, &ScoreConfig::default())?;
-            out.push((s.distinct_holes, true));
+            let span_s = t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0);
+            let mid = from_s + span_s / 2.0;
+            out.push((s.distinct_holes, mid, true));
         }
     }
     Ok(out)
+}
+
+/// The skill version (and how it was made) commanding each frame of `frames`, from the
+/// `SkillSwapped` events (version 1, the learned skill, until the first).
+fn versions_by_frame(frames: &[Frame]) -> Vec<(u32, SkillMethod)> {
+    let mut cur = (1, SkillMethod::Loaded);
+    frames
+        .iter()
+        .map(|f| {
+            for e in f.events.iter() {
+                if let Event::SkillSwapped { version, method } = e {
+                    cur = (*version, *method);
+                }
+            }
+            cur
+        })
+        .collect()
 }
 
 /// Everything the scenario needs from the plain demo.
@@ -258,8 +260,8 @@ pub struct Learned<'a> {
     pub skill: &'a Skill,
 }
 
-/// Runs the moved-plate rounds (module docs) with the output in `opts.out_dir`; also draws the
-/// figure of the first and last rounds' cycles against the moved plate.
+/// Runs the moved-plate session (module docs) with the output in `opts.out_dir`; also draws
+/// the figure of the first and last rounds' cycles against the moved plate.
 pub fn run(
     opts: &DemoOptions,
     plate: &MovedPlate,
@@ -273,144 +275,134 @@ pub fn run(
     moved.validate().map_err(crate::error::CellError::other)?;
     let period_s = learned.skill.reference_period_s;
     let cycles = plate.cycles_per_round.max(1);
-    let versions_log = dir.join("moved-plate.rlog");
-    let versions = Arc::new(
-        SkillVersions::new(
-            &versions_log,
-            Arc::new(SkillSlot::new()),
-            learned.skill,
-            learned.demos.iter().map(|d| d.name.clone()).collect(),
-        )
-        .map_err(crate::error::CellError::other)?,
-    );
-    let safety = Safety::new(
-        &cfg.safety,
-        &DeviceInfo::phantom_premium_15a("slave", "sim"),
-        &DeviceInfo::phantom_omni("master", "sim"),
-    )
-    .map_err(crate::error::CellError::other)?;
-    let mut adapter = Adapter::new(
-        crate::adapt::AdaptConfig {
-            mode: AdaptMode::Auto,
-            ..cfg.adapt
-        },
-        learned.demos.to_vec(),
-        learned.learn_options.clone(),
-        versions.clone(),
-        1,
-        envelope_of(&safety, &cfg.safety),
-    )?;
-    let mut methods: Vec<(u32, Option<String>)> = vec![(1, None)];
-    let mut cycles_out = Vec::new();
-    let mut outcomes = Vec::new();
-    let mut logs = Vec::new();
-    let mut tracks = Vec::new();
+    let rounds = plate.rounds.max(1);
+    let log_path = dir.join("moved-plate.rlog");
+    for stale in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+        // A previous run's versions and corrections would be mistaken for this one's.
+        let name = stale.file_name();
+        if name.to_string_lossy().starts_with("moved-plate") {
+            let _ = std::fs::remove_file(stale.path());
+        }
+    }
     progress(Progress::Begin {
         stage: Stage::Run,
         what: format!(
-            "moved plate ({:.1} mm, {:.1}°): {} rounds of {cycles} cycles",
+            "moved plate ({:.1} mm, {:.1}°): {rounds} rounds of {cycles} cycles, adapting online",
             plate.shift_norm_m() * 1e3,
-            plate.yaw_deg,
-            plate.rounds
+            plate.yaw_deg
         ),
         steps: 0,
     });
-    for round in 0..plate.rounds {
-        let version = adapter.current();
-        let skill = versions.skill(version).ok_or_else(|| {
-            crate::error::CellError::Invalid(format!("skill version {version} is not recorded"))
-        })?;
-        let adapted = methods
-            .iter()
-            .find(|(v, _)| *v == version)
-            .and_then(|(_, m)| m.clone());
-        let log_path = dir.join(format!("round{round}.rlog"));
-        let script = round_script(
-            cfg,
-            &moved,
-            &learned.operator,
-            period_s,
-            cycles,
-            plate.guided_quarters,
-        );
-        session(
-            cfg,
-            moved,
-            learned.operator,
-            opts.seed.wrapping_add(100 + u64::from(round)),
-            opts,
-            script,
-            Some(learned.skill),
-            Some((version, &skill, adapted.as_deref())),
-            StartOnce {
-                cycles,
-                sent: false,
-            },
-            &log_path,
-            "reprise demo: moved plate",
-            progress,
-        )
-        .with_context(|| format!("moved plate, round {round}"))?;
-        let log = read_log(&log_path)?;
-        for (holes, cut) in round_cycles(&log.frames, period_s, &moved)? {
+    let adapt = AdaptConfig {
+        mode: AdaptMode::Auto,
+        ..cfg.adapt
+    };
+    let out = session(
+        cfg,
+        moved,
+        learned.operator,
+        opts.seed.wrapping_add(100),
+        opts,
+        script(cfg, &moved, &learned.operator, period_s, plate),
+        Some(learned.skill),
+        Some(OnlineAdapt {
+            cfg: &adapt,
+            originals: learned.demos,
+            learn_options: learned.learn_options.clone(),
+        }),
+        HandOver::new(&vec![cycles; rounds as usize]),
+        &log_path,
+        "reprise demo: moved plate",
+        progress,
+    )
+    .context("moved plate")?;
+    let log = read_log(&log_path)?;
+    let by_frame = versions_by_frame(&log.frames);
+    let index_of = |f: &Frame| log.frames.iter().position(|g| g.tick == f.tick);
+    let runs = autonomous_runs(&log.frames);
+    let mut cycles_out = Vec::new();
+    for (round, r) in runs.iter().enumerate() {
+        let Some(first) = r.frames.first() else { continue };
+        let first_i = index_of(first).unwrap_or(0);
+        for (holes, mid_s, cut) in run_cycles(r, period_s, &moved)? {
+            let at = r
+                .frames
+                .iter()
+                .position(|f| f.time_ns.saturating_sub(first.time_ns) as f64 * 1e-9 >= mid_s)
+                .unwrap_or(r.frames.len().saturating_sub(1));
+            let (version, method) = r
+                .frames
+                .get(at)
+                .and_then(|f| index_of(f))
+                .or(Some(first_i))
+                .and_then(|i| by_frame.get(i).copied())
+                .unwrap_or((1, SkillMethod::Loaded));
             cycles_out.push(AdaptedCycle {
                 holes,
                 skill_version: version,
-                adapted: adapted.clone(),
-                round,
+                adapted: (version > 1).then(|| method.as_str().to_owned()),
+                round: round as u32,
                 cut_by_takeover: cut,
             });
         }
-        if round == 0 || round + 1 == plate.rounds {
-            if let Some(run) = autonomous_runs(&log.frames).first() {
-                let t0 = run.frames.first().map(|f| f.time_ns).unwrap_or(0);
-                tracks.push(plot::Track {
-                    label: format!("round {} (skill v{version})", round + 1),
-                    t_s: run
-                        .frames
-                        .iter()
-                        .map(|f| f.time_ns.saturating_sub(t0) as f64 * 1e-9)
-                        .collect(),
-                    x_m: run
-                        .frames
-                        .iter()
-                        .map(|f| f.slave.position_m.into())
-                        .collect(),
-                });
-            }
-        }
-        let takes_dir = dir.join(format!("round{round}-takes"));
-        let manifest = export_takes(&log, &log_path, Signal::SlavePosition, &takes_dir, true)?;
-        let start = log
-            .frames
-            .last()
-            .map(|f| f.slave.position_m.into())
-            .unwrap_or_default();
-        for seg in manifest
-            .segments
-            .iter()
-            .filter(|s| s.kind == reprise_runtime::export::takes::SegmentKind::Correction)
-        {
-            let Some(file) = &seg.file else { continue };
-            let csv = takes_dir.join(file);
-            let demo = Demonstration::from_csv_path(&csv)?;
-            let outcome = adapter.correct(demo, start)?;
-            if let Outcome::Accepted {
-                version, method, ..
-            } = &outcome
-            {
-                methods.push((*version, Some(method.as_str().to_owned())));
-            }
-            outcomes.push(CorrectionSummary {
-                round,
-                csv,
-                duration_s: seg.duration_s,
-                outcome,
-            });
-        }
-        logs.push(log_path);
-        progress(Progress::Advance(u64::from(round + 1)));
     }
+    let tracks = [runs.first(), runs.last()]
+        .into_iter()
+        .flatten()
+        .enumerate()
+        .filter(|(k, _)| *k == 0 || runs.len() > 1)
+        .map(|(k, r)| {
+            let t0 = r.frames.first().map(|f| f.time_ns).unwrap_or(0);
+            let v = r
+                .frames
+                .last()
+                .and_then(|f| index_of(f))
+                .and_then(|i| by_frame.get(i))
+                .map_or(1, |v| v.0);
+            plot::Track {
+                label: format!(
+                    "round {} (skill v{v})",
+                    if k == 0 { 1 } else { runs.len() }
+                ),
+                t_s: r
+                    .frames
+                    .iter()
+                    .map(|f| f.time_ns.saturating_sub(t0) as f64 * 1e-9)
+                    .collect(),
+                x_m: r.frames.iter().map(|f| f.slave.position_m.into()).collect(),
+            }
+        })
+        .collect::<Vec<_>>();
+    // Each decision with its correction's place in the log (same rule, same numbering).
+    let corrections = log.corrections();
+    let run_starts: Vec<u64> = runs
+        .iter()
+        .filter_map(|r| r.frames.first().map(|f| f.time_ns))
+        .collect();
+    let outcomes: Vec<CorrectionSummary> = out
+        .adaptation
+        .iter()
+        .map(|d| {
+            let span = d
+                .correction
+                .strip_suffix(".csv")
+                .and_then(|n| n.rsplit_once("-correction"))
+                .and_then(|(_, k)| k.parse::<usize>().ok())
+                .and_then(|k| corrections.get(k));
+            let start_ns = span.map_or(0, |c| c.span.start_time_ns);
+            CorrectionSummary {
+                round: run_starts
+                    .iter()
+                    .filter(|t| **t <= start_ns)
+                    .count()
+                    .saturating_sub(1) as u32,
+                csv: dir.join(&d.correction),
+                duration_s: d.duration_s,
+                start_s: start_ns as f64 * 1e-9,
+                outcome: d.outcome.clone(),
+            }
+        })
+        .collect();
     let holes_before = cycles_out.first().map(|c| c.holes).unwrap_or(0);
     let holes_after = cycles_out.last().map(|c| c.holes).unwrap_or(0);
     // The last run of 4/4 cycles: corrections made before it began.
@@ -441,7 +433,7 @@ pub fn run(
             holes_before,
             holes_after,
             corrections_until_recovered,
-            logs,
+            logs: vec![log_path],
             versions_manifest: dir.join("moved-plate.skills.json"),
         },
         figure,

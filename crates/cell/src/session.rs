@@ -26,6 +26,7 @@
 //! # Ok(()) }
 //! ```
 
+use crate::adapt::{envelope_of, AdaptConfig, Adapter, Decision, Online, OnlineWait};
 use crate::config::Config;
 use crate::devices::{self, AnyMaster, AnySlave, Devices, NetMode, NetStats};
 use crate::error::{bail, CellError, Context, Result};
@@ -37,7 +38,8 @@ use reprise_runtime::executor::LearnedSkill;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
 use reprise_runtime::stats::StatsSummary;
-use reprise_runtime::supervisor::SkillOffer;
+use reprise_runtime::skill_versions::SkillVersions;
+use reprise_runtime::supervisor::{SkillOffer, SkillSlot};
 use reprise_runtime::supervisor::{Command, CommandSender, StatusBoard, Supervisor};
 use reprise_runtime::tick::SkillMethod;
 use reprise_runtime::viz::LiveTap;
@@ -261,6 +263,11 @@ pub struct SessionOut {
     pub frames_dropped: u64,
     /// The network path's counters, when a device is remote.
     pub link: Option<NetStats>,
+    /// The online adaptation's decisions, in order (empty without [`Session::adapt_online`]).
+    pub adaptation: Vec<Decision>,
+    /// Times a virtual loop stopped waiting for the adaptation after
+    /// [`OnlineWait::MAX_WAIT`] (0: every decision came at its reproducible tick).
+    pub adapt_waits_given_up: u64,
 }
 
 /// A session of the loop over a cell's devices, built and ready to run ([`Session::run`]).
@@ -279,6 +286,8 @@ pub struct Session {
     live: Option<LiveTap>,
     control: Arc<LoopControl>,
     log: PathBuf,
+    safety: reprise_runtime::safety::SafetyConfig,
+    online: Option<Online>,
 }
 
 impl Session {
@@ -335,7 +344,69 @@ impl Session {
             live: None,
             control: LoopControl::new(),
             log: log.to_path_buf(),
+            safety: cfg.safety.clone(),
+            online: None,
         })
+    }
+
+    /// The supervisor's skill slot (where new versions are offered).
+    pub fn skill_slot(&self) -> Arc<SkillSlot> {
+        self.supervisor.skill_slot()
+    }
+
+    /// Adapt the loaded `skill` (learned from `originals` with `learn_options`) to the
+    /// operator's corrections while this session runs, as `cfg` says (docs/adaptation.md):
+    /// `skill` becomes version 1 beside the log; every takeover until the supervisor leaves
+    /// teleoperation, and every take marked with the stylus button in teleoperation, is
+    /// written beside the log as it closes (read from the recorder's output, on its writer
+    /// thread) and handed to the adaptation thread; an accepted version is recorded and
+    /// offered to the supervisor, which swaps it in at the next cycle boundary, and every
+    /// decision is logged as an `Adapted` event. On a virtual clock the loop waits for each
+    /// decision (two ticks after a mode change or a stylus-button change), so a simulated run
+    /// is reproducible; on a real clock it never waits. Call after [`Session::set_skill`].
+    pub fn adapt_online(
+        &mut self,
+        cfg: &AdaptConfig,
+        skill: &Skill,
+        originals: Vec<Demonstration>,
+        learn_options: reprise_learn::LearnOptions,
+    ) -> Result<Arc<SkillVersions>> {
+        let slot = self.supervisor.skill_slot();
+        let inputs = if originals.is_empty() {
+            skill
+                .provenance
+                .inputs
+                .iter()
+                .map(|i| i.name.clone())
+                .collect()
+        } else {
+            originals.iter().map(|d| d.name.clone()).collect()
+        };
+        let versions = Arc::new(
+            SkillVersions::new(&self.log, slot.clone(), skill, inputs)
+                .map_err(CellError::other)?,
+        );
+        self.supervisor.set_skill_version(1);
+        let safety = reprise_runtime::safety::Safety::new(
+            &self.safety,
+            self.slave.info(),
+            self.master.info(),
+        )
+        .map_err(CellError::other)?;
+        let adapter = Adapter::new(
+            *cfg,
+            originals,
+            learn_options,
+            versions.clone(),
+            1,
+            envelope_of(&safety, &self.safety),
+        )?;
+        let (online, collector) = Online::start(adapter, versions.clone(), slot, &self.log)?;
+        let mut collector = collector;
+        self.recorder
+            .set_observer(Box::new(move |f: &Frame| collector.push(f)));
+        self.online = Some(online);
+        Ok(versions)
     }
 
     /// Load `skill` for the supervisor to run on `start` (and for the live view to follow).
@@ -403,6 +474,10 @@ impl Session {
             control: self.control.clone(),
         };
         let truth = self.truth.clone();
+        let mut online_wait = self
+            .online
+            .as_ref()
+            .map(|o| OnlineWait::new(o.gate.clone(), self.clock.is_virtual()));
         let lp = ControlLoop::new(
             self.master,
             self.slave,
@@ -412,7 +487,10 @@ impl Session {
         )
         .with_recorder(self.sink)
         .with_control(self.control)
-        .with_probe(move |_: &TickInput, out: &TickOutput| {
+        .with_probe(move |input: &TickInput, out: &TickOutput| {
+            if let Some(w) = online_wait.as_mut() {
+                w.tick(out.mode, input.master.buttons);
+            }
             driver.tick(out, truth.as_ref(), &ctl);
             match &truth {
                 Some(t) => {
@@ -443,7 +521,17 @@ impl Session {
         drop(self.server);
         let summary = stats.summary();
         let report = self.recorder.finish(Some(summary.clone()))?;
+        // The recorder's observer is gone with it: the worker finishes the queued corrections.
+        let (adaptation, adapt_waits_given_up) = match self.online {
+            Some(o) => {
+                let given_up = o.gate.waits_given_up();
+                (o.worker.finish(), given_up)
+            }
+            None => (Vec::new(), 0),
+        };
         Ok(SessionOut {
+            adaptation,
+            adapt_waits_given_up,
             log: self.log,
             stats: summary,
             frames_written: report.frames_written,

@@ -458,16 +458,20 @@ impl Default for RegisterOptions {
     }
 }
 
-/// What [`register_correction`] found.
+/// What [`register_correction`] or [`register_corrections`] found.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Registration {
-    /// The fit of the last iteration: transform and residuals.
+    /// The fit of the last iteration: transform and residuals (over every correction's pairs).
     pub fit: RigidFit,
-    /// The skill's phase at every sample used.
+    /// The skill's phase at every sample used of the last correction given.
     pub phases: Vec<f64>,
+    /// The same for every correction, in the order given.
+    pub phases_each: Vec<Vec<f64>>,
+    /// Weighted RMS residual of each correction's pairs under the joint transform, m.
+    pub rms_each_m: Vec<f64>,
     /// Iterations run.
     pub iterations: usize,
-    /// Samples of the correction used (it is thinned to about two per phase grid step).
+    /// Samples used over all corrections (each is thinned to about two per phase grid step).
     pub samples: usize,
 }
 
@@ -481,21 +485,37 @@ pub fn register_correction(
     weights: &[f64],
     opts: &RegisterOptions,
 ) -> Result<Registration> {
+    register_corrections(skill, &[(correction, weights, 1.0)], opts)
+}
+
+/// One correction of a joint registration: its samples, their weights, its own weight.
+struct Pairs {
+    obs: Vec<[f64; 3]>,
+    base_w: Vec<f64>,
+    w: Vec<f64>,
+    settings: PathSettings,
+    back: Vec<f64>,
+    pred: Vec<[f64; 3]>,
+    phases: Vec<f64>,
+}
+
+/// [`register_correction`] over several corrections at once: one rigid motion for all of them
+/// (the set-up moved once; each correction shows part of the cycle). Each entry is a
+/// correction, its per-sample weights (empty: equal) and the correction's own weight (e.g. by
+/// recency); every correction is aligned to the skill on its own, and one fit pools every
+/// pair, each pair weighing `weight · w_i / n` (`n` the correction's samples used), so a
+/// correction counts by its weight, not by its length. The Huber re-weighting and the
+/// alternation of alignment and fit are those of a single correction.
+pub fn register_corrections(
+    skill: &Skill,
+    corrections: &[(&Demonstration, &[f64], f64)],
+    opts: &RegisterOptions,
+) -> Result<Registration> {
     let (g, pos) = cartesian_group(skill)?;
-    if correction.dof() != 3 {
-        return Err(LearnError::Usage(format!(
-            "correction `{}` has {} DOF; x, y, z needed",
-            correction.name,
-            correction.dof()
-        )));
-    }
-    if !weights.is_empty() && weights.len() != correction.len() {
-        return Err(LearnError::Usage(format!(
-            "{} weights for the {} samples of `{}`",
-            weights.len(),
-            correction.len(),
-            correction.name
-        )));
+    if corrections.is_empty() {
+        return Err(LearnError::Usage(
+            "registration needs at least one correction".into(),
+        ));
     }
     if !(opts.grid >= 16 && opts.grid <= 1 << 16) || opts.iterations == 0 {
         return Err(LearnError::Usage(format!(
@@ -509,75 +529,116 @@ pub fn register_correction(
     let marginal = g.gmm.marginal(&dims)?;
     let path_model = PathModel::new(&marginal, canonical, opts.grid)?;
     let gmr = GmrQuery::new(&g.gmm, g.phase_dim, &pos)?;
-    // Thin the correction to about two samples per grid step of the skill's clock.
+    // Thin each correction to about two samples per grid step of the skill's clock.
     let period = skill.reference_period_s;
-    let step_s = match canonical {
-        CanonicalSystem::Rhythmic { .. } => period / (2.0 * opts.grid as f64),
-        CanonicalSystem::Discrete { .. } => period / (2.0 * opts.grid as f64),
-    };
-    let mut picked: Vec<usize> = Vec::new();
-    let mut next_t = f64::NEG_INFINITY;
-    for (i, &t) in correction.t_s.iter().enumerate() {
-        if t >= next_t {
-            picked.push(i);
-            next_t = t + step_s;
-        }
-    }
-    if picked.len() < 4 {
-        return Err(LearnError::Usage(format!(
-            "correction `{}` is too short to register ({} samples at the skill's phase resolution)",
-            correction.name,
-            picked.len()
-        )));
-    }
-    let obs: Vec<[f64; 3]> = picked
-        .iter()
-        .map(|&i| {
-            let c = &correction.columns;
-            [c[0][i], c[1][i], c[2][i]]
-        })
-        .collect();
-    let base_w: Vec<f64> = if weights.is_empty() {
-        vec![1.0; picked.len()]
-    } else {
-        picked.iter().map(|&i| weights[i]).collect()
-    };
-    let mut w = base_w.clone();
-    let span_s = correction.duration_s().max(step_s);
+    let step_s = period / (2.0 * opts.grid as f64);
     let nominal = opts.grid as f64 * step_s / period;
-    let settings = PathSettings {
-        grid: opts.grid,
-        max_step: ((opts.max_speed * nominal).ceil() as usize).clamp(1, 255),
-        clip_nats: opts.clip_nats,
-        max_cycles: ((span_s / period * opts.max_speed).ceil() as usize + 1).clamp(1, 64),
-    };
+    let mut sets = Vec::with_capacity(corrections.len());
+    for &(correction, weights, weight) in corrections {
+        if correction.dof() != 3 {
+            return Err(LearnError::Usage(format!(
+                "correction `{}` has {} DOF; x, y, z needed",
+                correction.name,
+                correction.dof()
+            )));
+        }
+        if !weights.is_empty() && weights.len() != correction.len() {
+            return Err(LearnError::Usage(format!(
+                "{} weights for the {} samples of `{}`",
+                weights.len(),
+                correction.len(),
+                correction.name
+            )));
+        }
+        if !(weight.is_finite() && weight > 0.0) {
+            return Err(LearnError::Usage(format!(
+                "correction `{}`: weight {weight} must be finite and positive",
+                correction.name
+            )));
+        }
+        let mut picked: Vec<usize> = Vec::new();
+        let mut next_t = f64::NEG_INFINITY;
+        for (i, &t) in correction.t_s.iter().enumerate() {
+            if t >= next_t {
+                picked.push(i);
+                next_t = t + step_s;
+            }
+        }
+        if picked.len() < 4 {
+            return Err(LearnError::Usage(format!(
+                "correction `{}` is too short to register ({} samples at the skill's phase resolution)",
+                correction.name,
+                picked.len()
+            )));
+        }
+        let c = &correction.columns;
+        let obs: Vec<[f64; 3]> = picked
+            .iter()
+            .map(|&i| {
+                let at = |a: usize| c.get(a).and_then(|col| col.get(i)).copied();
+                match (at(0), at(1), at(2)) {
+                    (Some(x), Some(y), Some(z)) => Ok([x, y, z]),
+                    _ => Err(LearnError::Usage(format!(
+                        "correction `{}`: row {i} is short",
+                        correction.name
+                    ))),
+                }
+            })
+            .collect::<Result<_>>()?;
+        let n = picked.len() as f64;
+        let base_w: Vec<f64> = picked
+            .iter()
+            .map(|&i| weight / n * weights.get(i).copied().unwrap_or(1.0))
+            .collect();
+        let span_s = correction.duration_s().max(step_s);
+        sets.push(Pairs {
+            settings: PathSettings {
+                grid: opts.grid,
+                max_step: ((opts.max_speed * nominal).ceil() as usize).clamp(1, 255),
+                clip_nats: opts.clip_nats,
+                max_cycles: ((span_s / period * opts.max_speed).ceil() as usize + 1).clamp(1, 64),
+            },
+            back: vec![0.0; obs.len() * 3],
+            pred: vec![[0.0; 3]; obs.len()],
+            phases: Vec::new(),
+            w: base_w.clone(),
+            base_w,
+            obs,
+        });
+    }
     let mut current = PlanarRigid::identity(opts.up_axis);
     let mut fit = None;
-    let mut phases = Vec::new();
     let mut iterations = 0;
-    let mut back = vec![0.0; obs.len() * 3];
-    let mut pred = vec![[0.0; 3]; obs.len()];
+    let (mut all_p, mut all_q, mut all_w) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..opts.iterations {
         iterations += 1;
         let inv = current.inverse();
-        for (row, q) in back.chunks_exact_mut(3).zip(&obs) {
-            row.copy_from_slice(&inv.apply(*q));
+        all_p.clear();
+        all_q.clear();
+        all_w.clear();
+        for set in &mut sets {
+            for (row, q) in set.back.chunks_exact_mut(3).zip(&set.obs) {
+                row.copy_from_slice(&inv.apply(*q));
+            }
+            let path = path_model.best_path(&set.back, &set.settings);
+            set.phases = path
+                .progress
+                .iter()
+                .map(|&u| phase_of_progress(canonical, u))
+                .collect();
+            for (p, &s) in set.pred.iter_mut().zip(&set.phases) {
+                gmr.query(s, p);
+            }
+            if set.pred.iter().flatten().any(|v| !v.is_finite()) {
+                return Err(LearnError::Numerical(
+                    "the skill's position prediction is not finite along the correction".into(),
+                ));
+            }
+            all_p.extend_from_slice(&set.pred);
+            all_q.extend_from_slice(&set.obs);
+            all_w.extend_from_slice(&set.w);
         }
-        let path = path_model.best_path(&back, &settings);
-        phases = path
-            .progress
-            .iter()
-            .map(|&u| phase_of_progress(canonical, u))
-            .collect();
-        for (p, &s) in pred.iter_mut().zip(&phases) {
-            gmr.query(s, p);
-        }
-        if pred.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(LearnError::Numerical(
-                "the skill's position prediction is not finite along the correction".into(),
-            ));
-        }
-        let f = fit_planar_rigid(&pred, &obs, &w, opts.up_axis)?;
+        let f = fit_planar_rigid(&all_p, &all_q, &all_w, opts.up_axis)?;
         let moved = (0..3)
             .map(|a| (f.transform.translation_m[a] - current.translation_m[a]).powi(2))
             .sum::<f64>()
@@ -586,14 +647,20 @@ pub fn register_correction(
         current = f.transform;
         fit = Some(f);
         if opts.huber_m > 0.0 {
-            for ((wi, b), (p, q)) in w.iter_mut().zip(&base_w).zip(pred.iter().zip(&obs)) {
-                let m = current.apply(*p);
-                let r = (0..3).map(|a| (m[a] - q[a]).powi(2)).sum::<f64>().sqrt();
-                *wi = if r > opts.huber_m {
-                    b * opts.huber_m / r
-                } else {
-                    *b
-                };
+            for set in &mut sets {
+                for ((wi, b), (p, q)) in set
+                    .w
+                    .iter_mut()
+                    .zip(&set.base_w)
+                    .zip(set.pred.iter().zip(&set.obs))
+                {
+                    let r = distance(current.apply(*p), *q);
+                    *wi = if r > opts.huber_m {
+                        b * opts.huber_m / r
+                    } else {
+                        *b
+                    };
+                }
             }
         }
         if moved < opts.tolerance_m && turned < opts.tolerance_rad {
@@ -601,12 +668,35 @@ pub fn register_correction(
         }
     }
     let fit = fit.ok_or_else(|| LearnError::Numerical("no registration iteration ran".into()))?;
+    // Each correction's RMS with the weights of the fit (as the fit's own RMS over all pairs).
+    let rms_of = |set: &Pairs| {
+        let (mut sw, mut s2) = (0.0, 0.0);
+        for ((p, q), w) in set.pred.iter().zip(&set.obs).zip(&set.w) {
+            let r = distance(current.apply(*p), *q);
+            sw += w;
+            s2 += w * r * r;
+        }
+        if sw > 0.0 {
+            (s2 / sw).sqrt()
+        } else {
+            0.0
+        }
+    };
+    let rms_each_m: Vec<f64> = sets.iter().map(rms_of).collect();
+    let samples = sets.iter().map(|s| s.obs.len()).sum();
+    let phases_each: Vec<Vec<f64>> = sets.into_iter().map(|s| s.phases).collect();
     Ok(Registration {
         fit,
-        phases,
+        phases: phases_each.last().cloned().unwrap_or_default(),
+        phases_each,
+        rms_each_m,
         iterations,
-        samples: obs.len(),
+        samples,
     })
+}
+
+fn distance(a: [f64; 3], b: [f64; 3]) -> f64 {
+    (0..3).map(|i| (a[i] - b[i]).powi(2)).sum::<f64>().sqrt()
 }
 
 /// The weights of a re-learn from the original takes plus the operator's corrections

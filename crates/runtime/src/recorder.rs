@@ -11,6 +11,9 @@
 //!   loop statistics and the trailer. With a virtual clock the sink instead waits for room
 //!   ([`RecorderSink::set_wait_when_full`]): nothing real is waiting on a simulated loop, and a
 //!   simulated log must be complete to be reproducible.
+//! - An observer ([`Recorder::set_observer`]) sees every frame on the writer thread, in order,
+//!   after it is encoded: whatever reads the run while it runs (the online adaptation) works
+//!   from exactly what the log holds, and never on the loop's thread.
 //! - [`Recorder::finish`] drains the queue, writes the trailer, syncs the file and joins the writer.
 
 use crate::frame_queue::FrameQueue;
@@ -117,13 +120,27 @@ struct Shared {
     bytes_flushed: AtomicU64,
 }
 
+/// Sees every frame the writer writes, on the writer thread ([`Recorder::set_observer`]).
+pub type FrameObserver = Box<dyn FnMut(&Frame) + Send>;
+
+type ObserverSlot = Arc<Mutex<Option<FrameObserver>>>;
+
 /// The writer side of a recording.
-#[derive(Debug)]
 pub struct Recorder {
     path: PathBuf,
     queue: Arc<FrameQueue>,
     shared: Arc<Shared>,
+    observer: ObserverSlot,
     handle: Option<JoinHandle<Result<(), LogError>>>,
+}
+
+impl std::fmt::Debug for Recorder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Recorder")
+            .field("path", &self.path)
+            .field("queue", &self.queue)
+            .finish_non_exhaustive()
+    }
 }
 
 /// Write `bytes` to a new file at `path` atomically: temp file, sync, hard link, unlink.
@@ -172,11 +189,17 @@ impl Recorder {
         shared
             .bytes_flushed
             .store(head.len() as u64, Ordering::Relaxed);
-        let (q, s, interval) = (queue.clone(), shared.clone(), cfg.flush_interval);
+        let observer: ObserverSlot = Arc::new(Mutex::new(None));
+        let (q, s, o, interval) = (
+            queue.clone(),
+            shared.clone(),
+            observer.clone(),
+            cfg.flush_interval,
+        );
         let handle = std::thread::Builder::new()
             .name("reprise-log-writer".into())
             .spawn(move || {
-                let r = write_loop(file, &q, &s, interval);
+                let r = write_loop(file, &q, &s, &o, interval);
                 q.close_consumer();
                 r
             })
@@ -186,6 +209,7 @@ impl Recorder {
                 path: path.to_owned(),
                 queue: queue.clone(),
                 shared,
+                observer,
                 handle: Some(handle),
             },
             RecorderSink {
@@ -193,6 +217,17 @@ impl Recorder {
                 wait_when_full: false,
             },
         ))
+    }
+
+    /// Let `observer` see every frame from now on, on the writer thread, after the frame is
+    /// encoded (replacing an earlier observer). It runs between frames of the writer: a slow
+    /// observer delays the writer (the queue absorbs it or counts drops), never the loop.
+    pub fn set_observer(&self, observer: FrameObserver) {
+        let mut g = self
+            .observer
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        *g = Some(observer);
     }
 
     /// The log file.
@@ -275,7 +310,13 @@ impl Out<'_> {
     }
 }
 
-fn write_loop(file: File, q: &FrameQueue, s: &Shared, interval: Duration) -> Result<(), LogError> {
+fn write_loop(
+    file: File,
+    q: &FrameQueue,
+    s: &Shared,
+    observer: &Mutex<Option<FrameObserver>>,
+    interval: Duration,
+) -> Result<(), LogError> {
     let mut out = Out {
         file,
         buf: Vec::with_capacity(MAX_BUFFERED_BYTES + FRAME_MAX_LEN * 2),
@@ -288,16 +329,23 @@ fn write_loop(file: File, q: &FrameQueue, s: &Shared, interval: Duration) -> Res
     loop {
         let finishing = s.finish.load(Ordering::Acquire);
         let mut got = false;
+        let mut watch = observer
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         while q.pop_into(&mut frame) {
             let n = codec::encode_frame(&frame, &mut enc);
             out.record(enc.get(..n).unwrap_or_default());
             out.pending_frames += 1;
             s.frames_written.fetch_add(1, Ordering::AcqRel);
+            if let Some(o) = watch.as_mut() {
+                o(&frame);
+            }
             got = true;
             if out.buf.len() >= MAX_BUFFERED_BYTES {
                 out.flush()?;
             }
         }
+        drop(watch);
         if finishing {
             break;
         }

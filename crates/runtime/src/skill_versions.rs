@@ -145,7 +145,8 @@ impl SkillVersions {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
-    fn manifest_path(&self) -> PathBuf {
+    /// The manifest `DIR/STEM.skills.json`.
+    pub fn manifest_path(&self) -> PathBuf {
         self.dir.join(format!("{}.skills.json", self.stem))
     }
 

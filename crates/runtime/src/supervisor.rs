@@ -36,9 +36,10 @@
 //!   [`Event::ModeChanged`] with its cause and is logged with `tracing` (static strings and `Copy`
 //!   fields only).
 //! - **Skill versions**: a new version offered in the [`SkillSlot`] (by a thread that adapts
-//!   the skill) replaces the loaded one while no skill runs, or at the next cycle boundary of
-//!   the running skill; the new primitive is seeded from the measured state and faded in by the
-//!   [`TransferBlend`] like any switch, and [`Event::SkillSwapped`] records the version.
+//!   the skill) replaces the loaded one while no skill runs, during a start's fade-in
+//!   (Starting), or at the next cycle boundary of the running skill; the new primitive is seeded from the measured state and faded in by the
+//!   [`TransferBlend`] like any switch, and [`Event::SkillSwapped`] records the version. The
+//!   adapting thread's decisions reach the log the same way ([`Event::Adapted`]).
 //! - **Status** is published to a [`StatusBoard`] without ever waiting.
 //!
 //! The tick neither allocates, nor blocks, nor locks anything it could wait for.
@@ -437,7 +438,10 @@ impl Supervisor {
             let whole = ex.cycles_completed().floor();
             let boundary = whole > self.cycle_floor;
             self.cycle_floor = whole;
-            if !boundary || ex.phase() != ExecutorPhase::Running {
+            // At a cycle boundary of the running skill, or while a start is still fading in
+            // (the new version is seeded from the measured state like the one it replaces).
+            let at_boundary = boundary && ex.phase() == ExecutorPhase::Running;
+            if !at_boundary && ex.phase() != ExecutorPhase::Starting {
                 return;
             }
         } else {
@@ -847,6 +851,8 @@ impl TickHandler for Supervisor {
             }
         }
 
+        // The adapting thread's decisions into this tick's events (never waits).
+        self.skill_slot.drain_reports(events);
         // A new skill version, at a cycle boundary of the running skill or while none runs.
         if trip.is_none() {
             self.swap_skill(input, events);

@@ -241,6 +241,68 @@ impl SkillMethod {
     }
 }
 
+/// What the adaptation did with one correction (the [`Event::Adapted`] of the log).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AdaptVerdict {
+    /// A new version was made, recorded and offered (it takes over at the next cycle boundary).
+    Accepted,
+    /// The candidate's rollout left the workspace box.
+    RefusedOutsideEnvelope,
+    /// The candidate's rollout was faster than the speed limit.
+    RefusedTooFast,
+    /// Outside the corrected phases the candidate's path moved too far from the last good one.
+    RefusedTooFar,
+    /// The candidate's rollout failed.
+    RefusedRollout,
+    /// Nothing was done (adaptation off, correction too short).
+    Ignored,
+    /// The adaptation failed with an error (the running version stays).
+    Failed,
+}
+
+impl AdaptVerdict {
+    /// Its name (`accepted`, `refused-too-far`, ...).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AdaptVerdict::Accepted => "accepted",
+            AdaptVerdict::RefusedOutsideEnvelope => "refused-outside-envelope",
+            AdaptVerdict::RefusedTooFast => "refused-too-fast",
+            AdaptVerdict::RefusedTooFar => "refused-too-far",
+            AdaptVerdict::RefusedRollout => "refused-rollout",
+            AdaptVerdict::Ignored => "ignored",
+            AdaptVerdict::Failed => "failed",
+        }
+    }
+
+    /// Its code in a log's event (1 accepted, 2–5 refused, 6 ignored, 7 failed).
+    pub fn code(self) -> u8 {
+        match self {
+            AdaptVerdict::Accepted => 1,
+            AdaptVerdict::RefusedOutsideEnvelope => 2,
+            AdaptVerdict::RefusedTooFast => 3,
+            AdaptVerdict::RefusedTooFar => 4,
+            AdaptVerdict::RefusedRollout => 5,
+            AdaptVerdict::Ignored => 6,
+            AdaptVerdict::Failed => 7,
+        }
+    }
+
+    /// The verdict of code `code` (unknown codes: `None`).
+    pub fn of_code(code: u8) -> Option<Self> {
+        Some(match code {
+            1 => AdaptVerdict::Accepted,
+            2 => AdaptVerdict::RefusedOutsideEnvelope,
+            3 => AdaptVerdict::RefusedTooFast,
+            4 => AdaptVerdict::RefusedTooFar,
+            5 => AdaptVerdict::RefusedRollout,
+            6 => AdaptVerdict::Ignored,
+            7 => AdaptVerdict::Failed,
+            _ => return None,
+        })
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum Event {
     /// The supervisor changed mode.
@@ -270,6 +332,16 @@ pub enum Event {
         version: u32,
         /// How that version was made ([`SkillMethod::Unrecorded`] in logs older than this
         /// field).
+        method: SkillMethod,
+    },
+    /// The adaptation decided about one correction (reported by the adapting thread through
+    /// the skill slot and logged at the next tick).
+    Adapted {
+        /// What it decided.
+        verdict: AdaptVerdict,
+        /// The version made (accepted) or the version the candidate was derived from.
+        version: u32,
+        /// How the candidate was made (`Unrecorded` when none was).
         method: SkillMethod,
     },
     /// A device read or write failed.

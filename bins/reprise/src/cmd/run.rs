@@ -18,7 +18,15 @@ use std::path::PathBuf;
 /// 0600, DIR/reprise-command.sock, path printed; TCP only with a token file, see --socket) and
 /// a recorder writing DIR/run-NNN.rlog. Commands on
 /// the socket (newline-delimited JSON, docs/command-socket.md): status, engage, disengage,
-/// start {cycles}, stop, hold, subscribe.
+/// start {cycles}, stop, hold, subscribe, skill (list the skill versions, roll back).
+///
+/// With `[adapt] mode` other than "off" the cell learns from the operator's corrections while
+/// it runs (docs/adaptation.md): every takeover until the hand-back, and every teleoperated
+/// segment marked with the stylus button, is written beside the log as DIR/run-NNN-correctionK.csv
+/// (or -takeK.csv) as it closes and adapted to on a thread of its own; an accepted version is
+/// written as DIR/run-NNN.skill-vN.rskill (provenance in DIR/run-NNN.skills.json) and takes
+/// over at the next start or cycle boundary; the log records every decision (`Adapted`) and
+/// every swap (`SkillSwapped`). Re-learning needs the takes the skill was learned from (--takes).
 ///
 /// With the simulated devices (the default configuration) a scripted operator shows the whole
 /// cycle on any machine, on virtual time: teleoperation, the operator lets go and the skill is
@@ -63,6 +71,11 @@ pub struct Args {
     /// `[supervisor.socket] token_file`).
     #[arg(long, value_name = "FILE")]
     pub socket_token: Option<PathBuf>,
+    /// The demonstration CSVs the skill was learned from: with `[adapt]` on, re-learning from
+    /// the corrections learns from them and the corrections together (without them only
+    /// re-registration is possible).
+    #[arg(long, value_name = "CSV", num_args = 1..)]
+    pub takes: Vec<PathBuf>,
     #[command(flatten)]
     pub live: super::LiveArgs,
 }
@@ -78,6 +91,12 @@ struct RunSummary {
     takeovers: usize,
     trips: usize,
     worst_jump_m: f64,
+    /// The adaptation's mode (`off` when the run did not adapt).
+    adapt_mode: &'static str,
+    /// What each correction led to, in order.
+    adaptation: Vec<reprise_cell::adapt::Decision>,
+    /// The skill versions' manifest, when the run adapted.
+    skill_versions: Option<PathBuf>,
     loop_stats: reprise_runtime::stats::StatsSummary,
 }
 
@@ -123,6 +142,28 @@ pub fn run(args: Args) -> Result<()> {
         session.set_live(l.tap());
     }
     session.set_skill(&skill)?;
+    let versions = if cfg.adapt.mode == reprise_cell::adapt::AdaptMode::Off {
+        None
+    } else {
+        let originals = args
+            .takes
+            .iter()
+            .map(|p| reprise_learn::Demonstration::from_csv_path(p))
+            .collect::<std::result::Result<Vec<_>, _>>()
+            .context("cannot read the takes given with --takes")?;
+        let learn_options = if originals.is_empty() {
+            reprise_learn::LearnOptions::default()
+        } else {
+            skill
+                .learn_options()
+                .context("cannot re-learn this skill from its takes")?
+        };
+        Some(
+            session
+                .adapt_online(&cfg.adapt, &skill, originals, learn_options)
+                .context("cannot start the adaptation")?,
+        )
+    };
 
     // The command socket, on a tokio runtime of its own thread next to the loop.
     let socket = CommandSocket::new(
@@ -130,6 +171,10 @@ pub fn run(args: Args) -> Result<()> {
         session.status_board(),
         cfg.supervisor.socket.status_interval_ms,
     );
+    let socket = match &versions {
+        Some(v) => socket.with_skill_versions(v.clone()),
+        None => socket,
+    };
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(1)
         .enable_all()
@@ -210,6 +255,13 @@ pub fn run(args: Args) -> Result<()> {
         takeovers: counts.takeovers,
         trips: counts.trips,
         worst_jump_m: counts.worst_jump_m,
+        adapt_mode: if versions.is_some() {
+            cfg.adapt.mode.as_str()
+        } else {
+            "off"
+        },
+        adaptation: out.adaptation,
+        skill_versions: versions.as_ref().map(|v| v.manifest_path()),
         loop_stats: out.stats,
     };
     if args.json {
@@ -235,6 +287,12 @@ pub fn run(args: Args) -> Result<()> {
                 .map(|v| format!("; holes per complete cycle {v:?}"))
                 .unwrap_or_default()
         );
+    }
+    for d in &summary.adaptation {
+        println!("adaptation: {}", reprise_cell::adapt::describe(d));
+    }
+    if let Some(m) = &summary.skill_versions {
+        println!("skill versions: {}", m.display());
     }
     let s = &summary.loop_stats;
     println!(

@@ -259,6 +259,16 @@ pub fn encode_event(e: &Event) -> [u8; EVENT_LEN] {
             b[1..5].copy_from_slice(&version.to_le_bytes());
             b[5] = method.code();
         }
+        Event::Adapted {
+            verdict,
+            version,
+            method,
+        } => {
+            b[0] = 8;
+            b[1] = verdict.code();
+            b[2..6].copy_from_slice(&version.to_le_bytes());
+            b[6] = method.code();
+        }
     }
     b
 }
@@ -294,6 +304,17 @@ pub fn decode_event(b: [u8; EVENT_LEN]) -> Result<Event, DecodeError> {
             method: crate::tick::SkillMethod::of_code(b[5]).ok_or(DecodeError::UnknownCode {
                 what: "skill method",
                 code: b[5],
+            })?,
+        },
+        8 => Event::Adapted {
+            verdict: crate::tick::AdaptVerdict::of_code(b[1]).ok_or(DecodeError::UnknownCode {
+                what: "adaptation verdict",
+                code: b[1],
+            })?,
+            version: u32::from_le_bytes([b[2], b[3], b[4], b[5]]),
+            method: crate::tick::SkillMethod::of_code(b[6]).ok_or(DecodeError::UnknownCode {
+                what: "skill method",
+                code: b[6],
             })?,
         },
         code => {
@@ -553,6 +574,11 @@ mod tests {
             Event::SkillSwapped {
                 version: 70_000,
                 method: crate::tick::SkillMethod::ReRegister,
+            },
+            Event::Adapted {
+                verdict: crate::tick::AdaptVerdict::RefusedTooFar,
+                version: 70_001,
+                method: crate::tick::SkillMethod::ReLearn,
             },
             Event::ModeChanged {
                 from: Mode::Replay,

@@ -8,12 +8,17 @@
 //! collects the retired version ([`SkillSlot::take_retired`]) and drops it. A new offer is
 //! taken only once the previous retired one has been collected.
 //!
+//! The adapting thread also reports each decision it takes ([`SkillSlot::report`]: an
+//! [`Event::Adapted`], accepted or refused and why); the loop moves the waiting reports into the
+//! tick's events with the same `try_lock` ([`SkillSlot::drain_reports`]), so every decision is in
+//! the log. Reports wait in a fixed buffer; one that finds it full is counted, not queued.
+//!
 //! The supervisor swaps when no skill runs, or while one runs at a cycle boundary (the
 //! executor's completed cycles cross an integer), and seeds the new primitive from the measured
 //! state with the same transfer blend as any switch of controller (`blend.rs`).
 
 use crate::executor::Primitive;
-use crate::tick::SkillMethod;
+use crate::tick::{Event, Events, SkillMethod};
 use std::sync::Mutex;
 
 /// A skill version offered to the supervisor.
@@ -38,6 +43,8 @@ impl std::fmt::Debug for SkillOffer {
 struct SlotState {
     incoming: Option<SkillOffer>,
     retired: Option<SkillOffer>,
+    /// Decisions waiting to be logged (fixed capacity: no allocation in the loop).
+    reports: Events,
 }
 
 /// The one-place mailbox between the adapting thread and the loop.
@@ -84,6 +91,34 @@ impl SkillSlot {
             .unwrap_or_else(std::sync::PoisonError::into_inner)
             .incoming
             .is_some()
+    }
+
+    /// Report `event` (an adaptation's decision) for the log; it is logged at the next tick
+    /// the loop finds the slot free. `false` when the buffer is full (16 reports not yet
+    /// logged: the report is lost, and the adapting thread says so in its own record).
+    pub fn report(&self, event: Event) -> bool {
+        let mut g = self
+            .state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let before = g.reports.dropped();
+        g.reports.push(event);
+        g.reports.dropped() == before
+    }
+
+    /// From the loop: move the waiting reports into `events` if the slot is free right now.
+    /// Never waits, never allocates.
+    pub fn drain_reports(&self, events: &mut Events) {
+        let Ok(mut g) = self.state.try_lock() else {
+            return;
+        };
+        if g.reports.is_empty() && g.reports.dropped() == 0 {
+            return;
+        }
+        for e in g.reports.iter() {
+            events.push(*e);
+        }
+        g.reports = Events::default();
     }
 
     /// From the loop: if an offer waits, the slot is free right now and the last retired

@@ -237,6 +237,22 @@ pub fn describe_event(e: &Event) -> (String, u8) {
             format!("skill version {version} ({}) took over", method.as_str()),
             2,
         ),
+        Event::Adapted {
+            verdict,
+            version,
+            method,
+        } => (
+            format!(
+                "adaptation {} ({}, version {version})",
+                verdict.as_str(),
+                method.as_str()
+            ),
+            if *verdict == crate::tick::AdaptVerdict::Accepted {
+                2
+            } else {
+                3
+            },
+        ),
         Event::DeviceError { role, kind } => (format!("{role:?} device error: {kind:?}"), 4),
     }
 }
