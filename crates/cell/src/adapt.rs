@@ -943,6 +943,61 @@ mod tests {
             .contains("accept.max_deviation_m"));
     }
 
+    fn frame(tick: u64, mode: Mode, takeover: bool, in_take: bool) -> Frame {
+        let mut f = Frame {
+            tick,
+            time_ns: tick * 1_000_000,
+            mode,
+            in_take,
+            ..Frame::default()
+        };
+        f.slave.position_m = reprise_hal::Vec3::new(tick as f64 * 1e-4, 0.1, 0.0);
+        if takeover {
+            f.events.push(Event::ModeChanged {
+                from: Mode::AutoRunning,
+                to: mode,
+                cause: reprise_runtime::tick::Cause::Takeover,
+            });
+        }
+        f
+    }
+
+    #[test]
+    fn a_takeover_and_a_marked_take_are_submitted_as_they_close_with_the_exported_names() {
+        use Mode::*;
+        let dir = tempfile::tempdir().unwrap();
+        let (tx, rx) = mpsc::channel();
+        let gate = Arc::new(OnlineGate::default());
+        let mut c = CorrectionCollector::new(tx, gate.clone(), &dir.path().join("run-007.rlog"));
+        let mut tick = 0;
+        let mut feed = |c: &mut CorrectionCollector, mode, takeover, in_take, n: u64| {
+            for k in 0..n {
+                c.push(&frame(tick, mode, takeover && k == 0, in_take));
+                tick += 1;
+            }
+        };
+        feed(&mut c, AutoRunning, false, false, 50);
+        feed(&mut c, TeleopEngaged, true, false, 40);
+        assert!(rx.try_recv().is_err(), "still open while in teleoperation");
+        feed(&mut c, AutoStarting, false, false, 1);
+        let job = rx.try_recv().unwrap();
+        assert_eq!(job.correction.name, "run-007-correction0.csv");
+        assert_eq!(job.correction.len(), 40);
+        assert!((job.start_m[0] - 89e-4).abs() < 1e-12, "{:?}", job.start_m);
+        assert!(dir.path().join("run-007-correction0.csv").exists());
+        assert_eq!(gate.jobs_pending(), 1);
+        gate.decided();
+        // A take marked with the button in teleoperation closes when the button stops it.
+        feed(&mut c, TeleopEngaged, false, false, 5);
+        feed(&mut c, TeleopEngaged, false, true, 30);
+        feed(&mut c, TeleopEngaged, false, false, 1);
+        let job = rx.try_recv().unwrap();
+        assert_eq!(job.correction.name, "run-007-take0.csv");
+        assert_eq!(job.correction.len(), 30);
+        assert_eq!(gate.frames_seen(), tick);
+        assert!(c.errors().is_empty());
+    }
+
     #[test]
     fn the_section_reads_from_toml_and_defaults_to_off() {
         let c: AdaptConfig = toml::from_str(

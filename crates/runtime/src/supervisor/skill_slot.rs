@@ -148,3 +148,49 @@ impl SkillSlot {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tick::AdaptVerdict;
+
+    fn decision(version: u32) -> Event {
+        Event::Adapted {
+            verdict: AdaptVerdict::Accepted,
+            version,
+            method: SkillMethod::ReRegister,
+        }
+    }
+
+    #[test]
+    fn reports_reach_the_tick_once_in_order_and_a_full_buffer_refuses_instead_of_growing() {
+        let slot = SkillSlot::new();
+        assert!(slot.report(decision(2)));
+        assert!(slot.report(decision(3)));
+        let mut events = Events::default();
+        slot.drain_reports(&mut events);
+        let got: Vec<Event> = events.iter().copied().collect();
+        assert_eq!(got, vec![decision(2), decision(3)]);
+        let mut again = Events::default();
+        slot.drain_reports(&mut again);
+        assert!(again.is_empty());
+        for v in 0..Events::CAPACITY as u32 {
+            assert!(slot.report(decision(v)));
+        }
+        assert!(!slot.report(decision(99)));
+    }
+
+    #[test]
+    fn a_busy_slot_leaves_the_reports_for_a_later_tick() {
+        let slot = SkillSlot::new();
+        assert!(slot.report(decision(2)));
+        let mut events = Events::default();
+        {
+            let _held = slot.state.lock().unwrap_or_else(|e| e.into_inner());
+            slot.drain_reports(&mut events);
+        }
+        assert!(events.is_empty());
+        slot.drain_reports(&mut events);
+        assert_eq!(events.len(), 1);
+    }
+}
