@@ -78,12 +78,19 @@ fn the_moved_plate_is_missed_corrected_and_entered_again() {
         .map(|(_, n)| *n)
         .collect();
     let swapped_in: Vec<u32> = swapped.iter().map(|s| s.0).collect();
-    assert_eq!(swapped_in, accepted, "every accepted version was swapped in");
+    assert_eq!(
+        swapped_in, accepted,
+        "every accepted version was swapped in"
+    );
     let (v, m) = *swapped.last().unwrap();
     assert_eq!(v, last.skill_version);
     assert_eq!(Some(m.as_str()), last.adapted.as_deref());
     // Each correction was written beside the log as it closed.
-    assert!(a.outcomes.iter().all(|o| o.csv.exists()), "{:?}", a.outcomes);
+    assert!(
+        a.outcomes.iter().all(|o| o.csv.exists()),
+        "{:?}",
+        a.outcomes
+    );
     assert!(a.versions_manifest.exists());
     // The summary on disk carries the object; the figure was drawn.
     let json: serde_json::Value =

@@ -14,20 +14,20 @@
 
 use crate::config::ConfigError;
 use crate::error::{CellError, Result};
+use reprise_hal::Buttons;
 use reprise_learn::adapt::{
     check_candidate, register_corrections, transform_skill, AcceptOptions, Envelope, PlanarRigid,
     RecencyWeights, Refusal, RegisterOptions,
 };
 use reprise_learn::{learn, Demonstration, LearnOptions};
-use reprise_runtime::skill_versions::SkillVersions;
-use serde::{Deserialize, Serialize};
-use reprise_hal::Buttons;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::corrections::is_takeover;
 use reprise_runtime::log::Frame;
+use reprise_runtime::skill_versions::SkillVersions;
 use reprise_runtime::supervisor::SkillSlot;
 use reprise_runtime::tick::{AdaptVerdict, Event, SkillMethod};
 use reprise_runtime::Mode;
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc;
@@ -427,7 +427,9 @@ impl Adapter {
                 continue;
             }
             let inputs = match method {
-                Method::ReRegister { .. } => self.since_base.iter().map(|d| d.name.clone()).collect(),
+                Method::ReRegister { .. } => {
+                    self.since_base.iter().map(|d| d.name.clone()).collect()
+                }
                 Method::ReLearn { .. } => self
                     .originals
                     .iter()
@@ -799,7 +801,8 @@ impl CorrectionCollector {
         }
         match (&mut self.take, f.in_take) {
             (None, true) => {
-                self.take = (self.correction.is_none() && is_teleop(f.mode)).then(|| vec![f.clone()]);
+                self.take =
+                    (self.correction.is_none() && is_teleop(f.mode)).then(|| vec![f.clone()]);
                 self.takes += 1;
             }
             (Some(frames), true) => {

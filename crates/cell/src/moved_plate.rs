@@ -322,7 +322,9 @@ pub fn run(
     let runs = autonomous_runs(&log.frames);
     let mut cycles_out = Vec::new();
     for (round, r) in runs.iter().enumerate() {
-        let Some(first) = r.frames.first() else { continue };
+        let Some(first) = r.frames.first() else {
+            continue;
+        };
         let first_i = index_of(first).unwrap_or(0);
         for (holes, mid_s, cut) in run_cycles(r, period_s, &moved)? {
             let at = r
@@ -360,10 +362,7 @@ pub fn run(
                 .and_then(|i| by_frame.get(i))
                 .map_or(1, |v| v.0);
             plot::Track {
-                label: format!(
-                    "round {} (skill v{v})",
-                    if k == 0 { 1 } else { runs.len() }
-                ),
+                label: format!("round {} (skill v{v})", if k == 0 { 1 } else { runs.len() }),
                 t_s: r
                     .frames
                     .iter()

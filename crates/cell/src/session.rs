@@ -37,10 +37,10 @@ use reprise_runtime::config::LoopConfig;
 use reprise_runtime::executor::LearnedSkill;
 use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
-use reprise_runtime::stats::StatsSummary;
 use reprise_runtime::skill_versions::SkillVersions;
-use reprise_runtime::supervisor::{SkillOffer, SkillSlot};
+use reprise_runtime::stats::StatsSummary;
 use reprise_runtime::supervisor::{Command, CommandSender, StatusBoard, Supervisor};
+use reprise_runtime::supervisor::{SkillOffer, SkillSlot};
 use reprise_runtime::tick::SkillMethod;
 use reprise_runtime::viz::LiveTap;
 use reprise_runtime::{
@@ -383,8 +383,7 @@ impl Session {
             originals.iter().map(|d| d.name.clone()).collect()
         };
         let versions = Arc::new(
-            SkillVersions::new(&self.log, slot.clone(), skill, inputs)
-                .map_err(CellError::other)?,
+            SkillVersions::new(&self.log, slot.clone(), skill, inputs).map_err(CellError::other)?,
         );
         self.supervisor.set_skill_version(1);
         let safety = reprise_runtime::safety::Safety::new(
