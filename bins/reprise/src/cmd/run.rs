@@ -148,7 +148,7 @@ pub fn run(args: Args) -> Result<()> {
         let originals = args
             .takes
             .iter()
-            .map(|p| reprise_learn::Demonstration::from_csv_path(p))
+            .map(reprise_learn::Demonstration::from_csv_path)
             .collect::<std::result::Result<Vec<_>, _>>()
             .context("cannot read the takes given with --takes")?;
         let learn_options = if originals.is_empty() {
