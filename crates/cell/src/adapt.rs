@@ -2,13 +2,17 @@
 //! (docs/adaptation.md).
 //!
 //! [`Adapter::correct`] takes one correction (a takeover until hand-back, exported like a take),
-//! chooses the method from the data — re-register when one rigid motion explains the correction
-//! within `register_tolerance_m` (RMS), otherwise re-learn from the original takes and every
-//! correction so far with recency weights — checks the candidate ([`check_candidate`]: inside the
+//! chooses the method from the data — re-register when one rigid motion, fitted jointly to every
+//! correction since the registration base, explains the correction within
+//! `register_tolerance_m` (RMS), otherwise re-learn from the original takes and every
+//! correction so far with recency weights (falling back to the re-registration when the
+//! re-learned candidate is refused) — checks the candidate ([`check_candidate`]: inside the
 //! safety envelope, and outside the phases the correction covered within `accept.max_deviation_m`
 //! of the running version) and, if it passes, records it beside the log and offers it to the
 //! supervisor ([`SkillVersions::add`]); a refusal is recorded too. [`AdaptWorker`] runs an
-//! adapter on its own thread, so nothing of this ever delays a tick.
+//! adapter on its own thread, so nothing of this ever delays a tick. [`Online`] and
+//! [`CorrectionCollector`] feed it while a session runs, from the recorder's output
+//! ([`crate::session::Session::adapt_online`]).
 //!
 //! Configured by `[adapt]` ([`AdaptConfig`]); off by default.
 
@@ -38,8 +42,11 @@ pub const DEFAULT_TOML: &str = r#"[adapt]
 # What the operator's corrections (takeover until hand-back) do to the running skill:
 # "off" (nothing), "re-register" (move it rigidly onto the correction), "re-learn" (learn again
 # from the takes and the corrections, recent ones weighted more), "auto" (re-register when one
-# rigid motion explains the correction within register_tolerance_m RMS, else re-learn).
-# Every new version is checked, written beside the log and swapped in at a cycle boundary.
+# rigid motion, fitted jointly to every correction since the last re-learn, explains the new
+# correction within register_tolerance_m RMS, else re-learn, falling back to the
+# re-registration if the re-learned version is refused). With `reprise run` the corrections are
+# adapted to while it runs; re-learning needs `--takes`. Every new version is checked, written
+# beside the log and swapped in at the next start or cycle boundary.
 mode = "off"
 register_tolerance_m = 0.003
 min_correction_s = 1.0
