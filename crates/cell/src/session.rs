@@ -39,9 +39,8 @@ use reprise_runtime::export::csv::{write_take_csv, Signal};
 use reprise_runtime::log::{read_log, Frame, LogHeader};
 use reprise_runtime::skill_versions::SkillVersions;
 use reprise_runtime::stats::StatsSummary;
+use reprise_runtime::supervisor::SkillSlot;
 use reprise_runtime::supervisor::{Command, CommandSender, StatusBoard, Supervisor};
-use reprise_runtime::supervisor::{SkillOffer, SkillSlot};
-use reprise_runtime::tick::SkillMethod;
 use reprise_runtime::viz::LiveTap;
 use reprise_runtime::{
     Clock, ControlLoop, LoopControl, Mode, Recorder, RecorderConfig, RecorderSink, RunLimit,
@@ -415,19 +414,6 @@ impl Session {
         if let Some(t) = &self.live {
             t.set_skill(Some(skill));
         }
-        Ok(())
-    }
-
-    /// Offer `skill` as version `version` (made by `method`, `None` for a learned one) to the
-    /// supervisor: it is swapped in while no skill runs or at the next cycle boundary, and the
-    /// log's `SkillSwapped` event records it. Needs a skill loaded first
-    /// ([`Session::set_skill`]).
-    pub fn offer_skill(&self, version: u32, skill: &Skill, method: Option<&str>) -> Result<()> {
-        self.supervisor.skill_slot().offer(SkillOffer {
-            version,
-            primitive: Box::new(LearnedSkill::new(skill)?),
-            method: method.map_or(SkillMethod::Loaded, SkillMethod::from_name),
-        });
         Ok(())
     }
 
