@@ -16,6 +16,14 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     let ours = LearnOptions::default();
     let mut each = ours.clone();
     each.forcing = ForcingTargets::EachTake;
+    let mean_path = |bandwidth_s: f64, component_spacing_s: f64| {
+        let mut o = ours.clone();
+        o.forcing = ForcingTargets::MeanPath {
+            bandwidth_s,
+            component_spacing_s,
+        };
+        o
+    };
     let mut positions = ours.clone();
     positions.em.align_on = AlignOn::Positions;
     let mut retime = each.clone();
@@ -42,6 +50,9 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     vec![
         ("default", ours.clone()),
         ("each take's own forcing terms", each),
+        ("mean path, one component per 0.05 s", mean_path(0.03, 0.05)),
+        ("mean path, 15 ms kernel", mean_path(0.015, 0.1)),
+        ("mean path, 60 ms kernel", mean_path(0.06, 0.1)),
         ("align on positions only", positions),
         ("re-timed forcing terms", retime),
         ("re-timed, BIC over 40..80", retime_k.clone()),
