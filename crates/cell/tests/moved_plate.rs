@@ -6,7 +6,9 @@
 //! `cargo test -p reprise-cell --test moved_plate -- --ignored --nocapture` measures ten seeds.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use reprise_cell::adapt::{envelope_of, AdaptConfig, AdaptMode, Adapter, Outcome};
+use reprise_cell::adapt::{
+    envelope_of, AdaptConfig, AdaptMode, Adapter, Method as AdaptMethod, Outcome,
+};
 use reprise_cell::demo::record_script;
 use reprise_cell::experiment::learn_options;
 use reprise_cell::session::{record_takes, run_skill, SimCell};
@@ -119,6 +121,24 @@ fn a_plate_moved_4_mm_is_found_again_after_one_correction() {
     let (before, after, outcome) = scenario(1, Vec3::new(0.004, 0.0, 0.0), AdaptMode::Auto);
     println!("holes per cycle before {before:?}, after {after:?}: {outcome:?}");
     assert!(matches!(outcome, Outcome::Accepted { .. }), "{outcome:?}");
+    // The motion found from one correction through the loop: within 0.3 mm of the plate's
+    // horizontal shift and 0.3° (measured 0.04 mm and 0.09°). The height is left out: it
+    // carries the skill's own height error at the dips, the same on the unmoved plate.
+    let Outcome::Accepted {
+        method: AdaptMethod::ReRegister { transform, .. },
+        ..
+    } = &outcome
+    else {
+        panic!("re-registered: {outcome:?}");
+    };
+    let t = transform.translation_m;
+    let horizontal = ((t[0] - 0.004).powi(2) + t[2].powi(2)).sqrt();
+    assert!(horizontal < 3e-4, "translation {t:?}");
+    assert!(
+        transform.angle_rad.abs() < 0.3f64.to_radians(),
+        "angle {} rad",
+        transform.angle_rad
+    );
     assert!(
         after.iter().sum::<usize>() > before.iter().sum::<usize>(),
         "before {before:?} after {after:?}"
