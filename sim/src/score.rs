@@ -240,6 +240,10 @@ mod tests {
         // Nominal: on the axis (ρ = 0) and 18 mm deep: margin = min(1.5 mm, 8 mm) = 1.5 mm.
         let m = s.smallest_entry_margin_m.unwrap();
         assert!((m - 0.0015).abs() < 1e-12, "{m}");
+        // 18 mm deep with the insertion threshold at 10 mm: 8 mm beyond it at every hole.
+        for d in s.hole_depth_margin_m {
+            assert!((d - 0.008).abs() < 1e-9, "{:?}", s.hole_depth_margin_m);
+        }
         assert!(serde_json::to_string(&s).is_ok());
     }
 
@@ -265,6 +269,15 @@ mod tests {
         assert_eq!(s.holes_per_cycle, vec![3, 1]);
         assert!(!s.entered[2]);
         assert!((s.hole_margin_m[2] + 0.0001).abs() < 1e-12);
+        // 15 mm deep: 5 mm beyond the 10 mm threshold; hole 2 was never entered.
+        assert_eq!(s.hole_depth_margin_m[2], f64::NEG_INFINITY);
+        for k in [0, 1, 3] {
+            assert!(
+                (s.hole_depth_margin_m[k] - 0.005).abs() < 1e-9,
+                "{:?}",
+                s.hole_depth_margin_m
+            );
+        }
         assert_eq!(s.ccw_steps, 2);
         assert_eq!(s.other_steps, 1);
     }

@@ -51,11 +51,10 @@ fn run(dir: &Path, mode: &str, skill: &Path, takes: &[PathBuf], out: &Path) -> s
 }
 
 fn events(log: &Path) -> Vec<Event> {
-    read_log(log)
-        .unwrap()
-        .frames
+    let log = read_log(log).unwrap();
+    log.frames
         .iter()
-        .flat_map(|f| f.events.iter().copied().collect::<Vec<_>>())
+        .flat_map(|f| f.events.iter().copied())
         .collect()
 }
 

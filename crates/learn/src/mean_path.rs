@@ -73,6 +73,8 @@ impl MeanPath {
         let mut num = vec![0.0; GRID * dof];
         let mut den = vec![0.0; GRID];
         let mut xj = vec![0.0; dof];
+        // The kernel sums of `x` and `d·x` per DOF, reused at every grid point.
+        let mut sums = vec![0.0; 2 * dof];
         for take in takes {
             if !(take.w > 0.0 && take.w.is_finite()) {
                 continue;
@@ -118,7 +120,8 @@ impl MeanPath {
             let us: Vec<f64> = pts.iter().map(|p| p.0).collect();
             for g in 0..GRID {
                 let ug = g as f64 * du;
-                let Some((presence, _)) = local_linear(&pts, &us, ug, bandwidth, periodic, &mut xj)
+                let Some(presence) =
+                    local_linear(&pts, &us, ug, bandwidth, periodic, &mut sums, &mut xj)
                 else {
                     continue;
                 };
@@ -201,25 +204,24 @@ impl MeanPath {
 }
 
 /// Local-linear Gaussian-kernel estimate at `ug` from `pts` (sorted by progress `us`) into
-/// `out`; returns how fully the take is present there (in `[0, 1]`) and its kernel mass, or
-/// `None` when no sample is within reach.
+/// `out` (one value per DOF; `sums`, twice that many, is scratch); returns how fully the take
+/// is present there (in `[0, 1]`), or `None` when no sample is within reach.
 fn local_linear(
     pts: &[(f64, &[f64], f64)],
     us: &[f64],
     ug: f64,
     bandwidth: f64,
     periodic: bool,
+    sums: &mut [f64],
     out: &mut [f64],
-) -> Option<(f64, f64)> {
+) -> Option<f64> {
     let dof = out.len();
     let reach = 4.0 * bandwidth;
     let inv2h2 = 0.5 / (bandwidth * bandwidth);
     let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
-    let mut t0 = [0.0f64; 8];
-    let mut t1 = [0.0f64; 8];
-    if dof > t0.len() {
-        return None;
-    }
+    let (t0, t1) = sums.split_at_mut(dof);
+    t0.fill(0.0);
+    t1.fill(0.0);
     let shifts: &[f64] = if periodic { &[-1.0, 0.0, 1.0] } else { &[0.0] };
     for &shift in shifts {
         let lo = ug - reach - shift;
@@ -259,7 +261,7 @@ fn local_linear(
     // Presence: the share of the kernel's mass the take covers (1 where it passes once, ramped
     // at its ends), so a take counts as much as every other wherever it is present.
     let mass = bandwidth * (2.0 * std::f64::consts::PI).sqrt();
-    Some(((s0 / mass).min(1.0), s0))
+    Some((s0 / mass).min(1.0))
 }
 
 /// Grid points without data take the linear interpolation of the nearest valid ones on each
@@ -378,5 +380,28 @@ mod tests {
         assert!(worst < 3.0 * 0.75 / END_RAMP, "slope {worst}");
         assert!(MeanPath::fit(&takes[..0], 1, 0.002, true).is_err());
         assert!(MeanPath::fit(&takes, 1, 0.0, true).is_err());
+    }
+
+    #[test]
+    fn any_number_of_dofs_is_averaged_each_on_its_own() {
+        // Ten DOFs (a 7-joint arm with a gripper has more than the three of a Cartesian tip):
+        // DOF c of the take is c·u.
+        let dof = 10;
+        let u: Vec<f64> = (0..500).map(|i| i as f64 / 499.0).collect();
+        let x: Vec<f64> = u
+            .iter()
+            .flat_map(|u| (0..dof).map(move |c| c as f64 * u))
+            .collect();
+        let takes = [TakeSamples {
+            u: &u,
+            x: &x,
+            w: 1.0,
+        }];
+        let mp = MeanPath::fit(&takes, dof, 0.01, false).unwrap();
+        for c in 0..dof {
+            let (v, d1, _) = mp.at(0.5, c);
+            assert!((v - 0.5 * c as f64).abs() < 1e-6, "DOF {c}: {v}");
+            assert!((d1 - c as f64).abs() < 1e-3, "DOF {c}: {d1}");
+        }
     }
 }

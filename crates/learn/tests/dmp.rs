@@ -217,3 +217,34 @@ fn em_dmp_paper_refuses_settings_that_are_not_the_papers() {
         .to_string();
     assert!(e.contains("em-dmp-paper fixes the gains"), "{e}");
 }
+
+#[test]
+fn rhythmic_skills_encode_the_mean_path_and_the_paper_refuses_it() {
+    use reprise_learn::{ForcingTargets, SkillKind};
+    assert_eq!(
+        LearnOptions::new(SkillKind::Rhythmic).forcing,
+        ForcingTargets::MEAN_PATH
+    );
+    assert_eq!(
+        LearnOptions::new(SkillKind::Discrete).forcing,
+        ForcingTargets::EachTake
+    );
+    let mut opts = LearnOptions::paper();
+    opts.forcing = ForcingTargets::MEAN_PATH;
+    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("forcing targets"), "{e}");
+    // Out-of-range settings name what is wrong.
+    let opts = LearnOptions {
+        forcing: ForcingTargets::MeanPath {
+            bandwidth_s: 0.0,
+            component_spacing_s: 0.1,
+        },
+        ..LearnOptions::default()
+    };
+    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("mean-path bandwidth"), "{e}");
+}
