@@ -86,3 +86,35 @@ fn a_small_experiment_runs_end_to_end_and_is_deterministic_for_a_seed() {
     .unwrap();
     assert_eq!(a.trials, b.trials, "same seed, same results");
 }
+
+/// Experiment 4 (realistic mix), seed 1: three of the five takes start above a hole and go down
+/// into it within their first second. Aligned on forcing terms and positions alone, the path
+/// search used to hold those takes at one phase through their whole first dip, so the dip
+/// hardly counted in the mean path and the skill entered one hole only 2.4 mm deep (and,
+/// learned from the same takes as CSV, missed it). Aligned on position and direction and
+/// realigned on the mean path, every dip lands on the reference's phase.
+#[test]
+fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
+    let dir = tempfile::tempdir().unwrap();
+    let opts = ExperimentOptions {
+        experiments: vec![4],
+        methods: vec![Method::EmDmp],
+        seeds: 1,
+        first_seed: 1,
+        out_dir: dir.path().to_path_buf(),
+        figures: false,
+        keep_logs: false,
+        ..ExperimentOptions::default()
+    };
+    let r = experiment::run(&opts, &mut |_| {}).unwrap();
+    let m = &r.trials[0].methods[0];
+    println!(
+        "holes {}, shallowest {:?} m, landmark {:?} rad",
+        m.holes, m.shallowest_depth_margin_m, m.landmark_rms_rad
+    );
+    assert!(m.error.is_none() && m.completed, "{m:?}");
+    assert_eq!(m.holes, 4);
+    // Measured 8.3 mm beyond the insertion threshold and 0.016 rad.
+    assert!(m.shallowest_depth_margin_m.unwrap() >= 0.003, "{m:?}");
+    assert!(m.landmark_rms_rad.unwrap() <= 0.02, "{m:?}");
+}

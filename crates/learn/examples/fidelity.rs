@@ -26,6 +26,16 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     };
     let mut positions = ours.clone();
     positions.em.align_on = AlignOn::Positions;
+    let mut em_only = ours.clone();
+    em_only.realign_passes = 0;
+    let mut everything = ours.clone();
+    everything.em.align_on = AlignOn::Everything;
+    let mut before = everything.clone();
+    before.realign_passes = 0;
+    let mut one_pass = ours.clone();
+    one_pass.realign_passes = 1;
+    let mut three_passes = ours.clone();
+    three_passes.realign_passes = 3;
     let mut retime = each.clone();
     retime.retime_forcing = true;
     let mut retime_k = retime.clone();
@@ -50,10 +60,15 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     vec![
         ("default", ours.clone()),
         ("each take's own forcing terms", each),
+        ("no realignment on the mean path", em_only),
+        ("one realignment pass", one_pass),
+        ("three realignment passes", three_passes),
+        ("phase-EM on forcing terms and positions", everything),
+        ("both (the default before)", before),
         ("mean path, one component per 0.05 s", mean_path(0.03, 0.05)),
         ("mean path, 15 ms kernel", mean_path(0.015, 0.1)),
         ("mean path, 60 ms kernel", mean_path(0.06, 0.1)),
-        ("align on positions only", positions),
+        ("phase-EM on positions only", positions),
         ("re-timed forcing terms", retime),
         ("re-timed, BIC over 40..80", retime_k.clone()),
         ("+ K = 100", k100),

@@ -20,11 +20,14 @@ use crate::gmm::fit_from_weighted;
 use crate::mean_path::{MeanPath, TakeSamples};
 use crate::options::{ForcingTargets, LearnOptions, Method};
 use crate::phase_em::{
-    assemble, fit_fresh, phase_em_weighted, ComponentChoice, EmProgress, ModelForm,
+    assemble, fit_fresh, phase_em_weighted, spans_of, AlignOn, ComponentChoice, EmProgress,
+    ModelForm, PhaseUpdate,
 };
+use crate::phase_path::PathSettings;
 use crate::prepare::Prepared;
 pub use crate::prepare::{LearnReport, Learned, TakeReport};
 use crate::preprocess::{Processed, SavitzkyGolay};
+use crate::realign::{realign, Template};
 use crate::skill::{LearnSummary, ModelGroup, Reproduction, SkillModel};
 use crate::transform::{forcing_target, Gains};
 
@@ -105,28 +108,8 @@ fn mean_path_rows(
     progress: &[Vec<f64>],
     bandwidth: f64,
 ) -> Result<Vec<Vec<f64>>> {
+    let (path, positions) = mean_path(prep, opts, dofs, progress, bandwidth)?;
     let nd = dofs.len();
-    let positions: Vec<Vec<f64>> = prep
-        .processed
-        .iter()
-        .map(|p| {
-            (0..p.len())
-                .flat_map(|i| dofs.iter().map(move |&d| p.x[d][i]))
-                .collect()
-        })
-        .collect();
-    let takes: Vec<TakeSamples<'_>> = positions
-        .iter()
-        .zip(progress)
-        .enumerate()
-        .map(|(j, (x, u))| TakeSamples {
-            u: &u[..u.len().min(x.len() / nd.max(1))],
-            x,
-            w: opts.take_weights.get(j).copied().unwrap_or(1.0),
-        })
-        .collect();
-    let periodic = opts.kind == SkillKind::Rhythmic;
-    let path = MeanPath::fit(&takes, nd, bandwidth, periodic)?;
     let tau = prep.tau;
     Ok(positions
         .iter()
@@ -151,6 +134,92 @@ fn mean_path_rows(
             rows
         })
         .collect())
+}
+
+/// The takes' mean path over `dofs` at `progress`, and every take's positions over `dofs`
+/// (row-major).
+fn mean_path(
+    prep: &Prepared,
+    opts: &LearnOptions,
+    dofs: &[usize],
+    progress: &[Vec<f64>],
+    bandwidth: f64,
+) -> Result<(MeanPath, Vec<Vec<f64>>)> {
+    let nd = dofs.len();
+    let positions: Vec<Vec<f64>> = prep
+        .processed
+        .iter()
+        .map(|p| {
+            (0..p.len())
+                .flat_map(|i| dofs.iter().map(move |&d| p.x[d][i]))
+                .collect()
+        })
+        .collect();
+    let takes: Vec<TakeSamples<'_>> = positions
+        .iter()
+        .zip(progress)
+        .enumerate()
+        .map(|(j, (x, u))| TakeSamples {
+            u: &u[..u.len().min(x.len() / nd.max(1))],
+            x,
+            w: opts.take_weights.get(j).copied().unwrap_or(1.0),
+        })
+        .collect();
+    let periodic = opts.kind == SkillKind::Rhythmic;
+    let path = MeanPath::fit(&takes, nd, bandwidth, periodic)?;
+    drop(takes);
+    Ok((path, positions))
+}
+
+/// Phase grid of the realignment, points per cycle: finer than the mean path's kernel (30 ms of
+/// the reference's time is 0.002 cycle for a 15-s cycle), so the found progress is not a
+/// staircase at the kernel's scale.
+const REALIGN_GRID: usize = 1024;
+
+/// [`crate::realign`]: `passes` rounds of realigning every take but the reference against the
+/// mean path of the current alignment (rhythmic skills).
+fn realign_on_mean_path(
+    prep: &Prepared,
+    opts: &LearnOptions,
+    dofs: &[usize],
+    progress: &mut [Vec<f64>],
+    bandwidth: f64,
+) -> Result<()> {
+    let PhaseUpdate::MonotonePath {
+        clip_nats,
+        max_speed,
+        ..
+    } = opts.em.update
+    else {
+        return Ok(());
+    };
+    let grid = REALIGN_GRID;
+    let features: Vec<Vec<f64>> = (0..prep.processed.len())
+        .map(|j| prep.direction_features(j, dofs))
+        .collect();
+    let slices: Vec<&[f64]> = features.iter().map(Vec::as_slice).collect();
+    let v0 = prep.direction_knee_speed(dofs);
+    let n_ref = prep
+        .processed
+        .get(prep.reference)
+        .map_or(2, |p| p.len())
+        .max(2);
+    let nominal = grid as f64 / (n_ref - 1) as f64;
+    let settings = PathSettings {
+        grid,
+        max_step: ((max_speed * nominal).ceil() as usize).clamp(1, 255),
+        clip_nats,
+        max_cycles: 8,
+    };
+    for _ in 0..opts.realign_passes {
+        let (path, _) = mean_path(prep, opts, dofs, progress, bandwidth)?;
+        let template = Template::new(&path, dofs.len(), grid, prep.period_s, v0);
+        let next = realign(&template, &slices, progress, prep.reference, &settings);
+        for (p, q) in progress.iter_mut().zip(next) {
+            *p = q;
+        }
+    }
+    Ok(())
 }
 
 /// Learns a skill from `demos` with `opts`: the alignment and encoding of `opts.method` after
@@ -204,11 +273,21 @@ fn em_dmp(
             })
             .collect();
         let nd = dofs.len();
-        let positions: Vec<usize> = (nd..2 * nd).collect();
+        // With directions, phase-EM sees `[x, u]` only; the encoding of `[F, x]` is fitted
+        // afterwards on the phases it found.
+        let with_direction = opts.em.align_on == AlignOn::PositionsAndDirection;
+        let (em_takes, em_dims, positions) = if with_direction {
+            let t: Vec<Vec<f64>> = (0..demos.len())
+                .map(|j| prep.direction_features(j, dofs))
+                .collect();
+            (t, 2 * nd, (0..nd).collect::<Vec<usize>>())
+        } else {
+            (takes.clone(), cols.len(), (nd..2 * nd).collect())
+        };
         let mut res = phase_em_weighted(
-            &takes,
+            &em_takes,
             &opts.take_weights,
-            cols.len(),
+            em_dims,
             &positions,
             r,
             canonical,
@@ -216,6 +295,16 @@ fn em_dmp(
             (gi, n_groups),
             progress,
         )?;
+        if opts.realign_passes > 0
+            && demos.len() > 1
+            && opts.kind == SkillKind::Rhythmic
+            && matches!(opts.forcing, ForcingTargets::MeanPath { .. })
+        {
+            if let ForcingTargets::MeanPath { bandwidth_s, .. } = opts.forcing {
+                realign_on_mean_path(prep, opts, dofs, &mut res.progress, bandwidth_s / period)?;
+                res.spans = spans_of(&res.progress, true);
+            }
+        }
         let refit_rows: Option<Vec<Vec<f64>>> = match opts.forcing {
             ForcingTargets::MeanPath { bandwidth_s, .. } => Some(mean_path_rows(
                 prep,
@@ -250,6 +339,7 @@ fn em_dmp(
                         .collect::<Result<_>>()?,
                 )
             }
+            ForcingTargets::EachTake if with_direction => Some(takes.clone()),
             ForcingTargets::EachTake => None,
         };
         if let Some(rows) = refit_rows {
@@ -268,8 +358,14 @@ fn em_dmp(
                 ComponentChoice::Fixed(_) => None,
                 ComponentChoice::Bic { .. } => opts.forcing.encoding_components(period),
             };
+            // A model over other dimensions than the encoding's cannot warm-start it.
+            let k_enc = if with_direction {
+                k_enc.or(Some(res.gmm.k()))
+            } else {
+                k_enc
+            };
             res.gmm = match k_enc {
-                Some(k) if k != res.gmm.k() => fit_fresh(
+                Some(k) if k != res.gmm.k() || with_direction => fit_fresh(
                     &data,
                     cols.len() + 1,
                     canonical.is_circular(),

@@ -54,6 +54,7 @@ pub mod phase_em;
 pub mod phase_path;
 pub mod prepare;
 pub mod preprocess;
+mod realign;
 pub mod rollout;
 pub mod simd;
 pub mod skill;

@@ -8,7 +8,7 @@
 
 use crate::canonical::SkillKind;
 use crate::error::{LearnError, Result};
-use crate::phase_em::PhaseEmOptions;
+use crate::phase_em::{AlignOn, PhaseEmOptions};
 use crate::preprocess::{SmoothOptions, TimeBase};
 use crate::transform::Gains;
 use serde::{Deserialize, Serialize};
@@ -196,6 +196,11 @@ pub struct LearnOptions {
     /// more weight ([`crate::adapt::RecencyWeights`]). EM-DMP only.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub take_weights: Vec<f64>,
+    /// Rounds of realigning the takes against their own mean path after phase-EM (rhythmic
+    /// skills with mean-path forcing terms; docs/method.md, "Realigning on the mean path"). 0:
+    /// phase-EM's alignment stands (the paper; what settings written before it read back as).
+    #[serde(default)]
+    pub realign_passes: usize,
 }
 
 impl Default for LearnOptions {
@@ -217,7 +222,15 @@ impl LearnOptions {
             gains: Gains::default(),
             amplitude: Amplitude::Auto,
             discrete_s_end: 0.01,
-            em: PhaseEmOptions::default(),
+            // Rhythmic takes align on position and direction of motion, which do not scale
+            // with a movement's speed as the forcing term does (docs/method.md).
+            em: PhaseEmOptions {
+                align_on: match kind {
+                    SkillKind::Rhythmic => AlignOn::PositionsAndDirection,
+                    SkillKind::Discrete => AlignOn::Everything,
+                },
+                ..PhaseEmOptions::default()
+            },
             units: "m".into(),
             start_phase: StartPhaseMethod::Posterior,
             retime_forcing: false,
@@ -229,6 +242,10 @@ impl LearnOptions {
                 SkillKind::Discrete => ForcingTargets::EachTake,
             },
             take_weights: Vec::new(),
+            realign_passes: match kind {
+                SkillKind::Rhythmic => 2,
+                SkillKind::Discrete => 0,
+            },
         }
     }
 
@@ -261,6 +278,7 @@ impl LearnOptions {
             start_phase: StartPhaseMethod::LeastAcceleration,
             retime_forcing: false,
             forcing: ForcingTargets::EachTake,
+            realign_passes: 0,
             gains: Gains::critically_damped(25.0),
             ..Self::new(kind)
         }
@@ -321,12 +339,14 @@ impl LearnOptions {
                 ("model form", self.em.model == p.em.model),
                 ("global alignment", self.em.alignment == p.em.alignment),
                 ("phase update", self.em.update == p.em.update),
+                ("alignment features", self.em.align_on == p.em.align_on),
                 ("time base", self.time_base == p.time_base),
                 ("amplitude", self.amplitude == p.amplitude),
                 ("gains", self.gains == p.gains),
                 ("start-phase method", self.start_phase == p.start_phase),
                 ("re-timing", self.retime_forcing == p.retime_forcing),
                 ("forcing targets", self.forcing == p.forcing),
+                ("realignment", self.realign_passes == p.realign_passes),
             ];
             if let Some((what, _)) = fixed.iter().find(|(_, same)| !same) {
                 return bad(format!(

@@ -22,7 +22,7 @@ use crate::cholesky::{cholesky, solve};
 use crate::circular::{circular_mean, unwrap_in_place, wrap_2pi, wrap_pi};
 use crate::error::{LearnError, Result};
 use crate::gmm::{bic, fit_from_weighted, fit_weighted, Em, FitOptions, Gmm};
-use crate::phase_path::{phase_of_progress, PathModel, PathSettings};
+use crate::phase_path::{for_each_take, phase_of_progress, PathModel, PathSettings};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::TAU;
 
@@ -67,14 +67,27 @@ pub enum PhaseUpdate {
 /// Which observed dimensions the phase update's likelihood uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum AlignOn {
-    /// Every observed dimension, forcing terms included (default: measured better, see
-    /// docs/method.md).
+    /// Every observed dimension, forcing terms included (the default of [`PhaseEmOptions`] and
+    /// of discrete skills).
     Everything,
     /// Only the positions. The forcing term of a take performed `k×` faster is about `k²`
     /// larger, so aligning on it could confuse speed with phase; measured, dropping it loses
     /// more (the forcing term is what tells a descent from an ascent through the same point).
     Positions,
+    /// The positions and the direction of motion (docs/method.md, "Aligning on direction"):
+    /// the takes given to phase-EM are `[x_1..x_D, d_1..d_D]` with the soft unit direction
+    /// `d = ẋ/√(|ẋ|² + v₀²)` (the `positions` argument names the `x` columns, every other
+    /// column is a direction). Unlike the forcing term, `d` does not change with the speed of a
+    /// movement, and it tells a descent from an ascent. A sample moving slower than
+    /// [`STILL_DIRECTION`] (in `|d|`) is aligned on its position alone, so where a take pauses
+    /// or stops does not have to match where the reference paused. The default for rhythmic
+    /// skills.
+    PositionsAndDirection,
 }
+
+/// `|d|` below which a sample counts as still for [`AlignOn::PositionsAndDirection`]: its speed
+/// is below `v₀/√3`.
+pub const STILL_DIRECTION: f64 = 0.5;
 
 fn align_on_before_option() -> AlignOn {
     AlignOn::Everything
@@ -115,10 +128,10 @@ pub struct PhaseEmOptions {
     pub alignment: GlobalAlignment,
     /// Phase update.
     pub update: PhaseUpdate,
-    /// Dimensions the monotone-path update and the global alignment align on. Not written to
-    /// skill files (their binary layout stays readable); reads back as
-    /// [`AlignOn::Everything`], the default.
-    #[serde(skip, default = "align_on_before_option")]
+    /// Dimensions the monotone-path update and the global alignment align on. Settings
+    /// recorded before this field existed read back as [`AlignOn::Everything`], what they were
+    /// learned with.
+    #[serde(default = "align_on_before_option")]
     pub align_on: AlignOn,
     /// Number of components.
     pub components: ComponentChoice,
@@ -359,11 +372,20 @@ pub fn phase_em_weighted(
     };
 
     // The dimensions the path search aligns on, and every take restricted to them.
+    let positions_valid = !positions.is_empty() && positions.iter().all(|&p| p < d_o);
     let align_dims: Vec<usize> = match opts.align_on {
-        AlignOn::Positions if !positions.is_empty() && positions.iter().all(|&p| p < d_o) => {
-            positions.to_vec()
-        }
+        AlignOn::Positions if positions_valid => positions.to_vec(),
         _ => (0..d_o).collect(),
+    };
+    // With directions: which samples are still (aligned on their positions alone).
+    let still: Option<Still> = match opts.align_on {
+        AlignOn::PositionsAndDirection if positions_valid && positions.len() < d_o => {
+            let direction: Vec<usize> = (0..d_o).filter(|c| !positions.contains(c)).collect();
+            let mut dims = positions.to_vec();
+            dims.push(d_o);
+            Some(Still::new(takes, d_o, positions, &direction, dims))
+        }
+        _ => None,
     };
     let mut marginal_dims = align_dims.clone();
     marginal_dims.push(d_o);
@@ -379,12 +401,21 @@ pub fn phase_em_weighted(
             })
             .collect()
     };
-    let path_model = |g: &Gmm, grid: usize| -> Result<PathModel> {
-        if align_dims.len() == d_o {
-            PathModel::new(g, canonical, grid)
+    let path_model = |g: &Gmm, grid: usize| -> Result<Aligner> {
+        let full = if align_dims.len() == d_o {
+            PathModel::new(g, canonical, grid)?
         } else {
-            PathModel::new(&g.marginal(&marginal_dims)?, canonical, grid)
-        }
+            PathModel::new(&g.marginal(&marginal_dims)?, canonical, grid)?
+        };
+        let still_model = match &still {
+            Some(st) => Some(PathModel::new(
+                &g.marginal(&st.model_dims)?,
+                canonical,
+                grid,
+            )?),
+            None => None,
+        };
+        Ok(Aligner { full, still_model })
     };
     let path_settings = |grid: usize, clip_nats: f64, max_speed: f64| {
         let nominal = grid as f64 / (n_ref - 1) as f64;
@@ -437,7 +468,7 @@ pub fn phase_em_weighted(
         )?;
         let pm = path_model(&gmm, grid)?;
         let st = path_settings(grid, clip, speed);
-        for (j, p) in incomplete_paths(&pm, &align_obs, reference, &st) {
+        for (j, p) in incomplete_paths(&pm, &align_obs, still.as_ref(), reference, &st) {
             prog[j] = p;
         }
     }
@@ -496,7 +527,8 @@ pub fn phase_em_weighted(
                     let pm = path_model(&model, grid)?;
                     let st = path_settings(grid, clip_nats, max_speed);
                     let mut next = prog.clone();
-                    for (j, p) in incomplete_paths(&pm, &align_obs, reference, &st) {
+                    for (j, p) in incomplete_paths(&pm, &align_obs, still.as_ref(), reference, &st)
+                    {
                         next[j] = p;
                     }
                     next
@@ -630,25 +662,7 @@ pub fn phase_em_weighted(
         None => fit_group(&data, d, &circ, k, opts, &prog, 50, &row_w)?,
     };
     report(progress, Stage::Done, None, opts.max_iterations);
-    let spans = prog
-        .iter()
-        .map(|p| {
-            let first = p.first().copied().unwrap_or(0.0);
-            let last = p.last().copied().unwrap_or(0.0);
-            if circular {
-                let start = first.rem_euclid(1.0);
-                PhaseSpan {
-                    start,
-                    span: last - first,
-                }
-            } else {
-                PhaseSpan {
-                    start: first,
-                    span: last - first,
-                }
-            }
-        })
-        .collect();
+    let spans = spans_of(&prog, circular);
     Ok(PhaseEmResult {
         gmm: final_gmm,
         progress: prog,
@@ -661,17 +675,99 @@ pub fn phase_em_weighted(
 
 /// The best path of every take but the reference, as `(take, progress)`.
 fn incomplete_paths(
-    pm: &PathModel,
+    pm: &Aligner,
     obs: &[Vec<f64>],
+    still: Option<&Still>,
     reference: usize,
     settings: &PathSettings,
 ) -> Vec<(usize, Vec<f64>)> {
     let which: Vec<usize> = (0..obs.len()).filter(|&j| j != reference).collect();
-    let slices: Vec<&[f64]> = which.iter().map(|&j| obs[j].as_slice()).collect();
+    let paths = for_each_take(which.len(), |i| {
+        let j = which[i];
+        let mut table = pm.full.loglik_table(&obs[j], settings.clip_nats);
+        if let (Some(st), Some(sm)) = (still, &pm.still_model) {
+            // The still samples' rows from the model over positions alone.
+            let ng = pm.full.n_grid();
+            let rows = sm.loglik_table(&st.positions[j], settings.clip_nats);
+            for (r, &t) in rows.chunks_exact(ng).zip(&st.rows[j]) {
+                table[t * ng..(t + 1) * ng].copy_from_slice(r);
+            }
+        }
+        pm.full.best_path_in(&table, settings)
+    });
     which
         .into_iter()
-        .zip(pm.best_paths(&slices, settings))
+        .zip(paths)
         .map(|(j, p)| (j, p.progress))
+        .collect()
+}
+
+/// The path search's models: over every aligned dimension, and (with directions) over the
+/// positions alone for the still samples.
+struct Aligner {
+    full: PathModel,
+    still_model: Option<PathModel>,
+}
+
+/// The still samples of every take, for [`AlignOn::PositionsAndDirection`].
+struct Still {
+    /// Per take: the indices of its still samples.
+    rows: Vec<Vec<usize>>,
+    /// Per take: the positions of those samples, row-major.
+    positions: Vec<Vec<f64>>,
+    /// The model dimensions of positions and phase.
+    model_dims: Vec<usize>,
+}
+
+impl Still {
+    fn new(
+        takes: &[Vec<f64>],
+        d_o: usize,
+        positions: &[usize],
+        direction: &[usize],
+        model_dims: Vec<usize>,
+    ) -> Self {
+        let limit = STILL_DIRECTION * STILL_DIRECTION;
+        let mut rows = Vec::with_capacity(takes.len());
+        let mut pos = Vec::with_capacity(takes.len());
+        for take in takes {
+            let mut r = Vec::new();
+            let mut p = Vec::new();
+            for (t, row) in take.chunks_exact(d_o).enumerate() {
+                let d2: f64 = direction.iter().map(|&c| row[c] * row[c]).sum();
+                if d2 < limit {
+                    r.push(t);
+                    p.extend(positions.iter().map(|&c| row[c]));
+                }
+            }
+            rows.push(r);
+            pos.push(p);
+        }
+        Self {
+            rows,
+            positions: pos,
+            model_dims,
+        }
+    }
+}
+
+/// Where every take starts (progress at its first sample, in the first cycle for rhythmic) and
+/// how much progress it covers.
+pub(crate) fn spans_of(progress: &[Vec<f64>], circular: bool) -> Vec<PhaseSpan> {
+    progress
+        .iter()
+        .map(|p| {
+            let first = p.first().copied().unwrap_or(0.0);
+            let last = p.last().copied().unwrap_or(0.0);
+            PhaseSpan {
+                start: if circular {
+                    first.rem_euclid(1.0)
+                } else {
+                    first
+                },
+                span: last - first,
+            }
+        })
         .collect()
 }
 

@@ -316,49 +316,38 @@ impl PathModel {
     /// they are searched on up to `available_parallelism` threads, each path the same as
     /// searched alone.
     pub fn best_paths(&self, takes: &[&[f64]], settings: &PathSettings) -> Vec<Path> {
-        let threads = std::thread::available_parallelism()
-            .map_or(1, std::num::NonZeroUsize::get)
-            .min(takes.len());
-        if threads <= 1 {
-            return takes.iter().map(|o| self.best_path(o, settings)).collect();
-        }
-        // Takes dealt round-robin to the threads; the results are put back in take order.
-        let mut out: Vec<Option<Path>> = vec![None; takes.len()];
-        std::thread::scope(|scope| {
-            let handles: Vec<_> = (0..threads)
-                .map(|w| {
-                    scope.spawn(move || {
-                        (w..takes.len())
-                            .step_by(threads)
-                            .map(|j| (j, self.best_path(takes[j], settings)))
-                            .collect::<Vec<_>>()
-                    })
-                })
-                .collect();
-            for h in handles {
-                // A search that panicked is searched again here, so the panic surfaces on
-                // the caller's thread.
-                if let Ok(found) = h.join() {
-                    for (j, p) in found {
-                        out[j] = Some(p);
-                    }
-                }
-            }
-        });
-        out.into_iter()
-            .zip(takes)
-            .map(|(p, o)| p.unwrap_or_else(|| self.best_path(o, settings)))
-            .collect()
+        for_each_take(takes.len(), |j| self.best_path(takes[j], settings))
     }
 
     /// The best non-decreasing path of a take through the model.
     pub fn best_path(&self, obs: &[f64], settings: &PathSettings) -> Path {
-        let n = obs.len() / self.d_o.max(1);
-        let ng = self.n_grid();
-        let table = self.loglik_table(obs, settings.clip_nats);
+        self.best_path_in(&self.loglik_table(obs, settings.clip_nats), settings)
+    }
+
+    /// The best non-decreasing path through a clipped log-likelihood table `n × n_grid` (rows
+    /// as [`PathModel::loglik_table`] makes them; rows may come from models over different
+    /// dimensions of the same phase grid, since each row is relative to its own best phase).
+    pub fn best_path_in(&self, table: &[f64], settings: &PathSettings) -> Path {
+        best_path_through(table, self.grid, self.n_grid(), self.circular, settings)
+    }
+}
+
+/// [`PathModel::best_path_in`] on any table over a phase grid of `grid` steps per cycle (or
+/// over `[0, 1]`) with `n_grid` points: `circular` for a rhythmic grid, whose path may start
+/// anywhere in the first cycle and run on past it.
+pub fn best_path_through(
+    table: &[f64],
+    grid: usize,
+    n_grid: usize,
+    circular: bool,
+    settings: &PathSettings,
+) -> Path {
+    {
+        let n = table.len() / n_grid.max(1);
+        let ng = n_grid;
         let step = settings.max_step.max(1);
         // Unwrapped grid size.
-        let nu = if self.circular {
+        let nu = if circular {
             let reach = ng + n.saturating_sub(1) * step;
             reach.min(ng * settings.max_cycles.max(1)).max(ng)
         } else {
@@ -447,7 +436,7 @@ impl PathModel {
                 raw[a..b].iter().sum::<f64>() / (b - a) as f64
             })
             .collect();
-        let to_progress = |g: f64| g / self.grid as f64;
+        let to_progress = |g: f64| g / grid as f64;
         Path {
             progress: smooth.iter().map(|&g| to_progress(g)).collect(),
             progress_start: to_progress(smooth[0]),
@@ -455,6 +444,46 @@ impl PathModel {
             score,
         }
     }
+}
+
+/// `search(j)` for every `j < count`, in order, on up to `available_parallelism` threads (the
+/// takes dealt round-robin). A search that panicked on a worker runs again on the caller's
+/// thread, so the panic surfaces there.
+pub fn for_each_take<F>(count: usize, search: F) -> Vec<Path>
+where
+    F: Fn(usize) -> Path + Sync,
+{
+    let threads = std::thread::available_parallelism()
+        .map_or(1, std::num::NonZeroUsize::get)
+        .min(count);
+    if threads <= 1 {
+        return (0..count).map(&search).collect();
+    }
+    let mut out: Vec<Option<Path>> = vec![None; count];
+    let search = &search;
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = (0..threads)
+            .map(|w| {
+                scope.spawn(move || {
+                    (w..count)
+                        .step_by(threads)
+                        .map(|j| (j, search(j)))
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        for h in handles {
+            if let Ok(found) = h.join() {
+                for (j, p) in found {
+                    out[j] = Some(p);
+                }
+            }
+        }
+    });
+    out.into_iter()
+        .enumerate()
+        .map(|(j, p)| p.unwrap_or_else(|| search(j)))
+        .collect()
 }
 
 /// Up to this largest advance per sample, [`best_advances_direct`] is faster than the deque.

@@ -46,6 +46,18 @@ pub struct LearnReport {
     pub takes: Vec<TakeReport>,
 }
 
+/// `v₀` of the alignment's soft direction, relative to the reference's RMS speed: faster than
+/// `v₀` a sample's direction is nearly a unit vector whatever its speed.
+pub const DIRECTION_KNEE: f64 = 0.3;
+
+/// `|ẋ|²` of sample `i` over `dofs`.
+fn speed2(p: &Processed, dofs: &[usize], i: usize) -> f64 {
+    dofs.iter()
+        .filter_map(|&d| p.xd.get(d).and_then(|v| v.get(i)))
+        .map(|v| v * v)
+        .sum()
+}
+
 /// A skill and how it was learned.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Learned {
@@ -234,6 +246,34 @@ impl Prepared {
             }
         }
         rows
+    }
+
+    /// Alignment features `[x_d.., u_d..]` of take `j` over `dofs`, row-major, with the soft
+    /// unit direction `u = ẋ/√(|ẋ|² + v₀²)` and `v₀` = [`DIRECTION_KNEE`] × the reference's RMS
+    /// speed over `dofs` ([`crate::AlignOn::PositionsAndDirection`]).
+    pub(crate) fn direction_features(&self, j: usize, dofs: &[usize]) -> Vec<f64> {
+        let Some(p) = self.processed.get(j) else {
+            return Vec::new();
+        };
+        let v0 = self.direction_knee_speed(dofs);
+        let mut rows = Vec::with_capacity(p.len() * 2 * dofs.len());
+        for i in 0..p.len() {
+            let scale = 1.0 / (speed2(p, dofs, i) + v0 * v0).sqrt();
+            rows.extend(dofs.iter().map(|&d| p.x[d][i]));
+            rows.extend(dofs.iter().map(|&d| p.xd[d][i] * scale));
+        }
+        rows
+    }
+
+    /// `v₀` of [`Prepared::direction_features`]: [`DIRECTION_KNEE`] × the reference's RMS speed
+    /// over `dofs` (positive even for a still reference, which the motion check refuses
+    /// earlier anyway).
+    pub(crate) fn direction_knee_speed(&self, dofs: &[usize]) -> f64 {
+        let Some(r) = self.processed.get(self.reference) else {
+            return f64::MIN_POSITIVE;
+        };
+        let mean2 = (0..r.len()).map(|i| speed2(r, dofs, i)).sum::<f64>() / r.len().max(1) as f64;
+        (DIRECTION_KNEE * mean2.sqrt()).max(f64::MIN_POSITIVE)
     }
 
     /// Learning-grid times of take `j` in real seconds.

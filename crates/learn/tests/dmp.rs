@@ -248,3 +248,36 @@ fn rhythmic_skills_encode_the_mean_path_and_the_paper_refuses_it() {
         .to_string();
     assert!(e.contains("mean-path bandwidth"), "{e}");
 }
+
+#[test]
+fn rhythmic_skills_align_on_direction_and_realign_and_the_paper_refuses_both() {
+    use reprise_learn::{AlignOn, SkillKind};
+    let rhythmic = LearnOptions::new(SkillKind::Rhythmic);
+    assert_eq!(rhythmic.em.align_on, AlignOn::PositionsAndDirection);
+    assert_eq!(rhythmic.realign_passes, 2);
+    let discrete = LearnOptions::new(SkillKind::Discrete);
+    assert_eq!(discrete.em.align_on, AlignOn::Everything);
+    assert_eq!(discrete.realign_passes, 0);
+    let paper = LearnOptions::paper();
+    assert_eq!(paper.em.align_on, AlignOn::Everything);
+    assert_eq!(paper.realign_passes, 0);
+    let mut opts = LearnOptions::paper();
+    opts.em.align_on = AlignOn::PositionsAndDirection;
+    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("alignment features"), "{e}");
+    let mut opts = LearnOptions::paper();
+    opts.realign_passes = 1;
+    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("realignment"), "{e}");
+    // Settings recorded before these options existed read back as what they were learned with.
+    let mut json: serde_json::Value = serde_json::to_value(&rhythmic).unwrap();
+    json.as_object_mut().unwrap().remove("realign_passes");
+    json["em"].as_object_mut().unwrap().remove("align_on");
+    let old: LearnOptions = serde_json::from_value(json).unwrap();
+    assert_eq!(old.em.align_on, AlignOn::Everything);
+    assert_eq!(old.realign_passes, 0);
+}

@@ -25,13 +25,48 @@ fn dips_of_every_take_land_on_the_reference_phase_and_the_reproduction_follows_t
     assert!(e.dips >= 6, "too few dips compared: {e:?}");
     assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
     assert!(f.dip_errors.len() >= 8, "two cycles of four dips");
-    // The goal for the cycle: 1.5 mm RMS from the takes' median (measured 1.02 mm on this
-    // seed). The dips: the goal is 1.5 mm, not met yet (measured 0.7–2.1 mm shallow on this
-    // seed; docs/method.md), so this bound is a regression bound.
+    // The goal for the cycle: 1.5 mm RMS from the takes' median (measured 0.77 mm on this
+    // seed). The dips: the goal is 1.5 mm, not met on this seed yet (measured 0.9–2.3 mm
+    // shallow; docs/method.md), so this bound is a regression bound.
     assert!(f.rms <= 0.0015, "reproduction RMS {} m", f.rms);
     assert!(
         f.worst_dip() <= 0.0025,
         "dip depth error {} m",
         f.worst_dip()
     );
+}
+
+/// The harder set (segments timed independently, uneven hovers, clipped takes from other holes):
+/// phase-EM alone leaves dips of some takes at another phase than the reference's; realigning on
+/// the takes' mean path brings them back (docs/method.md, "Realigning on the mean path").
+#[test]
+fn on_the_harder_set_realigning_on_the_mean_path_brings_every_dip_onto_the_reference_phase() {
+    let seed = 2;
+    let takes = draw_takes(&SynthOptions::realistic(), seed);
+    let demos = sample_takes(&takes, 100.0, seed).unwrap();
+    let learned = |opts: &LearnOptions| {
+        let l = learn(&demos, opts, &mut |_| {}).unwrap();
+        let (e, f) = landmarks_and_fidelity(&demos, &l).unwrap();
+        (e.unwrap(), f)
+    };
+    let ours = LearnOptions::default();
+    let mut em_only = ours.clone();
+    em_only.realign_passes = 0;
+    let (e, f) = learned(&ours);
+    let (e0, f0) = learned(&em_only);
+    println!(
+        "realigned: {e:?}, {:.2} mm; phase-EM only: {e0:?}, {:.2} mm",
+        f.rms * 1e3,
+        f0.rms * 1e3
+    );
+    assert!(e.dips >= 12, "too few dips compared: {e:?}");
+    // Measured 0.004 rad against 0.086 rad without the realignment.
+    assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
+    assert!(
+        e0.bottom_rms_rad > 2.0 * e.bottom_rms_rad,
+        "{e0:?} vs {e:?}"
+    );
+    // Measured 1.98 mm (3.52 mm without); the 1.5 mm goal is not met on this set yet.
+    assert!(f.rms <= 0.0025, "reproduction RMS {} m", f.rms);
+    assert!(f.rms < f0.rms);
 }
