@@ -36,6 +36,10 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     one_pass.realign_passes = 1;
     let mut three_passes = ours.clone();
     three_passes.realign_passes = 3;
+    let mut smooth_08 = ours.clone();
+    smooth_08.smooth.window_s = 0.08;
+    let mut rate_100 = ours.clone();
+    rate_100.time_base = reprise_learn::TimeBase::CommonRate { rate_hz: 100.0 };
     let mut retime = each.clone();
     retime.retime_forcing = true;
     let mut retime_k = retime.clone();
@@ -63,6 +67,8 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
         ("no realignment on the mean path", em_only),
         ("one realignment pass", one_pass),
         ("three realignment passes", three_passes),
+        ("smoothing window 0.08 s", smooth_08),
+        ("learning grid 100 Hz", rate_100),
         ("phase-EM on forcing terms and positions", everything),
         ("both (the default before)", before),
         ("mean path, one component per 0.05 s", mean_path(0.03, 0.05)),
