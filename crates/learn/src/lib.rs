@@ -25,7 +25,8 @@
 //!
 //! Modules, one concept each: [`demo`] (CSV), [`preprocess`] (resampling, Savitzky–Golay),
 //! [`canonical`] and [`transform`] (the DMP), [`kmeans`], [`gmm`], [`gmr`], [`circular`],
-//! [`phase_path`] and [`phase_em`] (alignment), [`options`] (every setting, a leaf module),
+//! [`phase_path`] and [`phase_em`] (alignment), `mean_path` and `realign` (the takes' mean path
+//! and the realignment on it, internal), [`options`] (every setting, a leaf module),
 //! [`prepare`] (the preparation every method shares), [`learn`] (the entry point and phase-EM
 //! encoding), [`baselines`] (DTW alignment and encoding), [`skill`], [`skill_file`],
 //! [`stepper`] (the 1 kHz executor and start-phase inference), [`rollout`] (offline execution),
