@@ -594,7 +594,7 @@ pub fn register_corrections(
         sets.push(Pairs {
             settings: PathSettings {
                 grid: opts.grid,
-                max_step: ((opts.max_speed * nominal).ceil() as usize).clamp(1, 255),
+                max_step: PathSettings::max_step_for(opts.max_speed, nominal),
                 clip_nats: opts.clip_nats,
                 max_cycles: ((span_s / period * opts.max_speed).ceil() as usize + 1).clamp(1, 64),
             },

@@ -167,7 +167,6 @@ fn mean_path(
         .collect();
     let periodic = opts.kind == SkillKind::Rhythmic;
     let path = MeanPath::fit(&takes, nd, bandwidth, periodic)?;
-    drop(takes);
     Ok((path, positions))
 }
 
@@ -176,12 +175,14 @@ fn mean_path(
 /// staircase at the kernel's scale.
 const REALIGN_GRID: usize = 1024;
 
-/// [`crate::realign`]: `passes` rounds of realigning every take but the reference against the
-/// mean path of the current alignment (rhythmic skills).
+/// [`crate::realign`]: `opts.realign_passes` rounds of realigning every take but the reference
+/// against the mean path of the current alignment (rhythmic skills). `features[j]`: take `j`'s
+/// [`Prepared::direction_features`] over `dofs`.
 fn realign_on_mean_path(
     prep: &Prepared,
     opts: &LearnOptions,
     dofs: &[usize],
+    features: &[Vec<f64>],
     progress: &mut [Vec<f64>],
     bandwidth: f64,
 ) -> Result<()> {
@@ -194,9 +195,6 @@ fn realign_on_mean_path(
         return Ok(());
     };
     let grid = REALIGN_GRID;
-    let features: Vec<Vec<f64>> = (0..prep.processed.len())
-        .map(|j| prep.direction_features(j, dofs))
-        .collect();
     let slices: Vec<&[f64]> = features.iter().map(Vec::as_slice).collect();
     let v0 = prep.direction_knee_speed(dofs);
     let n_ref = prep
@@ -207,7 +205,7 @@ fn realign_on_mean_path(
     let nominal = grid as f64 / (n_ref - 1) as f64;
     let settings = PathSettings {
         grid,
-        max_step: ((max_speed * nominal).ceil() as usize).clamp(1, 255),
+        max_step: PathSettings::max_step_for(max_speed, nominal),
         clip_nats,
         max_cycles: 8,
     };
@@ -273,19 +271,34 @@ fn em_dmp(
             })
             .collect();
         let nd = dofs.len();
-        // With directions, phase-EM sees `[x, u]` only; the encoding of `[F, x]` is fitted
+        // With directions, phase-EM sees `[x, d]` only; the encoding of `[F, x]` is fitted
         // afterwards on the phases it found.
         let with_direction = opts.em.align_on == AlignOn::PositionsAndDirection;
-        let (em_takes, em_dims, positions) = if with_direction {
-            let t: Vec<Vec<f64>> = (0..demos.len())
+        let realign_bandwidth = match opts.forcing {
+            ForcingTargets::MeanPath { bandwidth_s, .. }
+                if opts.realign_passes > 0
+                    && demos.len() > 1
+                    && opts.kind == SkillKind::Rhythmic =>
+            {
+                Some(bandwidth_s / period)
+            }
+            _ => None,
+        };
+        // Position and soft direction per take: phase-EM's and the realignment's features.
+        let direction: Vec<Vec<f64>> = if with_direction || realign_bandwidth.is_some() {
+            (0..demos.len())
                 .map(|j| prep.direction_features(j, dofs))
-                .collect();
-            (t, 2 * nd, (0..nd).collect::<Vec<usize>>())
+                .collect()
         } else {
-            (takes.clone(), cols.len(), (nd..2 * nd).collect())
+            Vec::new()
+        };
+        let (em_takes, em_dims, positions) = if with_direction {
+            (&direction, 2 * nd, (0..nd).collect::<Vec<usize>>())
+        } else {
+            (&takes, cols.len(), (nd..2 * nd).collect())
         };
         let mut res = phase_em_weighted(
-            &em_takes,
+            em_takes,
             &opts.take_weights,
             em_dims,
             &positions,
@@ -295,15 +308,9 @@ fn em_dmp(
             (gi, n_groups),
             progress,
         )?;
-        if opts.realign_passes > 0
-            && demos.len() > 1
-            && opts.kind == SkillKind::Rhythmic
-            && matches!(opts.forcing, ForcingTargets::MeanPath { .. })
-        {
-            if let ForcingTargets::MeanPath { bandwidth_s, .. } = opts.forcing {
-                realign_on_mean_path(prep, opts, dofs, &mut res.progress, bandwidth_s / period)?;
-                res.spans = spans_of(&res.progress, true);
-            }
+        if let Some(bandwidth) = realign_bandwidth {
+            realign_on_mean_path(prep, opts, dofs, &direction, &mut res.progress, bandwidth)?;
+            res.spans = spans_of(&res.progress, true);
         }
         let refit_rows: Option<Vec<Vec<f64>>> = match opts.forcing {
             ForcingTargets::MeanPath { bandwidth_s, .. } => Some(mean_path_rows(

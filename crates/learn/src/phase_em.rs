@@ -421,7 +421,7 @@ pub fn phase_em_weighted(
         let nominal = grid as f64 / (n_ref - 1) as f64;
         PathSettings {
             grid,
-            max_step: ((max_speed * nominal).ceil() as usize).clamp(1, 255),
+            max_step: PathSettings::max_step_for(max_speed, nominal),
             clip_nats,
             max_cycles: 8,
         }

@@ -37,6 +37,14 @@ pub struct PathSettings {
     pub max_cycles: usize,
 }
 
+impl PathSettings {
+    /// The largest grid advance per sample (`max_step`) for takes up to `max_speed` times as
+    /// fast as a reference that advances `nominal` grid points per sample.
+    pub fn max_step_for(max_speed: f64, nominal: f64) -> usize {
+        ((max_speed * nominal).ceil() as usize).clamp(1, 255)
+    }
+}
+
 /// A model prepared for the path search.
 pub struct PathModel {
     k: usize,
@@ -310,13 +318,6 @@ impl PathModel {
             }
         }
         table
-    }
-
-    /// [`PathModel::best_path`] of every take in `takes`, in order. The takes are independent:
-    /// they are searched on up to `available_parallelism` threads, each path the same as
-    /// searched alone.
-    pub fn best_paths(&self, takes: &[&[f64]], settings: &PathSettings) -> Vec<Path> {
-        for_each_take(takes.len(), |j| self.best_path(takes[j], settings))
     }
 
     /// The best non-decreasing path of a take through the model.

@@ -248,8 +248,8 @@ impl Prepared {
         rows
     }
 
-    /// Alignment features `[x_d.., u_d..]` of take `j` over `dofs`, row-major, with the soft
-    /// unit direction `u = ẋ/√(|ẋ|² + v₀²)` and `v₀` = [`DIRECTION_KNEE`] × the reference's RMS
+    /// Alignment features `[x_d.., d_d..]` of take `j` over `dofs`, row-major, with the soft
+    /// unit direction `d = ẋ/√(|ẋ|² + v₀²)` and `v₀` = [`DIRECTION_KNEE`] × the reference's RMS
     /// speed over `dofs` ([`crate::AlignOn::PositionsAndDirection`]).
     pub(crate) fn direction_features(&self, j: usize, dofs: &[usize]) -> Vec<f64> {
         let Some(p) = self.processed.get(j) else {

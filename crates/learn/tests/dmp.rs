@@ -208,13 +208,18 @@ fn time_steps_in_the_wrong_unit_say_so_instead_of_blaming_the_filter() {
     }
 }
 
+/// The error `learn` gives for `opts` on a plain take (it must refuse them).
+fn refusal(opts: &LearnOptions) -> String {
+    learn(&[line_demo(0.01, 0.05)], opts, &mut |_| {})
+        .unwrap_err()
+        .to_string()
+}
+
 #[test]
 fn em_dmp_paper_refuses_settings_that_are_not_the_papers() {
     let mut opts = LearnOptions::paper();
     opts.gains = Gains::default();
-    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = refusal(&opts);
     assert!(e.contains("em-dmp-paper fixes the gains"), "{e}");
 }
 
@@ -231,9 +236,7 @@ fn rhythmic_skills_encode_the_mean_path_and_the_paper_refuses_it() {
     );
     let mut opts = LearnOptions::paper();
     opts.forcing = ForcingTargets::MEAN_PATH;
-    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = refusal(&opts);
     assert!(e.contains("forcing targets"), "{e}");
     // Out-of-range settings name what is wrong.
     let opts = LearnOptions {
@@ -243,9 +246,7 @@ fn rhythmic_skills_encode_the_mean_path_and_the_paper_refuses_it() {
         },
         ..LearnOptions::default()
     };
-    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = refusal(&opts);
     assert!(e.contains("mean-path bandwidth"), "{e}");
 }
 
@@ -263,15 +264,11 @@ fn rhythmic_skills_align_on_direction_and_realign_and_the_paper_refuses_both() {
     assert_eq!(paper.realign_passes, 0);
     let mut opts = LearnOptions::paper();
     opts.em.align_on = AlignOn::PositionsAndDirection;
-    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = refusal(&opts);
     assert!(e.contains("alignment features"), "{e}");
     let mut opts = LearnOptions::paper();
     opts.realign_passes = 1;
-    let e = learn(&[line_demo(0.01, 0.05)], &opts, &mut |_| {})
-        .unwrap_err()
-        .to_string();
+    let e = refusal(&opts);
     assert!(e.contains("realignment"), "{e}");
     // Settings recorded before these options existed read back as what they were learned with.
     let mut json: serde_json::Value = serde_json::to_value(&rhythmic).unwrap();
