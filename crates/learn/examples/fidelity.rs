@@ -4,7 +4,8 @@
 //!
 //! `cargo run --release -p reprise-learn --example fidelity [-- SEEDS [RATE_HZ]]`; the set is
 //! chosen by `SYNTH=default` (the recovery set), `plain`, `nohover`, `noseg` (parts of the
-//! harder set) or `one` (the reference alone); unset: the harder set.
+//! harder set), `lowwander` (the harder set with the recovery set's 0.7 mm wander) or `one` (the
+//! reference alone); unset: the harder set.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_learn::synth::{
@@ -106,6 +107,7 @@ fn main() {
                     so.segment_spread = 0.0;
                 }
                 Ok("one") => so.takes = 1,
+                Ok("lowwander") => so.wander_m = 0.0007,
                 Ok("default") => so = SynthOptions::default(),
                 _ => {}
             }

@@ -108,7 +108,7 @@ fn mean_path_rows(
     progress: &[Vec<f64>],
     bandwidth: f64,
 ) -> Result<Vec<Vec<f64>>> {
-    let (path, positions) = mean_path(prep, opts, dofs, progress, bandwidth)?;
+    let (path, positions) = mean_path(prep, opts, dofs, progress, bandwidth, None)?;
     let nd = dofs.len();
     let tau = prep.tau;
     Ok(positions
@@ -136,7 +136,8 @@ fn mean_path_rows(
         .collect())
 }
 
-/// The takes' mean path over `dofs` at `progress`, and every take's positions over `dofs`
+/// The takes' mean path over `dofs` at `progress` (take `favour`, if given, weighted
+/// [`FIRST_PASS_REFERENCE_WEIGHT`] times its own weight), and every take's positions over `dofs`
 /// (row-major).
 fn mean_path(
     prep: &Prepared,
@@ -144,6 +145,7 @@ fn mean_path(
     dofs: &[usize],
     progress: &[Vec<f64>],
     bandwidth: f64,
+    favour: Option<usize>,
 ) -> Result<(MeanPath, Vec<Vec<f64>>)> {
     let nd = dofs.len();
     let positions: Vec<Vec<f64>> = prep
@@ -162,7 +164,11 @@ fn mean_path(
         .map(|(j, (x, u))| TakeSamples {
             u: &u[..u.len().min(x.len() / nd.max(1))],
             x,
-            w: opts.take_weights.get(j).copied().unwrap_or(1.0),
+            w: opts.take_weights.get(j).copied().unwrap_or(1.0)
+                * match favour {
+                    Some(r) if r == j => FIRST_PASS_REFERENCE_WEIGHT,
+                    _ => 1.0,
+                },
         })
         .collect();
     let periodic = opts.kind == SkillKind::Rhythmic;
@@ -170,13 +176,20 @@ fn mean_path(
     Ok((path, positions))
 }
 
+/// Weight of the reference, in takes, in the mean path the first realignment pass aligns on.
+/// The reference alone (an infinite weight) aligns short movements best on the synthetic takes
+/// but brings its own quirks into every take (with it, experiment 4 seed 35 of the simulator's
+/// Table I missed a hole); three takes' worth keeps most of the gain.
+const FIRST_PASS_REFERENCE_WEIGHT: f64 = 3.0;
+
 /// Phase grid of the realignment, points per cycle: finer than the mean path's kernel (30 ms of
 /// the reference's time is 0.002 cycle for a 15-s cycle), so the found progress is not a
 /// staircase at the kernel's scale.
 const REALIGN_GRID: usize = 1024;
 
 /// [`crate::realign`]: `opts.realign_passes` rounds of realigning every take but the reference
-/// against the mean path of the current alignment (rhythmic skills). `features[j]`: take `j`'s
+/// against the mean path of the current alignment, the first with the reference weighted
+/// [`FIRST_PASS_REFERENCE_WEIGHT`] times (rhythmic skills). `features[j]`: take `j`'s
 /// [`Prepared::direction_features`] over `dofs`.
 fn realign_on_mean_path(
     prep: &Prepared,
@@ -209,8 +222,12 @@ fn realign_on_mean_path(
         clip_nats,
         max_cycles: 8,
     };
-    for _ in 0..opts.realign_passes {
-        let (path, _) = mean_path(prep, opts, dofs, progress, bandwidth)?;
+    for pass in 0..opts.realign_passes {
+        // The first pass aligns on a mean path that favours the reference: phase-EM's
+        // alignment can squeeze every other take's short movement onto a fraction of the
+        // reference's span of it, and a mean path of squeezed takes would keep them squeezed.
+        let favour = (pass == 0).then_some(prep.reference);
+        let (path, _) = mean_path(prep, opts, dofs, progress, bandwidth, favour)?;
         let template = Template::new(&path, dofs.len(), grid, prep.period_s, v0);
         let next = realign(&template, &slices, progress, prep.reference, &settings);
         for (p, q) in progress.iter_mut().zip(next) {

@@ -197,8 +197,9 @@ pub struct LearnOptions {
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub take_weights: Vec<f64>,
     /// Rounds of realigning the takes against their own mean path after phase-EM (rhythmic
-    /// skills with mean-path forcing terms; docs/method.md, "Realigning on the mean path"). 0:
-    /// phase-EM's alignment stands (the paper; what settings written before it read back as).
+    /// skills with mean-path forcing terms; docs/method.md, "Realigning on the mean path"); in
+    /// the first, the reference weighs as three takes. 0: phase-EM's alignment stands
+    /// (the paper; what settings written before it read back as).
     #[serde(default)]
     pub realign_passes: usize,
 }

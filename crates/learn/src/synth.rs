@@ -821,8 +821,11 @@ fn median(v: &mut [f64]) -> Option<f64> {
 /// the skill is rolled out for `1 + cycles` cycles from the reference's start at `rate_hz`, the
 /// first cycle (the start transient) is dropped, and the rest is compared
 /// - sample by sample with the **phase-aligned median of the takes**: every row of every take
-///   put at its estimated phase (the learn report), binned into `bins` equal phase bins, the
-///   per-axis median of each bin; the rollout sample's distance to its bin's median;
+///   put at its estimated phase (the learn report) and binned into `bins` equal phase bins; in
+///   each bin, each take present stands for the mean of its rows there, and the bin's value is
+///   the per-axis median over those takes (one vote per take, so a take that dwells in a bin
+///   does not outvote one that passes through it); the rollout sample's distance to its bin's
+///   median;
 /// - dip by dip ([`dips`] along axis `up`, deeper than `min_depth`): each reproduced dip's lowest
 ///   point against the median of the lowest points of the takes' dips at the same hole (nearest
 ///   across within `match_radius`).
@@ -841,12 +844,15 @@ pub fn reproduction_fidelity(
     use crate::error::LearnError;
     let dof = skill.dof_names.len();
     let bins = bins.max(8);
-    let mut binned: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); dof]; bins];
     let bin_of = |u: f64| ((u.rem_euclid(1.0) * bins as f64) as usize).min(bins - 1);
+    // Per bin and DOF, the takes' means there.
+    let mut binned: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); dof]; bins];
+    let mut sums = vec![(0.0, 0usize); bins * dof];
     for (demo, rep) in demos.iter().zip(&report.takes) {
         let Some(prog) = rep.progress.first() else {
             continue;
         };
+        sums.fill((0.0, 0));
         let t0 = demo.t_s.first().copied().unwrap_or(0.0);
         let mut hint = 0;
         for (i, &t) in demo.t_s.iter().enumerate() {
@@ -856,7 +862,14 @@ pub fn reproduction_fidelity(
             let u = crate::preprocess::interp(&rep.t_s, prog, t - t0, &mut hint);
             let b = bin_of(u);
             for (d, col) in demo.columns.iter().enumerate().take(dof) {
-                binned[b][d].push(col[i]);
+                let (sum, n) = &mut sums[b * dof + d];
+                *sum += col[i];
+                *n += 1;
+            }
+        }
+        for (k, &(sum, n)) in sums.iter().enumerate() {
+            if n > 0 {
+                binned[k / dof][k % dof].push(sum / n as f64);
             }
         }
     }
