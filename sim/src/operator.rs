@@ -42,6 +42,11 @@
 //! `miss_margin_m` from the nearest hole's axis, for `miss_confirm_s` without a break (a peg
 //! resting on the plate beside a hole). The operator then takes over and guides the peg into
 //! the hole nearest to where it landed (the one the skill went for), knowing where the plate is.
+//! When the cell's console says the slave waits ([`OperatorTruth::set_slave_waits`]: the cell
+//! holds after a trip, or aligns before engaging), the operator holding the stylus keeps still,
+//! their script's clock stands and they do not correct by sight (nothing they do moves the
+//! slave); once it follows again they take the slave's seen position afresh as where their
+//! hand's point is, and re-plan a move that was under way.
 //!
 //! ## Script
 //! The operator plays a list of [`Action`]s. A [`TakeSpec`] take: reach the start point above the
@@ -297,6 +302,7 @@ struct TruthInner {
     gripping: AtomicBool,
     finished: AtomicBool,
     intended: [AtomicU64; 3],
+    slave_waits: AtomicBool,
 }
 
 /// Lock-free ground truth of what the operator means to do (for experiments and tests).
@@ -334,6 +340,18 @@ impl OperatorTruth {
     /// Whether the whole script has been played.
     pub fn finished(&self) -> bool {
         self.inner.finished.load(Ordering::Acquire)
+    }
+    /// What the cell's console shows the operator: `true` while the slave does not follow the
+    /// stylus although they hold it (the cell holds, or aligns before engaging). Holding the
+    /// stylus meanwhile, the operator keeps still and does not correct by sight; when the slave
+    /// follows again they take its position afresh (module docs, "Corrections"). Default
+    /// `false`: a cell that shows nothing.
+    pub fn set_slave_waits(&self, waits: bool) {
+        self.inner.slave_waits.store(waits, Ordering::Release);
+    }
+    /// The last [`OperatorTruth::set_slave_waits`].
+    pub fn slave_waits(&self) -> bool {
+        self.inner.slave_waits.load(Ordering::Acquire)
     }
     /// The intended slave position `s*`, slave frame, m (components read separately).
     pub fn intended_slave_m(&self) -> Vec3 {
@@ -406,6 +424,8 @@ pub struct SimOperator {
     buttons: u8,
     push_n: Vec3,
     push_until_s: f64,
+    /// The slave waited (`OperatorTruth::set_slave_waits`) while the operator held the stylus.
+    waited: bool,
     target_s: Vec3,
     wander_now: Vec3,
     correction: Vec3,
@@ -459,6 +479,7 @@ impl SimOperator {
             buttons: 0,
             push_n: Vec3::zeros(),
             push_until_s: 0.0,
+            waited: false,
             target_s: Vec3::zeros(),
             wander_now: Vec3::zeros(),
             correction: Vec3::zeros(),
@@ -873,7 +894,24 @@ impl HandDriver for SimOperator {
             }
         }
         self.wander_now = Vec3::zeros();
-        self.run_script(t_s, dt_s, stylus);
+        let waiting = self.grip && self.truth.slave_waits();
+        if waiting {
+            // Hold still; the script's clock stands.
+            self.stage_t0_s += dt_s;
+            self.waited = true;
+        } else {
+            if std::mem::take(&mut self.waited) && self.grip {
+                // The slave follows again: take its position afresh, and re-plan a move that
+                // was under way.
+                let here = self.cfg.map.map_position(&stylus.position_m);
+                self.target_s = self.seen.unwrap_or(here);
+                self.correction = self.clamp_correction(here - self.target_s);
+                if self.stage == 1 {
+                    self.stage = 0;
+                }
+            }
+            self.run_script(t_s, dt_s, stylus);
+        }
         let intended = self.target_s + self.wander_now;
         if let Some(slot) = self.history.get_mut(self.history_head) {
             *slot = (t_s, intended);
@@ -881,7 +919,7 @@ impl HandDriver for SimOperator {
         self.history_head = (self.history_head + 1) % HISTORY;
         // Visual correction, against the intention as old as what is seen.
         let lag_s = self.perception_lag_s();
-        if self.grip {
+        if self.grip && !waiting {
             if let (Some(seen), Some(then), Some(before)) = (
                 self.seen,
                 self.intended_ago(t_s - lag_s),

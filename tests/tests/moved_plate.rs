@@ -111,3 +111,67 @@ fn the_moved_plate_is_missed_corrected_and_entered_again() {
     assert_eq!(a.cycles, b.cycles);
     assert_eq!(a.corrections, b.corrections);
 }
+
+/// A skill that trips the safety layer on the moved plate (the plate also raised 4 mm, so the
+/// missed dip presses on it): the supervisor holds; the operator, seeing the miss, grips the
+/// stylus and engages from Hold, and once teleoperation has engaged guides the peg. That guidance
+/// is a correction (it starts where teleoperation engaged, not in Hold or aligning), the cell
+/// adapts to it, and the scenario goes on to recover.
+#[test]
+fn a_trip_on_the_moved_plate_is_corrected_from_hold() {
+    use reprise_runtime::tick::{Cause, Mode};
+    let dir = tempfile::tempdir().unwrap();
+    let mut opts = moved(dir.path());
+    opts.moved_plate.shift_m[1] = 0.004;
+    let s = demo::run(&opts, &mut |_| {}).unwrap();
+    let a = s.adaptation.clone().expect("the scenario's adaptation");
+    println!("{}", a.line());
+    let first = a.cycles.first().unwrap();
+    assert!(
+        first.cut_by_trip && !first.cut_by_takeover && first.holes < 4,
+        "the first cycle should end in a trip (if the learned skill no longer presses hard \
+         enough on the raised plate, raise it further): {:?}",
+        a.cycles
+    );
+    let log = read_log(a.logs.last().unwrap()).unwrap();
+    let changes: Vec<(f64, Mode, Mode, Cause)> = log
+        .frames
+        .iter()
+        .flat_map(|f| {
+            f.events.iter().filter_map(move |e| match *e {
+                Event::ModeChanged { from, to, cause } => Some((f.time_s(), from, to, cause)),
+                _ => None,
+            })
+        })
+        .collect();
+    let trip = changes
+        .iter()
+        .position(|c| matches!(c, (_, Mode::AutoRunning, Mode::Hold, Cause::Trip(_))))
+        .expect("a trip out of the autonomous run");
+    let (engage_s, ..) = changes[trip + 1..]
+        .iter()
+        .copied()
+        .find(|c| c.2 == Mode::TeleopEngaged)
+        .expect("engaged again after the trip");
+    assert!(
+        matches!(
+            changes.get(trip + 1),
+            Some((_, Mode::Hold, Mode::TeleopAligning, Cause::Command))
+        ),
+        "{changes:?}"
+    );
+    // The correction starts where teleoperation engaged; the adaptation decided on it.
+    let c = log.corrections();
+    let first_correction = c.first().expect("a correction");
+    let start_s = first_correction.span.start_time_ns as f64 * 1e-9;
+    assert!((start_s - engage_s).abs() < 2e-3, "{start_s} vs {engage_s}");
+    assert_eq!(
+        a.outcomes.first().map(|o| o.round),
+        Some(0),
+        "{:?}",
+        a.outcomes
+    );
+    assert!(a.corrections >= 1);
+    assert!(a.corrections_until_recovered.is_some(), "{:?}", a.cycles);
+    assert_eq!(a.cycles.last().map(|c| c.holes), Some(4));
+}

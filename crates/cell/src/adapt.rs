@@ -25,7 +25,7 @@ use reprise_learn::adapt::{
 };
 use reprise_learn::{learn, Demonstration, LearnOptions};
 use reprise_runtime::export::csv::{write_take_csv, Signal};
-use reprise_runtime::log::corrections::is_takeover;
+use reprise_runtime::log::CorrectionStarts;
 use reprise_runtime::log::Frame;
 use reprise_runtime::skill_versions::SkillVersions;
 use reprise_runtime::supervisor::SkillSlot;
@@ -733,17 +733,11 @@ impl OnlineWait {
     }
 }
 
-/// Whether `mode` is one of teleoperation's modes.
-fn is_teleop(mode: Mode) -> bool {
-    matches!(
-        mode,
-        Mode::TeleopEngaged | Mode::TeleopClutched | Mode::TeleopAligning
-    )
-}
 
 /// The recorder's observer of an online adaptation: it follows the run frame by frame (on the
-/// writer thread), collects every correction — a takeover until the supervisor leaves
-/// teleoperation, as [`reprise_runtime::log::corrections`] defines it, and every take marked
+/// writer thread), collects every correction — a takeover (or an engage from a Hold the skill
+/// tripped into) until the supervisor leaves teleoperation, as
+/// [`reprise_runtime::log::corrections`] defines it, and every take marked
 /// with the stylus button in teleoperation outside a takeover — and, as each closes, writes
 /// it as `DIR/STEM-correctionN.csv` or `DIR/STEM-takeN.csv` (the names and bytes
 /// `reprise export --takes` gives the same log) and submits it to the worker.
@@ -754,6 +748,7 @@ pub struct CorrectionCollector {
     stem: String,
     correction: Option<Vec<Frame>>,
     take: Option<Vec<Frame>>,
+    starts: CorrectionStarts,
     corrections: usize,
     takes: usize,
     errors: Vec<String>,
@@ -783,6 +778,7 @@ impl CorrectionCollector {
                 .to_owned(),
             correction: None,
             take: None,
+            starts: CorrectionStarts::default(),
             corrections: 0,
             takes: 0,
             errors: Vec::new(),
@@ -791,7 +787,7 @@ impl CorrectionCollector {
 
     /// One frame of the run, in order.
     pub fn push(&mut self, f: &Frame) {
-        if is_takeover(f) {
+        if self.starts.starts_at(f) {
             if let Some(frames) = self.correction.take() {
                 // A takeover inside a correction closes it and opens the next.
                 self.close("correction", frames);
@@ -800,7 +796,7 @@ impl CorrectionCollector {
             // A take marked inside a takeover is part of the correction.
             self.take = None;
         } else if let Some(frames) = self.correction.as_mut() {
-            if is_teleop(f.mode) {
+            if f.mode.is_teleop() {
                 frames.push(f.clone());
             } else if let Some(frames) = self.correction.take() {
                 self.close("correction", frames);
@@ -809,11 +805,11 @@ impl CorrectionCollector {
         match (&mut self.take, f.in_take) {
             (None, true) => {
                 self.take =
-                    (self.correction.is_none() && is_teleop(f.mode)).then(|| vec![f.clone()]);
+                    (self.correction.is_none() && f.mode.is_teleop()).then(|| vec![f.clone()]);
                 self.takes += 1;
             }
             (Some(frames), true) => {
-                if is_teleop(f.mode) {
+                if f.mode.is_teleop() {
                     frames.push(f.clone());
                 }
             }

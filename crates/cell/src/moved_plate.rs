@@ -18,8 +18,14 @@
 //!    `SkillSwapped` event in the log names the version and how it was made) and the
 //!    decision is logged as an `Adapted` event.
 //!
-//! Every autonomous cycle is scored against the moved plate: the complete ones, and the one the
-//! takeover cut short (scored up to the takeover: the holes it entered before the miss).
+//! When the skill trips the safety layer instead (the peg pressed on the moved plate beside a
+//! hole harder than the force limit), the supervisor holds the slave; the operator, seeing the
+//! miss, grips the stylus and engages from Hold, and once teleoperation has engaged guides the
+//! peg as after a takeover. That guidance is a correction too
+//! ([`reprise_runtime::log::corrections`]), and the round goes on as above.
+//!
+//! Every autonomous cycle is scored against the moved plate: the complete ones, and the one a
+//! takeover or a trip cut short (scored up to there: the holes it entered before the miss).
 
 use crate::adapt::{AdaptConfig, AdaptMode, OnlineAdapt, Outcome};
 use crate::analysis::{autonomous_runs, holes_per_window, AutonomousRun};
@@ -95,6 +101,10 @@ pub struct AdaptedCycle {
     pub round: u32,
     /// Whether the operator's takeover cut it short.
     pub cut_by_takeover: bool,
+    /// Whether a trip of the safety layer cut it short (summaries written before this field
+    /// existed read back as `false`).
+    #[serde(default)]
+    pub cut_by_trip: bool,
 }
 
 /// What became of one correction.
@@ -193,21 +203,36 @@ fn script(
     s
 }
 
+/// What cut an autonomous cycle short.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Cut {
+    No,
+    Takeover,
+    Trip,
+}
+
 /// Holes per cycle of one autonomous run: the complete cycles of `period_s`, then, when a
-/// takeover ended the run, the cycle it cut short; with the time of each cycle's middle from
-/// the run's start, s, and whether it was cut.
+/// takeover or a trip ended the run, the cycle it cut short; with the time of each cycle's
+/// middle from the run's start, s, and what cut it ([`Cut`]).
 fn run_cycles(
     run: &AutonomousRun<'_>,
     period_s: f64,
     world: &WorldConfig,
-) -> Result<Vec<(usize, f64, bool)>> {
+) -> Result<Vec<(usize, f64, Cut)>> {
     let full = holes_per_window(&run.frames, period_s, world)?;
-    let mut out: Vec<(usize, f64, bool)> = full
+    let mut out: Vec<(usize, f64, Cut)> = full
         .iter()
         .enumerate()
-        .map(|(i, h)| (*h, (i as f64 + 0.5) * period_s, false))
+        .map(|(i, h)| (*h, (i as f64 + 0.5) * period_s, Cut::No))
         .collect();
-    if run.ended_by == "takeover" {
+    let cut = if run.ended_by == "takeover" {
+        Cut::Takeover
+    } else if run.ended_by.starts_with("trip") {
+        Cut::Trip
+    } else {
+        Cut::No
+    };
+    if cut != Cut::No {
         let t0 = run.frames.first().map(|f| f.time_ns).unwrap_or(0);
         let from_s = full.len() as f64 * period_s;
         let rest: Vec<&&Frame> = run
@@ -221,7 +246,7 @@ fn run_cycles(
             let s = score_trajectory(&t, &p, world, &ScoreConfig::default())?;
             let span_s = t.last().copied().unwrap_or(0.0) - t.first().copied().unwrap_or(0.0);
             let mid = from_s + span_s / 2.0;
-            out.push((s.distinct_holes, mid, true));
+            out.push((s.distinct_holes, mid, cut));
         }
     }
     Ok(out)
@@ -310,7 +335,7 @@ pub fn run(
             originals: learned.demos,
             learn_options: learned.learn_options.clone(),
         }),
-        HandOver::new(&vec![cycles; rounds as usize]),
+        HandOver::new(&vec![cycles; rounds as usize]).engaging_from_hold(),
         &log_path,
         "reprise demo: moved plate",
         progress,
@@ -344,7 +369,8 @@ pub fn run(
                 skill_version: version,
                 adapted: (version > 1).then(|| method.as_str().to_owned()),
                 round: round as u32,
-                cut_by_takeover: cut,
+                cut_by_takeover: cut == Cut::Takeover,
+                cut_by_trip: cut == Cut::Trip,
             });
         }
     }

@@ -135,11 +135,9 @@ impl SkillRun {
 }
 
 /// Is `mode` one of the supervisor's autonomous modes (starting, running, finishing)?
+/// ([`Mode::is_autonomous`].)
 pub fn is_autonomous(mode: Mode) -> bool {
-    matches!(
-        mode,
-        Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
-    )
+    mode.is_autonomous()
 }
 
 /// What a driver may do from inside the loop: command the supervisor, end the session.
@@ -181,13 +179,23 @@ impl Driver for Idle {
 /// has let go of the stylus in engaged teleoperation, `Command::Start { cycles }` (as the command
 /// socket sends it); the operator takes the slave back by moving the stylus (a takeover, in the
 /// operator's script) or the skill finishes; the session ends when the last hand-over has ended.
+/// A hand-over that ends in a trip ends there unless [`HandOver::engaging_from_hold`] is set.
 #[derive(Debug, Clone)]
 pub struct HandOver {
     cycles: Vec<u32>,
     next: usize,
     stage: HandOverStage,
     engage_when_disabled: bool,
+    engage_from_hold: bool,
+    /// Ticks until the next `engage` may be sent from Hold.
+    engage_wait: u32,
+    /// In Hold, or aligning out of it.
+    after_hold: bool,
 }
+
+/// Ticks between two `engage` commands sent from Hold while the operator grips the stylus
+/// (one is refused while the trip's condition lasts).
+const ENGAGE_RETRY_TICKS: u32 = 500;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum HandOverStage {
@@ -207,7 +215,21 @@ impl HandOver {
             next: 0,
             stage: HandOverStage::Waiting,
             engage_when_disabled: false,
+            engage_from_hold: false,
+            engage_wait: 0,
+            after_hold: false,
         }
+    }
+
+    /// Also send `engage` when the supervisor is in Hold and the operator grips the stylus: the
+    /// operator, having seen the skill trip, takes the slave back from Hold (as they would press
+    /// the console's engage). The teleoperation that follows is a correction
+    /// ([`reprise_runtime::log::corrections`]), and the next hand-over starts when they let go.
+    /// Meanwhile the console tells a simulated operator that the slave waits
+    /// ([`OperatorTruth::set_slave_waits`]) until teleoperation has engaged.
+    pub fn engaging_from_hold(mut self) -> Self {
+        self.engage_from_hold = true;
+        self
     }
 
     /// Also send `engage` whenever the supervisor waits in Disabled (a configuration whose
@@ -221,6 +243,15 @@ impl HandOver {
 impl Driver for HandOver {
     fn tick(&mut self, out: &TickOutput, operator: Option<&OperatorTruth>, ctl: &DriverControl) {
         let auto = is_autonomous(out.mode);
+        if self.engage_from_hold {
+            self.after_hold =
+                out.mode == Mode::Hold || (self.after_hold && out.mode == Mode::TeleopAligning);
+            if let Some(op) = operator {
+                if op.slave_waits() != self.after_hold {
+                    op.set_slave_waits(self.after_hold);
+                }
+            }
+        }
         match self.stage {
             HandOverStage::Waiting => {
                 let let_go = operator.is_some_and(|t| !t.gripping());
@@ -234,7 +265,13 @@ impl Driver for HandOver {
                     }
                 } else if self.engage_when_disabled && out.mode == Mode::Disabled {
                     let _ = ctl.send(Command::Engage);
+                } else if self.engage_from_hold && out.mode == Mode::Hold && !let_go {
+                    let gripping = operator.is_some_and(OperatorTruth::gripping);
+                    if gripping && self.engage_wait == 0 && ctl.send(Command::Engage) {
+                        self.engage_wait = ENGAGE_RETRY_TICKS;
+                    }
                 }
+                self.engage_wait = self.engage_wait.saturating_sub(1);
             }
             HandOverStage::Started if auto => self.stage = HandOverStage::Autonomous,
             HandOverStage::Autonomous if !auto => {

@@ -5,7 +5,8 @@
 //! `cargo run --release -p reprise-learn --example fidelity [-- SEEDS [RATE_HZ]]`; the set is
 //! chosen by `SYNTH=default` (the recovery set), `plain`, `nohover`, `noseg` (parts of the
 //! harder set), `lowwander` (the harder set with the recovery set's 0.7 mm wander) or `one` (the
-//! reference alone); unset: the harder set.
+//! reference alone); unset: the harder set. `ONLY=N` runs the first N variants, `PICK=a,b` the
+//! variants whose names contain `a` or `b`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use reprise_learn::synth::{
@@ -60,11 +61,14 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
         }
         o
     };
+    let mut smooth_2 = ours.clone();
+    smooth_2.em.path_smooth = 2;
     let mut k100 = retime_k.clone();
     k100.em.components = ComponentChoice::Fixed(100);
     vec![
         ("default", ours.clone()),
         ("each take's own forcing terms", each),
+        ("path smoothing ±2 samples (before)", smooth_2),
         ("no realignment on the mean path", em_only),
         ("one realignment pass", one_pass),
         ("three realignment passes", three_passes),
@@ -95,7 +99,11 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(usize::MAX);
-    for (name, opts) in variants().into_iter().take(only) {
+    let pick = std::env::var("PICK").ok();
+    for (name, opts) in variants().into_iter().take(only).filter(|(n, _)| {
+        pick.as_deref()
+            .is_none_or(|p| p.split(',').any(|p| n.contains(p)))
+    }) {
         let (mut lm, mut ph, mut rms, mut dip) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         for seed in 0..seeds {
             let mut so = SynthOptions::realistic();

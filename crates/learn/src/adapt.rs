@@ -597,6 +597,8 @@ pub fn register_corrections(
                 max_step: PathSettings::max_step_for(opts.max_speed, nominal),
                 clip_nats: opts.clip_nats,
                 max_cycles: ((span_s / period * opts.max_speed).ceil() as usize + 1).clamp(1, 64),
+                // The re-registration keeps the light smoothing it was measured with.
+                smooth_half: 2,
             },
             back: vec![0.0; obs.len() * 3],
             pred: vec![[0.0; 3]; obs.len()],

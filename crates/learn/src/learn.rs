@@ -221,6 +221,7 @@ fn realign_on_mean_path(
         max_step: PathSettings::max_step_for(max_speed, nominal),
         clip_nats,
         max_cycles: 8,
+        smooth_half: opts.em.path_smooth,
     };
     for pass in 0..opts.realign_passes {
         // The first pass aligns on a mean path that favours the reference: phase-EM's

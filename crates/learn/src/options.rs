@@ -211,6 +211,9 @@ impl Default for LearnOptions {
     }
 }
 
+/// Our [`PhaseEmOptions::path_smooth`] for rhythmic skills, samples (±0.1 s at 50 Hz).
+pub const RHYTHMIC_PATH_SMOOTH: usize = 5;
+
 impl LearnOptions {
     /// Our defaults for `kind` (docs/method.md).
     pub fn new(kind: SkillKind) -> Self {
@@ -229,6 +232,14 @@ impl LearnOptions {
                 align_on: match kind {
                     SkillKind::Rhythmic => AlignOn::PositionsAndDirection,
                     SkillKind::Discrete => AlignOn::Everything,
+                },
+                // ±0.1 s on the 50 Hz grid: the path search squeezes short movements of the
+                // takes onto a fraction of the reference's span of them, and the squeezed dips
+                // come out shallow in the mean path (docs/method.md, "Smoothing the found
+                // path").
+                path_smooth: match kind {
+                    SkillKind::Rhythmic => RHYTHMIC_PATH_SMOOTH,
+                    SkillKind::Discrete => PhaseEmOptions::default().path_smooth,
                 },
                 ..PhaseEmOptions::default()
             },
@@ -302,6 +313,13 @@ impl LearnOptions {
             return bad(format!(
                 "discrete_s_end {} must be in (0, 1)",
                 self.discrete_s_end
+            ));
+        }
+        if self.em.path_smooth > crate::phase_em::MAX_PATH_SMOOTH {
+            return bad(format!(
+                "em.path_smooth {} samples must be at most {}",
+                self.em.path_smooth,
+                crate::phase_em::MAX_PATH_SMOOTH
             ));
         }
         if !self.take_weights.is_empty() && self.method != Method::EmDmp {

@@ -93,6 +93,13 @@ fn align_on_before_option() -> AlignOn {
     AlignOn::Everything
 }
 
+/// Largest [`PhaseEmOptions::path_smooth`], samples.
+pub const MAX_PATH_SMOOTH: usize = 1000;
+
+fn path_smooth_before_option() -> usize {
+    2
+}
+
 /// How many components.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum ComponentChoice {
@@ -133,6 +140,12 @@ pub struct PhaseEmOptions {
     /// learned with.
     #[serde(default = "align_on_before_option")]
     pub align_on: AlignOn,
+    /// Half-width, in samples of the learning grid, of the moving average that turns the
+    /// monotone-path update's staircase of grid points into each take's phase (in phase-EM and
+    /// in the realignment on the mean path); at most [`MAX_PATH_SMOOTH`]. Settings recorded
+    /// before this field existed read back as 2, what they were learned with.
+    #[serde(default = "path_smooth_before_option")]
+    pub path_smooth: usize,
     /// Number of components.
     pub components: ComponentChoice,
     /// GMM initialisation.
@@ -162,6 +175,7 @@ impl Default for PhaseEmOptions {
                 max_speed: 3.0,
             },
             align_on: AlignOn::Everything,
+            path_smooth: path_smooth_before_option(),
             components: ComponentChoice::Bic {
                 min: 20,
                 max: 60,
@@ -424,6 +438,7 @@ pub fn phase_em_weighted(
             max_step: PathSettings::max_step_for(max_speed, nominal),
             clip_nats,
             max_cycles: 8,
+            smooth_half: opts.path_smooth,
         }
     };
 

@@ -35,6 +35,9 @@ pub struct PathSettings {
     pub clip_nats: f64,
     /// Largest number of cycles a rhythmic take may span.
     pub max_cycles: usize,
+    /// Half-width, in samples, of the moving average that turns the found staircase of grid
+    /// points into a progress.
+    pub smooth_half: usize,
 }
 
 impl PathSettings {
@@ -427,9 +430,9 @@ pub fn best_path_through(
                 j -= back[t * nu + j] as usize;
             }
         }
-        // Light smoothing of the staircase (a moving average keeps it non-decreasing).
+        // Smoothing of the staircase (a moving average keeps it non-decreasing).
         let raw: Vec<f64> = idx.iter().map(|&j| j as f64).collect();
-        let h = 2usize;
+        let h = settings.smooth_half;
         let smooth: Vec<f64> = (0..n)
             .map(|t| {
                 let a = t.saturating_sub(h);

@@ -228,6 +228,7 @@ mod tests {
             max_step: 8,
             clip_nats: 8.0,
             max_cycles: 8,
+            smooth_half: 2,
         };
         let progress = vec![ru.clone(), guess.clone()];
         let out = realign(&template, &[&reference, &take], &progress, 0, &settings);

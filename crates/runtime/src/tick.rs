@@ -90,6 +90,22 @@ impl Mode {
             Mode::Hold => "hold",
         }
     }
+
+    /// One of autonomous execution's modes (starting, running, finishing).
+    pub fn is_autonomous(self) -> bool {
+        matches!(
+            self,
+            Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing
+        )
+    }
+
+    /// One of teleoperation's modes (aligning, engaged, clutched).
+    pub fn is_teleop(self) -> bool {
+        matches!(
+            self,
+            Mode::TeleopEngaged | Mode::TeleopClutched | Mode::TeleopAligning
+        )
+    }
 }
 
 /// Why the supervisor changed mode.

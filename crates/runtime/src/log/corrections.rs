@@ -4,8 +4,10 @@
 //! A correction starts at the tick whose frame carries a
 //! [`ModeChanged`](crate::Event::ModeChanged) event with cause
 //! [`Takeover`](crate::tick::Cause::Takeover) (the operator moved or pushed the master while the
-//! skill ran) and runs over every following frame in teleoperation (engaged, clutched or
-//! aligning). It ends at the last teleoperation frame before the supervisor leaves
+//! skill ran), or at the tick that engages teleoperation (after its alignment) out of a Hold
+//! the safety layer tripped into while the skill ran (the operator, having seen the skill trip,
+//! engaged to put it right), and runs over every following frame in teleoperation (engaged,
+//! clutched or aligning). It ends at the last teleoperation frame before the supervisor leaves
 //! teleoperation: the hand-back to the skill (an autonomous mode), a hold, or anything else
 //! ([`CorrectionEnd`]); a correction still open when the log ends is kept. A correction is
 //! exported exactly like a demonstration take (`reprise export --takes`).
@@ -39,13 +41,6 @@ pub struct Correction {
     pub ended_by: CorrectionEnd,
 }
 
-/// Whether `mode` is one of teleoperation's modes.
-fn is_teleop(mode: Mode) -> bool {
-    matches!(
-        mode,
-        Mode::TeleopEngaged | Mode::TeleopClutched | Mode::TeleopAligning
-    )
-}
 
 /// Whether the frame's events include a takeover.
 pub fn is_takeover(f: &Frame) -> bool {
@@ -60,12 +55,51 @@ pub fn is_takeover(f: &Frame) -> bool {
     })
 }
 
+
+/// Decides, frame by frame, where corrections start (module docs): at a takeover, or where
+/// teleoperation engages (aligned) out of a Hold that a trip during autonomous execution
+/// caused.
+#[derive(Debug, Default, Clone)]
+pub struct CorrectionStarts {
+    /// In a Hold that a trip caused while the skill ran.
+    after_auto_trip: bool,
+}
+
+impl CorrectionStarts {
+    /// Whether a correction starts at `f` (the frames fed in order).
+    pub fn starts_at(&mut self, f: &Frame) -> bool {
+        let mut starts = false;
+        for e in f.events.iter() {
+            if let Event::ModeChanged { from, to, cause } = *e {
+                match cause {
+                    Cause::Takeover => starts = true,
+                    Cause::Trip(_) if from.is_autonomous() && to == Mode::Hold => {
+                        self.after_auto_trip = true;
+                    }
+                    // Aligning is not yet the operator's motion: the slave waits for the
+                    // master there.
+                    _ if to == Mode::TeleopEngaged && self.after_auto_trip => {
+                        starts = true;
+                        self.after_auto_trip = false;
+                    }
+                    _ => {}
+                }
+                if !(to == Mode::Hold || to == Mode::TeleopAligning) {
+                    self.after_auto_trip = false;
+                }
+            }
+        }
+        starts
+    }
+}
+
 /// Finds corrections in a stream of frames.
 #[derive(Debug, Default)]
 pub struct CorrectionScanner {
     spans: TakeScanner,
     ends: Vec<CorrectionEnd>,
     open: bool,
+    starts: CorrectionStarts,
 }
 
 impl CorrectionScanner {
@@ -76,9 +110,9 @@ impl CorrectionScanner {
 
     /// Feed the frame at position `index` of the log.
     pub fn push(&mut self, index: usize, f: &Frame) {
-        if is_takeover(f) {
+        if self.starts.starts_at(f) {
             self.open = true;
-        } else if self.open && !is_teleop(f.mode) {
+        } else if self.open && !f.mode.is_teleop() {
             self.open = false;
             self.ends.push(match f.mode {
                 Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing => {
@@ -183,6 +217,48 @@ mod tests {
                 c[2].span.index
             ),
             (14, 14, CorrectionEnd::LogEnd, 2)
+        );
+    }
+
+    /// A frame of `to` with the mode change into it from `from` by `cause`.
+    fn change(tick: u64, from: Mode, to: Mode, cause: Cause) -> Frame {
+        let mut f = frame(tick, to, false);
+        f.events.push(Event::ModeChanged { from, to, cause });
+        f
+    }
+
+    #[test]
+    fn an_engage_out_of_a_hold_the_skill_tripped_into_starts_a_correction_once_aligned() {
+        use crate::tick::TripReason;
+        use Mode::*;
+        let trip = Cause::Trip(TripReason::Force);
+        let frames = vec![
+            frame(0, AutoRunning, false),
+            change(1, AutoRunning, Hold, trip),
+            frame(2, Hold, false),
+            change(3, Hold, TeleopAligning, Cause::Command),
+            // Tripped again while aligning: still the skill's trip being put right.
+            change(4, TeleopAligning, Hold, trip),
+            change(5, Hold, TeleopAligning, Cause::Command),
+            change(6, TeleopAligning, TeleopEngaged, Cause::Aligned),
+            frame(7, TeleopEngaged, false),
+            change(8, TeleopEngaged, AutoStarting, Cause::Command),
+            // A trip in teleoperation, and the engage after it, are not the skill's.
+            change(9, AutoStarting, TeleopEngaged, Cause::Takeover),
+            change(10, TeleopEngaged, Hold, trip),
+            change(11, Hold, TeleopAligning, Cause::Command),
+            change(12, TeleopAligning, TeleopEngaged, Cause::Aligned),
+            frame(13, TeleopEngaged, false),
+        ];
+        let c = find_corrections(&frames);
+        assert_eq!(c.len(), 2, "{c:?}");
+        assert_eq!(
+            (c[0].span.first_frame, c[0].span.last_frame, c[0].ended_by),
+            (6, 7, CorrectionEnd::HandBack)
+        );
+        assert_eq!(
+            (c[1].span.first_frame, c[1].span.last_frame, c[1].ended_by),
+            (9, 9, CorrectionEnd::Hold)
         );
     }
 

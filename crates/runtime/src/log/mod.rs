@@ -19,7 +19,7 @@ mod reader;
 pub mod takes;
 mod trailer;
 
-pub use corrections::{find_corrections, Correction, CorrectionEnd};
+pub use corrections::{find_corrections, Correction, CorrectionEnd, CorrectionStarts};
 pub use error::LogError;
 pub use frame::Frame;
 pub use header::{software_version, LogHeader};
