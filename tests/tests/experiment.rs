@@ -114,7 +114,7 @@ fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
     );
     assert!(m.error.is_none() && m.completed, "{m:?}");
     assert_eq!(m.holes, 4);
-    // Measured 8.3 mm beyond the insertion threshold and 0.003 rad.
+    // Measured 8.3 mm beyond the insertion threshold and 0.009 rad.
     assert!(m.shallowest_depth_margin_m.unwrap() >= 0.003, "{m:?}");
     assert!(m.landmark_rms_rad.unwrap() <= 0.02, "{m:?}");
 }

@@ -14,7 +14,7 @@ use reprise_runtime::Event;
 
 fn moved(out: &std::path::Path) -> DemoOptions {
     DemoOptions {
-        seed: 2,
+        seed: 1,
         cycles: 1,
         out_dir: out.to_path_buf(),
         network: false,
@@ -122,6 +122,7 @@ fn a_trip_on_the_moved_plate_is_corrected_from_hold() {
     use reprise_runtime::tick::{Cause, Mode};
     let dir = tempfile::tempdir().unwrap();
     let mut opts = moved(dir.path());
+    opts.seed = 2;
     opts.moved_plate.shift_m[1] = 0.004;
     let s = demo::run(&opts, &mut |_| {}).unwrap();
     let a = s.adaptation.clone().expect("the scenario's adaptation");

@@ -733,7 +733,6 @@ impl OnlineWait {
     }
 }
 
-
 /// The recorder's observer of an online adaptation: it follows the run frame by frame (on the
 /// writer thread), collects every correction — a takeover (or an engage from a Hold the skill
 /// tripped into) until the supervisor leaves teleoperation, as

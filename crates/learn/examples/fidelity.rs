@@ -18,11 +18,12 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     let ours = LearnOptions::default();
     let mut each = ours.clone();
     each.forcing = ForcingTargets::EachTake;
-    let mean_path = |bandwidth_s: f64, component_spacing_s: f64| {
+    let mean_path = |bandwidth_s: f64, component_spacing_s: f64, local_quadratic: bool| {
         let mut o = ours.clone();
         o.forcing = ForcingTargets::MeanPath {
             bandwidth_s,
             component_spacing_s,
+            local_quadratic,
         };
         o
     };
@@ -76,9 +77,17 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
         ("learning grid 100 Hz", rate_100),
         ("phase-EM on forcing terms and positions", everything),
         ("both (the default before)", before),
-        ("mean path, one component per 0.05 s", mean_path(0.03, 0.05)),
-        ("mean path, 15 ms kernel", mean_path(0.015, 0.1)),
-        ("mean path, 60 ms kernel", mean_path(0.06, 0.1)),
+        (
+            "mean path, one component per 0.05 s",
+            mean_path(0.03, 0.05, true),
+        ),
+        ("mean path, 15 ms kernel", mean_path(0.015, 0.1, true)),
+        ("mean path, 45 ms kernel", mean_path(0.045, 0.1, true)),
+        ("mean path, 60 ms kernel", mean_path(0.06, 0.1, true)),
+        (
+            "mean path, local line (before)",
+            mean_path(0.03, 0.1, false),
+        ),
         ("phase-EM on positions only", positions),
         ("re-timed forcing terms", retime),
         ("re-timed, BIC over 40..80", retime_k.clone()),

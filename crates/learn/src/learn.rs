@@ -172,7 +172,14 @@ fn mean_path(
         })
         .collect();
     let periodic = opts.kind == SkillKind::Rhythmic;
-    let path = MeanPath::fit(&takes, nd, bandwidth, periodic)?;
+    let quadratic = matches!(
+        opts.forcing,
+        ForcingTargets::MeanPath {
+            local_quadratic: true,
+            ..
+        }
+    );
+    let path = MeanPath::fit(&takes, nd, bandwidth, periodic, quadratic)?;
     Ok((path, positions))
 }
 

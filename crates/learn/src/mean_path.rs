@@ -9,9 +9,10 @@
 //! forcing terms at one phase over- or undershoots the dips (docs/method.md, "Mean-path forcing
 //! terms").
 //!
-//! `x̄` is a local-linear kernel regression of the samples' positions on their progress (a
-//! Gaussian kernel, circular for rhythmic skills), evaluated on an even grid; its derivatives
-//! are cubic Savitzky–Golay derivatives along that grid.
+//! `x̄` is a local-polynomial (quadratic by default, or linear) kernel regression of the
+//! samples' positions on their progress (a Gaussian kernel, circular for rhythmic skills),
+//! evaluated on an even grid; its derivatives are cubic Savitzky–Golay derivatives along that
+//! grid.
 
 use crate::error::{LearnError, Result};
 use crate::preprocess::SavitzkyGolay;
@@ -49,12 +50,14 @@ impl MeanPath {
     /// (progress units). Each take is first regressed on its own; at every grid point the takes
     /// present there are averaged by their weights, so a take that lingers at a phase (a pause,
     /// a hover) counts once, as every other take. `periodic`: progress is taken modulo 1 and
-    /// the path closes on itself; otherwise progress is clamped to `[0, 1]`.
+    /// the path closes on itself; otherwise progress is clamped to `[0, 1]`. `quadratic`: each
+    /// take's regression is a local parabola, else a local line.
     pub(crate) fn fit(
         takes: &[TakeSamples<'_>],
         dof: usize,
         bandwidth: f64,
         periodic: bool,
+        quadratic: bool,
     ) -> Result<Self> {
         if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < 0.25) {
             return Err(LearnError::InvalidOption(format!(
@@ -73,8 +76,8 @@ impl MeanPath {
         let mut num = vec![0.0; GRID * dof];
         let mut den = vec![0.0; GRID];
         let mut xj = vec![0.0; dof];
-        // The kernel sums of `x` and `d·x` per DOF, reused at every grid point.
-        let mut sums = vec![0.0; 2 * dof];
+        // The kernel sums of `x`, `z·x` and `z²·x` per DOF, reused at every grid point.
+        let mut sums = vec![0.0; 3 * dof];
         for take in takes {
             if !(take.w > 0.0 && take.w.is_finite()) {
                 continue;
@@ -120,9 +123,9 @@ impl MeanPath {
             let us: Vec<f64> = pts.iter().map(|p| p.0).collect();
             for g in 0..GRID {
                 let ug = g as f64 * du;
-                let Some(presence) =
-                    local_linear(&pts, &us, ug, bandwidth, periodic, &mut sums, &mut xj)
-                else {
+                let Some(presence) = local_poly(
+                    &pts, &us, ug, bandwidth, periodic, quadratic, &mut sums, &mut xj,
+                ) else {
                     continue;
                 };
                 let wp = take.w * presence;
@@ -203,25 +206,33 @@ impl MeanPath {
     }
 }
 
-/// Local-linear Gaussian-kernel estimate at `ug` from `pts` (sorted by progress `us`) into
-/// `out` (one value per DOF; `sums`, twice that many, is scratch); returns how fully the take
-/// is present there (in `[0, 1]`), or `None` when no sample is within reach.
-fn local_linear(
+/// Local-polynomial Gaussian-kernel estimate at `ug` from `pts` (sorted by progress `us`) into
+/// `out` (one value per DOF; `sums`, three times that many, is scratch): a local parabola when
+/// `quadratic` (it does not cut a dip's bottom by its curvature, as a local line does by about
+/// half the curvature times the squared kernel width), else a local line; either falls back to
+/// the lower degree where the samples do not determine it. Returns how fully the take is present
+/// there (in `[0, 1]`), or `None` when no sample is within reach.
+#[allow(clippy::too_many_arguments)]
+fn local_poly(
     pts: &[(f64, &[f64], f64)],
     us: &[f64],
     ug: f64,
     bandwidth: f64,
     periodic: bool,
+    quadratic: bool,
     sums: &mut [f64],
     out: &mut [f64],
 ) -> Option<f64> {
     let dof = out.len();
     let reach = 4.0 * bandwidth;
-    let inv2h2 = 0.5 / (bandwidth * bandwidth);
-    let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
-    let (t0, t1) = sums.split_at_mut(dof);
+    // Offsets in kernel widths, so the moments stay well scaled.
+    let inv_h = 1.0 / bandwidth;
+    let mut s = [0.0f64; 5];
+    let (t0, rest) = sums.split_at_mut(dof);
+    let (t1, t2) = rest.split_at_mut(dof);
     t0.fill(0.0);
     t1.fill(0.0);
+    t2.fill(0.0);
     let shifts: &[f64] = if periodic { &[-1.0, 0.0, 1.0] } else { &[0.0] };
     for &shift in shifts {
         let lo = ug - reach - shift;
@@ -234,34 +245,49 @@ fn local_linear(
             if u > hi {
                 break;
             }
-            let d = u + shift - ug;
-            let k = (-d * d * inv2h2).exp();
-            let kr = k * weight;
-            s0 += kr;
-            s1 += kr * d;
-            s2 += kr * d * d;
+            let z = (u + shift - ug) * inv_h;
+            let kr = (-0.5 * z * z).exp() * weight;
+            let z2 = z * z;
+            s[0] += kr;
+            s[1] += kr * z;
+            s[2] += kr * z2;
+            s[3] += kr * z2 * z;
+            s[4] += kr * z2 * z2;
             for c in 0..dof {
-                t0[c] += kr * x[c];
-                t1[c] += kr * d * x[c];
+                let v = kr * x[c];
+                t0[c] += v;
+                t1[c] += v * z;
+                t2[c] += v * z2;
             }
         }
     }
-    if !(s0 > 0.0) {
+    if !(s[0] > 0.0) {
         return None;
     }
-    let det = s0 * s2 - s1 * s1;
-    let linear = det > 1e-9 * s0 * s2;
+    // First row of the inverse moment matrix (the intercept's weights).
+    let c00 = s[2] * s[4] - s[3] * s[3];
+    let c01 = s[2] * s[3] - s[1] * s[4];
+    let c02 = s[1] * s[3] - s[2] * s[2];
+    let det3 = s[0] * c00 + s[1] * c01 + s[2] * c02;
+    let det2 = s[0] * s[2] - s[1] * s[1];
+    let fit = if quadratic && det3 > 1e-9 * s[0] * s[2] * s[4] {
+        2
+    } else if det2 > 1e-9 * s[0] * s[2] {
+        1
+    } else {
+        0
+    };
     for c in 0..dof {
-        out[c] = if linear {
-            (s2 * t0[c] - s1 * t1[c]) / det
-        } else {
-            t0[c] / s0
+        out[c] = match fit {
+            2 => (c00 * t0[c] + c01 * t1[c] + c02 * t2[c]) / det3,
+            1 => (s[2] * t0[c] - s[1] * t1[c]) / det2,
+            _ => t0[c] / s[0],
         };
     }
     // Presence: the share of the kernel's mass the take covers (1 where it passes once, ramped
     // at its ends), so a take counts as much as every other wherever it is present.
     let mass = bandwidth * (2.0 * std::f64::consts::PI).sqrt();
-    Some((s0 / mass).min(1.0))
+    Some((s[0] / mass).min(1.0))
 }
 
 /// Grid points without data take the linear interpolation of the nearest valid ones on each
@@ -331,7 +357,7 @@ mod tests {
             .iter()
             .map(|(u, x)| TakeSamples { u, x, w: 1.0 })
             .collect();
-        let mp = MeanPath::fit(&takes, 1, 0.004, true).unwrap();
+        let mp = MeanPath::fit(&takes, 1, 0.004, true, false).unwrap();
         for k in 0..50 {
             let u = k as f64 / 50.0 + 0.003;
             let (x, d1, d2) = mp.at(u, 0);
@@ -368,7 +394,7 @@ mod tests {
                 w: 3.0,
             },
         ];
-        let mp = MeanPath::fit(&takes, 1, 0.002, true).unwrap();
+        let mp = MeanPath::fit(&takes, 1, 0.002, true, false).unwrap();
         let (x, _, _) = mp.at(0.4, 0);
         assert!((x - 0.75).abs() < 1e-3, "{x}");
         let (x, _, _) = mp.at(0.8, 0);
@@ -378,8 +404,31 @@ mod tests {
             .map(|k| mp.at(0.15 + k as f64 * 1e-4, 0).1.abs())
             .fold(0.0, f64::max);
         assert!(worst < 3.0 * 0.75 / END_RAMP, "slope {worst}");
-        assert!(MeanPath::fit(&takes[..0], 1, 0.002, true).is_err());
-        assert!(MeanPath::fit(&takes, 1, 0.0, true).is_err());
+        assert!(MeanPath::fit(&takes[..0], 1, 0.002, true, false).is_err());
+        assert!(MeanPath::fit(&takes, 1, 0.0, true, false).is_err());
+    }
+
+    #[test]
+    fn a_local_parabola_keeps_a_narrow_dip_deep() {
+        // A dip 0.01 cycle wide (standard deviation) and a kernel of 0.004: a local line cuts
+        // the bottom by about half the curvature times the squared kernel width (8 %).
+        let u: Vec<f64> = (0..4000).map(|i| i as f64 / 4000.0).collect();
+        let x: Vec<f64> = u
+            .iter()
+            .map(|u| -(-((u - 0.5) / 0.01).powi(2) / 2.0).exp())
+            .collect();
+        let takes = [TakeSamples {
+            u: &u,
+            x: &x,
+            w: 1.0,
+        }];
+        let bottom = |quadratic| {
+            let mp = MeanPath::fit(&takes, 1, 0.004, true, quadratic).unwrap();
+            mp.at(0.5, 0).0
+        };
+        let (line, parabola) = (bottom(false) + 1.0, bottom(true) + 1.0);
+        assert!(line > 0.05, "the local line cuts the bottom: {line}");
+        assert!(parabola.abs() < 0.2 * line, "{parabola} vs {line}");
     }
 
     #[test]
@@ -397,7 +446,7 @@ mod tests {
             x: &x,
             w: 1.0,
         }];
-        let mp = MeanPath::fit(&takes, dof, 0.01, false).unwrap();
+        let mp = MeanPath::fit(&takes, dof, 0.01, false, false).unwrap();
         for c in 0..dof {
             let (v, d1, _) = mp.at(0.5, c);
             assert!((v - 0.5 * c as f64).abs() < 1e-6, "DOF {c}: {v}");

@@ -119,6 +119,12 @@ pub enum ForcingTargets {
         /// many seconds of the reference's cycle (20 to 200 components), unless the number of
         /// components is fixed (`PhaseEmOptions::components`); in [0.01, 10].
         component_spacing_s: f64,
+        /// Fit a local parabola under the kernel (`true`) rather than a local line: a line
+        /// cuts a dip's bottom by about half its curvature times the squared kernel width
+        /// (docs/method.md, "Mean-path forcing terms"). Settings recorded before this field
+        /// existed read back as `false`, what they were learned with.
+        #[serde(default)]
+        local_quadratic: bool,
     },
 }
 
@@ -130,11 +136,12 @@ impl Default for ForcingTargets {
 }
 
 impl ForcingTargets {
-    /// Our default for rhythmic skills: the mean path with a 30 ms kernel, one component per
-    /// 0.1 s.
+    /// Our default for rhythmic skills: the mean path, a local parabola under a 30 ms kernel,
+    /// one component per 0.1 s.
     pub const MEAN_PATH: ForcingTargets = ForcingTargets::MeanPath {
         bandwidth_s: 0.03,
         component_spacing_s: 0.1,
+        local_quadratic: true,
     };
 
     /// Components of the model that encodes a mean path's forcing term for a reference period
@@ -331,6 +338,7 @@ impl LearnOptions {
         if let ForcingTargets::MeanPath {
             bandwidth_s,
             component_spacing_s,
+            ..
         } = self.forcing
         {
             if !(bandwidth_s > 0.0 && bandwidth_s <= 1.0) {

@@ -206,6 +206,7 @@ mod tests {
             2,
             0.002,
             true,
+            true,
         )
         .unwrap();
         let template = Template::new(&path, 2, 1024, period, v0);

@@ -243,6 +243,7 @@ fn rhythmic_skills_encode_the_mean_path_and_the_paper_refuses_it() {
         forcing: ForcingTargets::MeanPath {
             bandwidth_s: 0.0,
             component_spacing_s: 0.1,
+            local_quadratic: true,
         },
         ..LearnOptions::default()
     };

@@ -25,12 +25,11 @@ fn dips_of_every_take_land_on_the_reference_phase_and_the_reproduction_follows_t
     assert!(e.dips >= 6, "too few dips compared: {e:?}");
     assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
     assert!(f.dip_errors.len() >= 8, "two cycles of four dips");
-    // The goal for the cycle: 1.5 mm RMS from the takes' median (measured 0.69 mm on this
-    // seed). The dips: the goal is 1.5 mm, not met on this seed yet (measured 0.8–2.3 mm
-    // shallow; docs/method.md), so this bound is a regression bound.
+    // The goals: 1.5 mm RMS from the takes' median (measured 0.61 mm on this seed) and every
+    // dip within 1.5 mm of the takes' median depth (measured 0.4–0.7 mm shallow).
     assert!(f.rms <= 0.0015, "reproduction RMS {} m", f.rms);
     assert!(
-        f.worst_dip() <= 0.0025,
+        f.worst_dip() <= 0.0015,
         "dip depth error {} m",
         f.worst_dip()
     );
@@ -60,13 +59,20 @@ fn on_the_harder_set_realigning_on_the_mean_path_brings_every_dip_onto_the_refer
         f0.rms * 1e3
     );
     assert!(e.dips >= 12, "too few dips compared: {e:?}");
-    // Measured 0.003 rad against 0.086 rad without the realignment.
+    // Measured 0.010 rad against 0.094 rad without the realignment.
     assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
     assert!(
         e0.bottom_rms_rad > 2.0 * e.bottom_rms_rad,
         "{e0:?} vs {e:?}"
     );
-    // Measured 1.55 mm (2.84 mm without); the 1.5 mm goal is not met on this seed yet.
-    assert!(f.rms <= 0.002, "reproduction RMS {} m", f.rms);
+    // Measured 1.11 mm (2.41 mm without): the 1.5 mm goal.
+    assert!(f.rms <= 0.0015, "reproduction RMS {} m", f.rms);
     assert!(f.rms < f0.rms);
+    // The dips' goal (1.5 mm) is not met on this seed yet: measured 0.2–3.3 mm (11.9 mm
+    // without the realignment), so this bound is a regression bound.
+    assert!(
+        f.worst_dip() <= 0.0045,
+        "dip depth error {} m",
+        f.worst_dip()
+    );
 }

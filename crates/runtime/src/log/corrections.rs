@@ -41,7 +41,6 @@ pub struct Correction {
     pub ended_by: CorrectionEnd,
 }
 
-
 /// Whether the frame's events include a takeover.
 pub fn is_takeover(f: &Frame) -> bool {
     f.events.iter().any(|e| {
@@ -54,7 +53,6 @@ pub fn is_takeover(f: &Frame) -> bool {
         )
     })
 }
-
 
 /// Decides, frame by frame, where corrections start (module docs): at a takeover, or where
 /// teleoperation engages (aligned) out of a Hold that a trip during autonomous execution
