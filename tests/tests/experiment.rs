@@ -87,20 +87,16 @@ fn a_small_experiment_runs_end_to_end_and_is_deterministic_for_a_seed() {
     assert_eq!(a.trials, b.trials, "same seed, same results");
 }
 
-/// Experiment 4 (realistic mix), seed 1: three of the five takes start above a hole and go down
-/// into it within their first second. Aligned on forcing terms and positions alone, the path
-/// search used to hold those takes at one phase through their whole first dip, so the dip
-/// hardly counted in the mean path and the skill entered one hole only 2.4 mm deep (and,
-/// learned from the same takes as CSV, missed it). Aligned on position and direction and
-/// realigned on the mean path, every dip lands on the reference's phase.
-#[test]
-fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
+/// One `em-dmp` trial of `experiment` at `seed`, which must complete and enter all four holes at
+/// least 3 mm beyond the insertion threshold with its dip bottoms within 0.02 rad of the
+/// reference's.
+fn em_dmp_trial_holds(experiment: u8, seed: u64) {
     let dir = tempfile::tempdir().unwrap();
     let opts = ExperimentOptions {
-        experiments: vec![4],
+        experiments: vec![experiment],
         methods: vec![Method::EmDmp],
         seeds: 1,
-        first_seed: 1,
+        first_seed: seed,
         out_dir: dir.path().to_path_buf(),
         figures: false,
         keep_logs: false,
@@ -114,7 +110,28 @@ fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
     );
     assert!(m.error.is_none() && m.completed, "{m:?}");
     assert_eq!(m.holes, 4);
-    // Measured 8.3 mm beyond the insertion threshold and 0.009 rad.
     assert!(m.shallowest_depth_margin_m.unwrap() >= 0.003, "{m:?}");
     assert!(m.landmark_rms_rad.unwrap() <= 0.02, "{m:?}");
+}
+
+/// Experiment 4 (realistic mix), seed 1: three of the five takes start above a hole and go down
+/// into it within their first second. Aligned on forcing terms and positions alone, the path
+/// search used to hold those takes at one phase through their whole first dip, so the dip
+/// hardly counted in the mean path and the skill entered one hole only 2.4 mm deep (and,
+/// learned from the same takes as CSV, missed it). Aligned on position and direction and
+/// realigned on the mean path, every dip lands on the reference's phase. Measured 8.3 mm
+/// beyond the insertion threshold and 0.009 rad.
+#[test]
+fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
+    em_dmp_trial_holds(4, 1);
+}
+
+/// Experiment 2, seed 34: the four takes last 4.7, 6.7, 8.4 and 11.4 s (the reference), so the
+/// fastest runs about 2.4× the reference's pace, faster still within its segments. With the
+/// realignment's speed bound at phase-EM's 3×, its dips stayed 0.129 rad (RMS) off the
+/// reference's; at 4× (the default) they land on it: measured 0.007 rad, 9.7 mm beyond the
+/// insertion threshold.
+#[test]
+fn a_take_much_faster_than_the_reference_lands_its_dips_on_the_reference_phase() {
+    em_dmp_trial_holds(2, 34);
 }

@@ -64,12 +64,15 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
     };
     let mut smooth_2 = ours.clone();
     smooth_2.em.path_smooth = 2;
+    let mut realign_3x = ours.clone();
+    realign_3x.realign_max_speed = None;
     let mut k100 = retime_k.clone();
     k100.em.components = ComponentChoice::Fixed(100);
     vec![
         ("default", ours.clone()),
         ("each take's own forcing terms", each),
         ("path smoothing ±2 samples (before)", smooth_2),
+        ("realignment speed bound 3x (before)", realign_3x),
         ("no realignment on the mean path", em_only),
         ("one realignment pass", one_pass),
         ("three realignment passes", three_passes),

@@ -225,7 +225,7 @@ fn realign_on_mean_path(
     let nominal = grid as f64 / (n_ref - 1) as f64;
     let settings = PathSettings {
         grid,
-        max_step: PathSettings::max_step_for(max_speed, nominal),
+        max_step: PathSettings::max_step_for(opts.realign_max_speed.unwrap_or(max_speed), nominal),
         clip_nats,
         max_cycles: 8,
         smooth_half: opts.em.path_smooth,

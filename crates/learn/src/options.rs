@@ -209,6 +209,11 @@ pub struct LearnOptions {
     /// (the paper; what settings written before it read back as).
     #[serde(default)]
     pub realign_passes: usize,
+    /// Fastest a take may run against the reference in the realignment, in [1, 100]; `None`:
+    /// phase-EM's bound (`PhaseUpdate::MonotonePath::max_speed`), what settings written before
+    /// this field read back as. Ours: 4 (docs/method.md, "Realigning on the mean path").
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realign_max_speed: Option<f64>,
 }
 
 impl Default for LearnOptions {
@@ -217,6 +222,10 @@ impl Default for LearnOptions {
         Self::new(SkillKind::Rhythmic)
     }
 }
+
+/// Our [`LearnOptions::realign_max_speed`]: a take may run up to 4× as fast as the reference
+/// in the realignment (phase-EM keeps 3×).
+pub const REALIGN_MAX_SPEED: f64 = 4.0;
 
 /// Our [`PhaseEmOptions::path_smooth`] for rhythmic skills, samples (±0.1 s at 50 Hz).
 pub const RHYTHMIC_PATH_SMOOTH: usize = 5;
@@ -265,6 +274,7 @@ impl LearnOptions {
                 SkillKind::Rhythmic => 2,
                 SkillKind::Discrete => 0,
             },
+            realign_max_speed: Some(REALIGN_MAX_SPEED),
         }
     }
 
@@ -298,6 +308,7 @@ impl LearnOptions {
             retime_forcing: false,
             forcing: ForcingTargets::EachTake,
             realign_passes: 0,
+            realign_max_speed: None,
             gains: Gains::critically_damped(25.0),
             ..Self::new(kind)
         }
@@ -328,6 +339,11 @@ impl LearnOptions {
                 self.em.path_smooth,
                 crate::phase_em::MAX_PATH_SMOOTH
             ));
+        }
+        if let Some(v) = self.realign_max_speed {
+            if !(1.0..=100.0).contains(&v) {
+                return bad(format!("realign_max_speed {v} must be in [1, 100]"));
+            }
         }
         if !self.take_weights.is_empty() && self.method != Method::EmDmp {
             return bad(format!(

@@ -25,8 +25,8 @@ fn dips_of_every_take_land_on_the_reference_phase_and_the_reproduction_follows_t
     assert!(e.dips >= 6, "too few dips compared: {e:?}");
     assert!(e.bottom_rms_rad <= 0.02, "dip bottoms off: {e:?}");
     assert!(f.dip_errors.len() >= 8, "two cycles of four dips");
-    // The goals: 1.5 mm RMS from the takes' median (measured 0.61 mm on this seed) and every
-    // dip within 1.5 mm of the takes' median depth (measured 0.4–0.7 mm shallow).
+    // The goals: 1.5 mm RMS from the takes' median (measured 0.62 mm on this seed) and every
+    // dip within 1.5 mm of the takes' median depth (measured 0.4–0.8 mm shallow).
     assert!(f.rms <= 0.0015, "reproduction RMS {} m", f.rms);
     assert!(
         f.worst_dip() <= 0.0015,
@@ -65,10 +65,10 @@ fn on_the_harder_set_realigning_on_the_mean_path_brings_every_dip_onto_the_refer
         e0.bottom_rms_rad > 2.0 * e.bottom_rms_rad,
         "{e0:?} vs {e:?}"
     );
-    // Measured 1.11 mm (2.41 mm without): the 1.5 mm goal.
+    // Measured 1.38 mm (2.41 mm without): the 1.5 mm goal.
     assert!(f.rms <= 0.0015, "reproduction RMS {} m", f.rms);
     assert!(f.rms < f0.rms);
-    // The dips' goal (1.5 mm) is not met on this seed yet: measured 0.2–3.3 mm (11.9 mm
+    // The dips' goal (1.5 mm) is not met on this seed yet: measured 0.2–3.5 mm (11.9 mm
     // without the realignment), so this bound is a regression bound.
     assert!(
         f.worst_dip() <= 0.0045,
