@@ -89,8 +89,8 @@ fn a_small_experiment_runs_end_to_end_and_is_deterministic_for_a_seed() {
 
 /// One `em-dmp` trial of `experiment` at `seed`, which must complete and enter all four holes at
 /// least 3 mm beyond the insertion threshold with its dip bottoms within 0.02 rad of the
-/// reference's.
-fn em_dmp_trial_holds(experiment: u8, seed: u64) {
+/// reference's; its result.
+fn em_dmp_trial_holds(experiment: u8, seed: u64) -> reprise_cell::experiment::MethodResult {
     let dir = tempfile::tempdir().unwrap();
     let opts = ExperimentOptions {
         experiments: vec![experiment],
@@ -105,13 +105,18 @@ fn em_dmp_trial_holds(experiment: u8, seed: u64) {
     let r = experiment::run(&opts, &mut |_| {}).unwrap();
     let m = &r.trials[0].methods[0];
     println!(
-        "holes {}, shallowest {:?} m, landmark {:?} rad",
-        m.holes, m.shallowest_depth_margin_m, m.landmark_rms_rad
+        "holes {}, shallowest {:?} m, landmark {:?} rad, fidelity {:?} m, worst dip {:?} m",
+        m.holes,
+        m.shallowest_depth_margin_m,
+        m.landmark_rms_rad,
+        m.fidelity_rms_m,
+        m.fidelity_worst_dip_m
     );
     assert!(m.error.is_none() && m.completed, "{m:?}");
     assert_eq!(m.holes, 4);
     assert!(m.shallowest_depth_margin_m.unwrap() >= 0.003, "{m:?}");
     assert!(m.landmark_rms_rad.unwrap() <= 0.02, "{m:?}");
+    m.clone()
 }
 
 /// Experiment 4 (realistic mix), seed 1: three of the five takes start above a hole and go down
@@ -130,8 +135,12 @@ fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
 /// fastest runs about 2.4× the reference's pace, faster still within its segments. With the
 /// realignment's speed bound at phase-EM's 3×, its dips stayed 0.129 rad (RMS) off the
 /// reference's; at 4× (the default) they land on it: measured 0.007 rad, 9.7 mm beyond the
-/// insertion threshold.
+/// insertion threshold. The reproduction follows the takes' phase-aligned median within
+/// 0.85 mm RMS, its dips within 1.9 mm of the takes' median depth.
 #[test]
 fn a_take_much_faster_than_the_reference_lands_its_dips_on_the_reference_phase() {
-    em_dmp_trial_holds(2, 34);
+    let m = em_dmp_trial_holds(2, 34);
+    assert!(m.fidelity_rms_m.unwrap() <= 0.0015, "{m:?}");
+    // The per-dip goal is 1.5 mm; this is a regression bound.
+    assert!(m.fidelity_worst_dip_m.unwrap() <= 0.003, "{m:?}");
 }

@@ -35,6 +35,11 @@
 //! - **Dip-bottom (landmark) error** ([`landmark_rms`]): every complete dip of every
 //!   non-reference take against the reference's dip at the same hole, in estimated phase; a
 //!   dip's bottom is midway (in phase) between its half-depth crossings.
+//! - **Reproduction fidelity** ([`fidelity`], [`reprise_learn::synth::reproduction_fidelity`]):
+//!   the learned skill rolled out (pure DMP integration, from the reference's start, two
+//!   cycles after the first) against the takes' phase-aligned median, RMS; and each reproduced
+//!   dip's lowest point against the median of the takes' dip bottoms at that hole (the worst
+//!   over the dips).
 //! - **Trajectory error** of the first reproduced cycle (the slave's measured positions over one
 //!   reference period from the start) against [`reprise_sim::nominal_cycle`], both resampled to
 //!   [`TRAJ_SAMPLES`] uniform samples: *time-indexed RMSE* after the best circular shift of the
@@ -150,6 +155,14 @@ pub struct MethodResult {
     /// ([`reprise_learn::synth::landmark_phase_error`]).
     #[serde(default)]
     pub landmark_rms_rad: Option<f64>,
+    /// Reproduction fidelity: RMS of the rollout against the takes' phase-aligned median, m
+    /// ([`fidelity`]).
+    #[serde(default)]
+    pub fidelity_rms_m: Option<f64>,
+    /// Reproduction fidelity: the largest distance of a reproduced dip's lowest point from the
+    /// takes' median dip bottom at that hole, m ([`fidelity`]).
+    #[serde(default)]
+    pub fidelity_worst_dip_m: Option<f64>,
     /// Time-indexed RMSE of the first reproduced cycle against the nominal one, m.
     pub traj_rmse_m: Option<f64>,
     /// DTW RMS of the first reproduced cycle against the nominal one, m.
@@ -232,6 +245,12 @@ pub struct Cell {
     /// Landmark (dip-bottom) phase RMS error, rad.
     #[serde(default)]
     pub landmark_rms_rad: Option<Spread>,
+    /// Reproduction against the takes' median, RMS, m.
+    #[serde(default)]
+    pub fidelity_rms_m: Option<Spread>,
+    /// Worst reproduced dip against the takes' median depth, m.
+    #[serde(default)]
+    pub fidelity_worst_dip_m: Option<Spread>,
     /// Time-indexed RMSE, m.
     pub traj_rmse_m: Option<Spread>,
     /// DTW RMS, m.
@@ -499,6 +518,8 @@ fn evaluate_method(
         shallowest_depth_margin_m: None,
         phase_rms_rad: None,
         landmark_rms_rad: None,
+        fidelity_rms_m: None,
+        fidelity_worst_dip_m: None,
         traj_rmse_m: None,
         traj_dtw_m: None,
         components: Vec::new(),
@@ -516,6 +537,10 @@ fn evaluate_method(
     res.components = learned.skill.summary.components.clone();
     res.phase_rms_rad = phase_recovery_rms(&learned.report, takes, reference);
     res.landmark_rms_rad = landmark_rms(&learned.report, &demos, reference);
+    if let Some((rms, dip)) = fidelity(&learned, &demos) {
+        res.fidelity_rms_m = Some(rms);
+        res.fidelity_worst_dip_m = dip;
+    }
     let run = match session::run_skill(cell, &learned.skill, start_m, opts.run_cycles, log_path) {
         Ok(r) => r,
         Err(e) => {
@@ -762,6 +787,20 @@ pub fn landmark_rms(
         .map(|e| e.bottom_rms_rad)
 }
 
+/// Reproduction fidelity of a learned rhythmic skill against its takes (module docs;
+/// [`reprise_learn::synth::cycle_fidelity`]): the RMS against the takes' phase-aligned median
+/// and the worst dip against the takes' median dip bottom (dips deeper than 5 mm, matched
+/// within 15 mm across, as for [`landmark_rms`]), m; `None` when it cannot be computed (a
+/// discrete skill, no phase bin in common), the worst dip `None` when no dip was reproduced.
+pub fn fidelity(learned: &Learned, demos: &[Demonstration]) -> Option<(f64, Option<f64>)> {
+    if learned.skill.kind != SkillKind::Rhythmic {
+        return None;
+    }
+    let f = reprise_learn::synth::cycle_fidelity(demos, learned, 1, 0.005, 0.015).ok()?;
+    let dip = (!f.dip_errors.is_empty()).then(|| f.worst_dip());
+    Some((f.rms, dip))
+}
+
 /// Table I's cells from the trials.
 pub fn summarise(opts: &ExperimentOptions, trials: &[Trial]) -> Vec<Cell> {
     let mut cells = Vec::new();
@@ -783,6 +822,8 @@ pub fn summarise(opts: &ExperimentOptions, trials: &[Trial]) -> Vec<Cell> {
                 shallowest_depth_margin_m: col(&|r| r.shallowest_depth_margin_m),
                 phase_rms_rad: col(&|r| r.phase_rms_rad),
                 landmark_rms_rad: col(&|r| r.landmark_rms_rad),
+                fidelity_rms_m: col(&|r| r.fidelity_rms_m),
+                fidelity_worst_dip_m: col(&|r| r.fidelity_worst_dip_m),
                 traj_rmse_m: col(&|r| r.traj_rmse_m),
                 traj_dtw_m: col(&|r| r.traj_dtw_m),
                 failures: rs.iter().filter(|r| r.error.is_some()).count(),
@@ -809,7 +850,7 @@ fn fmt_spread(s: &Option<Spread>, scale: f64, digits: usize) -> String {
 }
 
 /// Table I as Markdown: holes entered (median [range] over seeds) per experiment and method, then
-/// the phase-recovery and trajectory errors beside it.
+/// the phase-recovery, dip-bottom, reproduction-fidelity and trajectory errors beside it.
 pub fn table_markdown(report: &ExperimentReport) -> String {
     let o = &report.options;
     let cell = |e: u8, m: Method| {
@@ -865,6 +906,16 @@ pub fn table_markdown(report: &ExperimentReport) -> String {
     section(&mut s, "Dip-bottom phase RMS error (rad)", &|c| {
         fmt_spread(&c.landmark_rms_rad, 1.0, 3)
     });
+    section(
+        &mut s,
+        "Reproduction against the takes' phase-aligned median, RMS (mm)",
+        &|c| fmt_spread(&c.fidelity_rms_m, 1e3, 2),
+    );
+    section(
+        &mut s,
+        "Worst reproduced dip against the takes' median depth (mm)",
+        &|c| fmt_spread(&c.fidelity_worst_dip_m, 1e3, 1),
+    );
     section(&mut s, "Trajectory RMSE, time-indexed (mm)", &|c| {
         fmt_spread(&c.traj_rmse_m, 1e3, 1)
     });

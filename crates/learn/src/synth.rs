@@ -929,16 +929,17 @@ pub fn reproduction_fidelity(
     })
 }
 
-/// [`landmark_phase_error`] and [`reproduction_fidelity`] with the settings for the synthetic
-/// cycle: `y` up, dips deeper than 30 % of [`DIP_DEPTH_M`], holes matched within 15 mm, two
-/// cycles after the start transient at 100 Hz, 400 phase bins. The reference is take 0.
-pub fn landmarks_and_fidelity(
+/// [`reproduction_fidelity`] of `learned` with the rollout every evaluation here uses: two
+/// cycles after the start transient at 100 Hz, 400 phase bins; dips along axis `up` deeper
+/// than `min_depth`, matched within `match_radius`.
+pub fn cycle_fidelity(
     demos: &[Demonstration],
     learned: &crate::learn::Learned,
-) -> Result<(Option<LandmarkError>, Fidelity)> {
-    let (up, depth, radius) = (1, 0.3 * DIP_DEPTH_M, 0.015);
-    let lm = landmark_phase_error(demos, &learned.report, 0, up, depth, radius);
-    let f = reproduction_fidelity(
+    up: usize,
+    min_depth: f64,
+    match_radius: f64,
+) -> Result<Fidelity> {
+    reproduction_fidelity(
         demos,
         &learned.report,
         &learned.skill,
@@ -946,8 +947,20 @@ pub fn landmarks_and_fidelity(
         100.0,
         400,
         up,
-        depth,
-        radius,
-    )?;
+        min_depth,
+        match_radius,
+    )
+}
+
+/// [`landmark_phase_error`] and [`cycle_fidelity`] with the settings for the synthetic cycle:
+/// `y` up, dips deeper than 30 % of [`DIP_DEPTH_M`], holes matched within 15 mm. The reference
+/// is take 0.
+pub fn landmarks_and_fidelity(
+    demos: &[Demonstration],
+    learned: &crate::learn::Learned,
+) -> Result<(Option<LandmarkError>, Fidelity)> {
+    let (up, depth, radius) = (1, 0.3 * DIP_DEPTH_M, 0.015);
+    let lm = landmark_phase_error(demos, &learned.report, 0, up, depth, radius);
+    let f = cycle_fidelity(demos, learned, up, depth, radius)?;
     Ok((lm, f))
 }

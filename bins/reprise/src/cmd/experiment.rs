@@ -13,7 +13,8 @@ use std::path::PathBuf;
 /// the runtime (loop, supervisor, recorder on virtual time), every method learns from the same
 /// takes, every skill runs on the simulated slave through the supervisor's autonomous mode from
 /// the same start (above hole 0), and the scorer counts the holes entered. Prints Table I (median
-/// and range over seeds) with the phase-recovery and trajectory errors beside it; writes
+/// and range over seeds) with the phase-recovery, dip-bottom, reproduction-fidelity (the learned
+/// cycle against the takes' phase-aligned median) and trajectory errors beside it; writes
 /// DIR/results.json, DIR/table.md and the figures of the first seed under DIR/figures/.
 ///
 /// Experiments: 1 = temporal and spatial variation; 2 = each take starts and ends above a
