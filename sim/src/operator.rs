@@ -640,10 +640,17 @@ impl SimOperator {
     fn grab(&mut self, stylus: &StylusSense) {
         if !self.grip {
             self.grip = true;
-            let here = self.cfg.map.map_position(&stylus.position_m);
-            self.target_s = self.seen.unwrap_or(here);
-            self.correction = self.clamp_correction(here - self.target_s);
+            self.take_seen_position(stylus);
         }
+    }
+
+    /// Take the slave's seen position (where the stylus maps to, before anything is seen) as
+    /// where the hand's point is: the intention starts there, and the correction is what
+    /// separates it from where the stylus maps to.
+    fn take_seen_position(&mut self, stylus: &StylusSense) {
+        let here = self.cfg.map.map_position(&stylus.position_m);
+        self.target_s = self.seen.unwrap_or(here);
+        self.correction = self.clamp_correction(here - self.target_s);
     }
 
     fn clamp_correction(&self, c: Vec3) -> Vec3 {
@@ -886,11 +893,10 @@ impl HandDriver for SimOperator {
         }
         if !self.started {
             self.started = true;
-            let here = self.cfg.map.map_position(&stylus.position_m);
-            self.target_s = here;
             if self.grip {
-                self.target_s = self.seen.unwrap_or(here);
-                self.correction = self.clamp_correction(here - self.target_s);
+                self.take_seen_position(stylus);
+            } else {
+                self.target_s = self.cfg.map.map_position(&stylus.position_m);
             }
         }
         self.wander_now = Vec3::zeros();
@@ -903,9 +909,7 @@ impl HandDriver for SimOperator {
             if std::mem::take(&mut self.waited) && self.grip {
                 // The slave follows again: take its position afresh, and re-plan a move that
                 // was under way.
-                let here = self.cfg.map.map_position(&stylus.position_m);
-                self.target_s = self.seen.unwrap_or(here);
-                self.correction = self.clamp_correction(here - self.target_s);
+                self.take_seen_position(stylus);
                 if self.stage == 1 {
                     self.stage = 0;
                 }

@@ -4,7 +4,6 @@
 //! compute them from a log file ([`reprise_runtime::log::read_log`]).
 
 use crate::error::Result;
-use crate::session::is_autonomous;
 use reprise_hal::{SlaveCommand, Vec3};
 use reprise_runtime::log::Frame;
 use reprise_runtime::{Event, Mode};
@@ -117,7 +116,7 @@ pub fn autonomous_runs(frames: &[Frame]) -> Vec<AutonomousRun<'_>> {
     let mut runs = Vec::new();
     let mut cur: Option<Vec<&Frame>> = None;
     for f in frames {
-        if is_autonomous(f.mode) {
+        if f.mode.is_autonomous() {
             let c = cur.get_or_insert_with(Vec::new);
             if matches!(f.mode, Mode::AutoStarting | Mode::AutoRunning) {
                 c.push(f);

@@ -134,12 +134,6 @@ impl SkillRun {
     }
 }
 
-/// Is `mode` one of the supervisor's autonomous modes (starting, running, finishing)?
-/// ([`Mode::is_autonomous`].)
-pub fn is_autonomous(mode: Mode) -> bool {
-    mode.is_autonomous()
-}
-
 /// What a driver may do from inside the loop: command the supervisor, end the session.
 pub struct DriverControl {
     sender: CommandSender,
@@ -242,7 +236,7 @@ impl HandOver {
 
 impl Driver for HandOver {
     fn tick(&mut self, out: &TickOutput, operator: Option<&OperatorTruth>, ctl: &DriverControl) {
-        let auto = is_autonomous(out.mode);
+        let auto = out.mode.is_autonomous();
         if self.engage_from_hold {
             self.after_hold =
                 out.mode == Mode::Hold || (self.after_hold && out.mode == Mode::TeleopAligning);
@@ -265,11 +259,13 @@ impl Driver for HandOver {
                     }
                 } else if self.engage_when_disabled && out.mode == Mode::Disabled {
                     let _ = ctl.send(Command::Engage);
-                } else if self.engage_from_hold && out.mode == Mode::Hold && !let_go {
-                    let gripping = operator.is_some_and(OperatorTruth::gripping);
-                    if gripping && self.engage_wait == 0 && ctl.send(Command::Engage) {
-                        self.engage_wait = ENGAGE_RETRY_TICKS;
-                    }
+                } else if self.engage_from_hold
+                    && out.mode == Mode::Hold
+                    && operator.is_some_and(OperatorTruth::gripping)
+                    && self.engage_wait == 0
+                    && ctl.send(Command::Engage)
+                {
+                    self.engage_wait = ENGAGE_RETRY_TICKS;
                 }
                 self.engage_wait = self.engage_wait.saturating_sub(1);
             }
@@ -722,7 +718,7 @@ pub fn run_skill(
     let auto: Vec<&Frame> = log
         .frames
         .iter()
-        .filter(|f| is_autonomous(f.mode))
+        .filter(|f| f.mode.is_autonomous())
         .collect();
     let Some(first) = auto.first() else {
         bail!(

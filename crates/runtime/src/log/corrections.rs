@@ -41,19 +41,6 @@ pub struct Correction {
     pub ended_by: CorrectionEnd,
 }
 
-/// Whether the frame's events include a takeover.
-pub fn is_takeover(f: &Frame) -> bool {
-    f.events.iter().any(|e| {
-        matches!(
-            e,
-            Event::ModeChanged {
-                cause: Cause::Takeover,
-                ..
-            }
-        )
-    })
-}
-
 /// Decides, frame by frame, where corrections start (module docs): at a takeover, or where
 /// teleoperation engages (aligned) out of a Hold that a trip during autonomous execution
 /// caused.
@@ -113,9 +100,7 @@ impl CorrectionScanner {
         } else if self.open && !f.mode.is_teleop() {
             self.open = false;
             self.ends.push(match f.mode {
-                Mode::AutoStarting | Mode::AutoRunning | Mode::AutoFinishing => {
-                    CorrectionEnd::HandBack
-                }
+                m if m.is_autonomous() => CorrectionEnd::HandBack,
                 Mode::Hold => CorrectionEnd::Hold,
                 _ => CorrectionEnd::Other,
             });
