@@ -124,23 +124,26 @@ fn em_dmp_trial_holds(experiment: u8, seed: u64) -> reprise_cell::experiment::Me
 /// search used to hold those takes at one phase through their whole first dip, so the dip
 /// hardly counted in the mean path and the skill entered one hole only 2.4 mm deep (and,
 /// learned from the same takes as CSV, missed it). Aligned on position and direction and
-/// realigned on the mean path, every dip lands on the reference's phase. Measured 8.3 mm
-/// beyond the insertion threshold and 0.009 rad.
+/// realigned on the mean path, every dip lands on the reference's phase. The reproduction
+/// follows the takes' phase-aligned median within 1.5 mm RMS and every dip within 1.5 mm of
+/// their median depth: measured 1.0 mm and 0.4 mm (with the takes' mean encoded by likelihood
+/// alone from rows at their samples, 2.1 mm RMS and one dip 3.1 mm shallow).
 #[test]
 fn realistic_takes_that_dip_right_at_their_start_keep_their_dips() {
-    em_dmp_trial_holds(4, 1);
+    let m = em_dmp_trial_holds(4, 1);
+    assert!(m.fidelity_rms_m.unwrap() <= 0.0015, "{m:?}");
+    assert!(m.fidelity_worst_dip_m.unwrap() <= 0.0015, "{m:?}");
 }
 
 /// Experiment 2, seed 34: the four takes last 4.7, 6.7, 8.4 and 11.4 s (the reference), so the
 /// fastest runs about 2.4× the reference's pace, faster still within its segments. With the
 /// realignment's speed bound at phase-EM's 3×, its dips stayed 0.129 rad (RMS) off the
-/// reference's; at 4× (the default) they land on it: measured 0.007 rad, 9.7 mm beyond the
+/// reference's; at 4× (the default) they land on it: measured 0.007 rad, 8.6 mm beyond the
 /// insertion threshold. The reproduction follows the takes' phase-aligned median within
-/// 0.85 mm RMS, its dips within 1.9 mm of the takes' median depth.
+/// 0.65 mm RMS and its dips the takes' median depth within 0.3 mm (the goals: 1.5 mm).
 #[test]
 fn a_take_much_faster_than_the_reference_lands_its_dips_on_the_reference_phase() {
     let m = em_dmp_trial_holds(2, 34);
     assert!(m.fidelity_rms_m.unwrap() <= 0.0015, "{m:?}");
-    // The per-dip goal is 1.5 mm; this is a regression bound.
-    assert!(m.fidelity_worst_dip_m.unwrap() <= 0.003, "{m:?}");
+    assert!(m.fidelity_worst_dip_m.unwrap() <= 0.0015, "{m:?}");
 }

@@ -14,17 +14,42 @@ use reprise_learn::synth::{
 };
 use reprise_learn::{learn, AlignOn, ComponentChoice, ForcingTargets, LearnOptions, PhaseUpdate};
 
+/// The mean path's kernel set to `bandwidth_s`.
+fn kernel(f: &mut ForcingTargets, bandwidth: f64) {
+    if let ForcingTargets::MeanPath { bandwidth_s, .. } = f {
+        *bandwidth_s = bandwidth;
+    }
+}
+
+/// The mean path's encoding settings changed where given: rows even in phase, the
+/// least-squares regression, the robust scale.
+fn encoding(
+    f: &mut ForcingTargets,
+    even: Option<bool>,
+    least_squares: Option<bool>,
+    robust: Option<Option<f64>>,
+) {
+    if let ForcingTargets::MeanPath {
+        even_phase_rows,
+        least_squares_forcing,
+        robust_scale,
+        ..
+    } = f
+    {
+        *even_phase_rows = even.unwrap_or(*even_phase_rows);
+        *least_squares_forcing = least_squares.unwrap_or(*least_squares_forcing);
+        *robust_scale = robust.unwrap_or(*robust_scale);
+    }
+}
+
 fn variants() -> Vec<(&'static str, LearnOptions)> {
     let ours = LearnOptions::default();
     let mut each = ours.clone();
     each.forcing = ForcingTargets::EachTake;
-    let mean_path = |bandwidth_s: f64, component_spacing_s: f64, local_quadratic: bool| {
+    // Our mean path with some of its settings changed.
+    let mean_path = |change: &dyn Fn(&mut ForcingTargets)| {
         let mut o = ours.clone();
-        o.forcing = ForcingTargets::MeanPath {
-            bandwidth_s,
-            component_spacing_s,
-            local_quadratic,
-        };
+        change(&mut o.forcing);
         o
     };
     let mut positions = ours.clone();
@@ -82,14 +107,49 @@ fn variants() -> Vec<(&'static str, LearnOptions)> {
         ("both (the default before)", before),
         (
             "mean path, one component per 0.05 s",
-            mean_path(0.03, 0.05, true),
+            mean_path(&|f| {
+                if let ForcingTargets::MeanPath {
+                    component_spacing_s,
+                    ..
+                } = f
+                {
+                    *component_spacing_s = 0.05;
+                }
+            }),
         ),
-        ("mean path, 15 ms kernel", mean_path(0.015, 0.1, true)),
-        ("mean path, 45 ms kernel", mean_path(0.045, 0.1, true)),
-        ("mean path, 60 ms kernel", mean_path(0.06, 0.1, true)),
+        ("mean path, 15 ms kernel", mean_path(&|f| kernel(f, 0.015))),
+        ("mean path, 45 ms kernel", mean_path(&|f| kernel(f, 0.045))),
+        ("mean path, 60 ms kernel", mean_path(&|f| kernel(f, 0.06))),
         (
-            "mean path, local line (before)",
-            mean_path(0.03, 0.1, false),
+            "mean path, local line",
+            mean_path(&|f| {
+                if let ForcingTargets::MeanPath {
+                    local_quadratic, ..
+                } = f
+                {
+                    *local_quadratic = false;
+                }
+            }),
+        ),
+        (
+            "the takes' mean, not a robust average",
+            mean_path(&|f| encoding(f, None, None, Some(None))),
+        ),
+        (
+            "robust scale 1",
+            mean_path(&|f| encoding(f, None, None, Some(Some(1.0)))),
+        ),
+        (
+            "regression by likelihood alone",
+            mean_path(&|f| encoding(f, None, Some(false), None)),
+        ),
+        (
+            "encoding rows at the samples",
+            mean_path(&|f| encoding(f, Some(false), None, None)),
+        ),
+        (
+            "mean, rows at the samples, likelihood alone (before)",
+            mean_path(&|f| encoding(f, Some(false), Some(false), Some(None))),
         ),
         ("phase-EM on positions only", positions),
         ("re-timed forcing terms", retime),

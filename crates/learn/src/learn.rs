@@ -17,17 +17,18 @@ use crate::canonical::SkillKind;
 use crate::demo::Demonstration;
 use crate::error::{LearnError, Result};
 use crate::gmm::fit_from_weighted;
-use crate::mean_path::{MeanPath, TakeSamples};
+use crate::mean_path::{take_rows, MeanPath, PathFit, TakeSamples};
 use crate::options::{ForcingTargets, LearnOptions, Method};
 use crate::phase_em::{
     assemble, fit_fresh, phase_em_weighted, spans_of, AlignOn, ComponentChoice, EmProgress,
     ModelForm, PhaseUpdate,
 };
-use crate::phase_path::PathSettings;
+use crate::phase_path::{phase_of_progress, PathSettings};
 use crate::prepare::Prepared;
 pub use crate::prepare::{LearnReport, Learned, TakeReport};
 use crate::preprocess::{Processed, SavitzkyGolay};
 use crate::realign::{realign, Template};
+use crate::regression_fit::{fit_regression, RIDGE};
 use crate::skill::{LearnSummary, ModelGroup, Reproduction, SkillModel};
 use crate::transform::{forcing_target, Gains};
 
@@ -98,8 +99,12 @@ fn retimed_rows(
     Ok(rows)
 }
 
-/// Rows `[F_dofs.., x_dofs..]` of every take with the forcing term of the takes' mean path
-/// ([`crate::mean_path`]) at each sample's estimated progress, and the sample's own position.
+/// Encoding rows `[F_dofs.., x_dofs..]` of every take, with the forcing term of the takes' mean
+/// path ([`crate::mean_path`]) and the take's own position, their progress, and a weight per
+/// row (empty: every row weighs its take's weight). `even_phase_rows`: at
+/// [`crate::mean_path::take_rows`]'s even phases (as many per cycle as the reference has
+/// samples), the position the take's own local polynomial, the row weighing how fully the take
+/// is present there; else at every sample's estimated progress, with the sample's own position.
 /// `bandwidth` is the kernel's standard deviation in cycles.
 fn mean_path_rows(
     prep: &Prepared,
@@ -107,57 +112,137 @@ fn mean_path_rows(
     dofs: &[usize],
     progress: &[Vec<f64>],
     bandwidth: f64,
-) -> Result<Vec<Vec<f64>>> {
-    let (path, positions) = mean_path(prep, opts, dofs, progress, bandwidth, None)?;
+    even_phase_rows: bool,
+    least_squares_forcing: bool,
+) -> Result<EncodingRows> {
     let nd = dofs.len();
+    let positions = take_positions(prep, dofs);
+    let takes = take_samples(opts, &positions, progress, nd, None);
+    let how = path_fit(opts, bandwidth);
+    let path = MeanPath::fit(&takes, nd, &how)?;
     let tau = prep.tau;
-    Ok(positions
-        .iter()
-        .zip(progress)
-        .map(|(x, u)| {
-            let mut rows = Vec::with_capacity(x.len() * 2);
-            for (xi, &ui) in x.chunks_exact(nd).zip(u) {
-                for (c, &d) in dofs.iter().enumerate() {
-                    let (m, m1, m2) = path.at(ui, c);
-                    rows.push(forcing_target(
-                        opts.gains,
-                        tau,
-                        prep.goal[d],
-                        prep.amplitude[d],
-                        m,
-                        m1 * tau,
-                        m2 * tau * tau,
-                    ));
+    // The mean path's forcing term at progress `u`, appended to `out`.
+    let push_forcing = |out: &mut Vec<f64>, u: f64| {
+        for (c, &d) in dofs.iter().enumerate() {
+            let (m, m1, m2) = path.at(u, c);
+            out.push(forcing_target(
+                opts.gains,
+                tau,
+                prep.goal[d],
+                prep.amplitude[d],
+                m,
+                m1 * tau,
+                m2 * tau * tau,
+            ));
+        }
+    };
+    let row = |rows: &mut Vec<f64>, x: &[f64], u: f64| {
+        push_forcing(rows, u);
+        rows.extend_from_slice(x);
+    };
+    let periodic = opts.kind == SkillKind::Rhythmic;
+    let per_cycle = prep
+        .processed
+        .get(prep.reference)
+        .map_or(2, |p| p.len())
+        .max(2);
+    // The mean path's forcing term at even phases, for the least-squares regression.
+    let targets = least_squares_forcing.then(|| {
+        let step = if periodic {
+            1.0 / per_cycle as f64
+        } else {
+            1.0 / (per_cycle - 1) as f64
+        };
+        let u: Vec<f64> = (0..per_cycle).map(|g| g as f64 * step).collect();
+        let mut f = Vec::with_capacity(per_cycle * nd);
+        for &ug in &u {
+            push_forcing(&mut f, ug);
+        }
+        (u, f)
+    });
+    if !even_phase_rows {
+        let rows = positions
+            .iter()
+            .zip(progress)
+            .map(|(x, u)| {
+                let mut rows = Vec::with_capacity(x.len() * 2);
+                for (xi, &ui) in x.chunks_exact(nd).zip(u) {
+                    row(&mut rows, xi, ui);
                 }
-                rows.extend_from_slice(xi);
-            }
-            rows
-        })
-        .collect())
+                rows
+            })
+            .collect();
+        return Ok(EncodingRows {
+            targets,
+            ..EncodingRows::at_samples(rows, progress)
+        });
+    }
+    let even = take_rows(&takes, nd, &how, per_cycle);
+    let mut out = EncodingRows {
+        rows: Vec::with_capacity(even.len()),
+        progress: Vec::with_capacity(even.len()),
+        weights: Vec::new(),
+        targets,
+    };
+    for t in even {
+        let mut rows = Vec::with_capacity(t.x.len() * 2);
+        for (xi, &ui) in t.x.chunks_exact(nd.max(1)).zip(&t.u) {
+            row(&mut rows, xi, ui);
+        }
+        out.weights.extend_from_slice(&t.weight);
+        out.rows.push(rows);
+        out.progress.push(t.u);
+    }
+    Ok(out)
 }
 
-/// The takes' mean path over `dofs` at `progress` (take `favour`, if given, weighted
-/// [`FIRST_PASS_REFERENCE_WEIGHT`] times its own weight), and every take's positions over `dofs`
-/// (row-major).
-fn mean_path(
-    prep: &Prepared,
-    opts: &LearnOptions,
-    dofs: &[usize],
-    progress: &[Vec<f64>],
-    bandwidth: f64,
-    favour: Option<usize>,
-) -> Result<(MeanPath, Vec<Vec<f64>>)> {
-    let nd = dofs.len();
-    let positions: Vec<Vec<f64>> = prep
-        .processed
+/// What the encoding is fitted to ([`mean_path_rows`]).
+struct EncodingRows {
+    /// Per take, rows `[F_dofs.., x_dofs..]`, row-major.
+    rows: Vec<Vec<f64>>,
+    /// Per take, each row's progress.
+    progress: Vec<Vec<f64>>,
+    /// One weight per row over all takes; empty: each row weighs its take's weight.
+    weights: Vec<f64>,
+    /// The forcing term to fit the model's regression to by least squares: progress and the
+    /// values there (row-major), or `None`.
+    targets: Option<(Vec<f64>, Vec<f64>)>,
+}
+
+impl EncodingRows {
+    /// Rows at the takes' samples, each weighing its take's weight.
+    fn at_samples(rows: Vec<Vec<f64>>, progress: &[Vec<f64>]) -> Self {
+        Self {
+            rows,
+            progress: progress.to_vec(),
+            weights: Vec::new(),
+            targets: None,
+        }
+    }
+}
+
+/// Every take's positions over `dofs`, row-major.
+fn take_positions(prep: &Prepared, dofs: &[usize]) -> Vec<Vec<f64>> {
+    prep.processed
         .iter()
         .map(|p| {
             (0..p.len())
                 .flat_map(|i| dofs.iter().map(move |&d| p.x[d][i]))
                 .collect()
         })
-        .collect();
-    let takes: Vec<TakeSamples<'_>> = positions
+        .collect()
+}
+
+/// The mean path's view of every take: its progress, positions (`nd` per row) and weight
+/// (take `favour`, if given, weighted [`FIRST_PASS_REFERENCE_WEIGHT`] times its own weight).
+fn take_samples<'a>(
+    opts: &LearnOptions,
+    positions: &'a [Vec<f64>],
+    progress: &'a [Vec<f64>],
+    nd: usize,
+    favour: Option<usize>,
+) -> Vec<TakeSamples<'a>> {
+    positions
         .iter()
         .zip(progress)
         .enumerate()
@@ -170,17 +255,30 @@ fn mean_path(
                     _ => 1.0,
                 },
         })
-        .collect();
-    let periodic = opts.kind == SkillKind::Rhythmic;
-    let quadratic = matches!(
-        opts.forcing,
+        .collect()
+}
+
+/// How `opts` fits the mean path, with a kernel of `bandwidth` cycles. Takes of unequal
+/// weights (a re-learn that favours a correction) are averaged by their weights even where
+/// `opts` asks for a robust average: a robust average sides with the heavier take as soon as
+/// it outweighs the others, so the path would step where a correction's weight ramps in, not
+/// blend (docs/method.md, "A robust average of the takes").
+fn path_fit(opts: &LearnOptions, bandwidth: f64) -> PathFit {
+    let equal_weights = opts.take_weights.windows(2).all(|w| w[0] == w[1]);
+    let (quadratic, robust) = match opts.forcing {
         ForcingTargets::MeanPath {
-            local_quadratic: true,
+            local_quadratic,
+            robust_scale,
             ..
-        }
-    );
-    let path = MeanPath::fit(&takes, nd, bandwidth, periodic, quadratic)?;
-    Ok((path, positions))
+        } => (local_quadratic, robust_scale.filter(|_| equal_weights)),
+        ForcingTargets::EachTake => (false, None),
+    };
+    PathFit {
+        bandwidth,
+        periodic: opts.kind == SkillKind::Rhythmic,
+        quadratic,
+        robust,
+    }
 }
 
 /// Weight of the reference, in takes, in the mean path the first realignment pass aligns on.
@@ -235,7 +333,16 @@ fn realign_on_mean_path(
         // alignment can squeeze every other take's short movement onto a fraction of the
         // reference's span of it, and a mean path of squeezed takes would keep them squeezed.
         let favour = (pass == 0).then_some(prep.reference);
-        let (path, _) = mean_path(prep, opts, dofs, progress, bandwidth, favour)?;
+        let positions = take_positions(prep, dofs);
+        let takes = take_samples(opts, &positions, progress, dofs.len(), favour);
+        // The template is the takes' mean even where the skill's path is their robust
+        // average: aligned on a robust template, more takes' dips strayed from the
+        // reference's (docs/method.md, "A robust average of the takes").
+        let how = PathFit {
+            robust: None,
+            ..path_fit(opts, bandwidth)
+        };
+        let path = MeanPath::fit(&takes, dofs.len(), &how)?;
         let template = Template::new(&path, dofs.len(), grid, prep.period_s, v0);
         let next = realign(&template, &slices, progress, prep.reference, &settings);
         for (p, q) in progress.iter_mut().zip(next) {
@@ -337,18 +444,25 @@ fn em_dmp(
             realign_on_mean_path(prep, opts, dofs, &direction, &mut res.progress, bandwidth)?;
             res.spans = spans_of(&res.progress, true);
         }
-        let refit_rows: Option<Vec<Vec<f64>>> = match opts.forcing {
-            ForcingTargets::MeanPath { bandwidth_s, .. } => Some(mean_path_rows(
+        let refit: Option<EncodingRows> = match opts.forcing {
+            ForcingTargets::MeanPath {
+                bandwidth_s,
+                even_phase_rows,
+                least_squares_forcing,
+                ..
+            } => Some(mean_path_rows(
                 prep,
                 opts,
                 dofs,
                 &res.progress,
                 bandwidth_s / period,
+                even_phase_rows,
+                least_squares_forcing,
             )?),
             ForcingTargets::EachTake if opts.retime_forcing && demos.len() > 1 => {
                 // Forcing terms of every take re-timed to the reference's phase rate, then a
                 // final M-step on them (docs/method.md, "Re-timed forcing terms").
-                Some(
+                Some(EncodingRows::at_samples(
                     processed
                         .iter()
                         .enumerate()
@@ -369,17 +483,21 @@ fn em_dmp(
                             }
                         })
                         .collect::<Result<_>>()?,
-                )
+                    &res.progress,
+                ))
             }
-            ForcingTargets::EachTake if with_direction => Some(takes.clone()),
+            ForcingTargets::EachTake if with_direction => {
+                Some(EncodingRows::at_samples(takes.clone(), &res.progress))
+            }
             ForcingTargets::EachTake => None,
         };
-        if let Some(rows) = refit_rows {
-            let data = assemble(&rows, cols.len(), &res.progress, canonical);
-            let row_w: Vec<f64> = if opts.take_weights.is_empty() {
-                Vec::new()
+        if let Some(enc) = refit {
+            let data = assemble(&enc.rows, cols.len(), &enc.progress, canonical);
+            let row_w: Vec<f64> = if !enc.weights.is_empty() || opts.take_weights.is_empty() {
+                enc.weights
             } else {
-                rows.iter()
+                enc.rows
+                    .iter()
                     .zip(&opts.take_weights)
                     .flat_map(|(t, &w)| std::iter::repeat_n(w, t.len() / cols.len()))
                     .collect()
@@ -403,7 +521,7 @@ fn em_dmp(
                     canonical.is_circular(),
                     k,
                     &opts.em,
-                    &res.progress,
+                    &enc.progress,
                     50,
                     &row_w,
                 )?,
@@ -417,6 +535,11 @@ fn em_dmp(
                     .0
                 }
             };
+            if let Some((u, f)) = &enc.targets {
+                let phases: Vec<f64> = u.iter().map(|&u| phase_of_progress(canonical, u)).collect();
+                let outputs: Vec<usize> = (0..nd).collect();
+                res.gmm = fit_regression(&res.gmm, cols.len(), &outputs, &phases, f, RIDGE)?;
+            }
         }
         groups.push(ModelGroup {
             gmm: res.gmm.clone(),

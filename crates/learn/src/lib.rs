@@ -56,6 +56,7 @@ pub mod phase_path;
 pub mod prepare;
 pub mod preprocess;
 mod realign;
+mod regression_fit;
 pub mod rollout;
 pub mod simd;
 pub mod skill;

@@ -41,24 +41,54 @@ pub(crate) struct TakeSamples<'a> {
     pub w: f64,
 }
 
+/// How [`MeanPath::fit`] regresses each take and averages the takes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct PathFit {
+    /// Standard deviation of the Gaussian kernel, progress units; in `(0, 0.25)`.
+    pub bandwidth: f64,
+    /// Progress is taken modulo 1 and the path closes on itself; otherwise progress is clamped
+    /// to `[0, 1]`.
+    pub periodic: bool,
+    /// Each take's regression is a local parabola, else a local line.
+    pub quadratic: bool,
+    /// `Some(c)`: at every grid point and per DOF, the takes' robust average (a pseudo-Huber
+    /// M-estimate of location with scale `c` times the takes' typical spread about their mean,
+    /// [`robust_average`]) instead of their mean.
+    pub robust: Option<f64>,
+}
+
+impl PathFit {
+    /// The takes' weighted mean under a kernel of `bandwidth`.
+    #[cfg(test)]
+    pub(crate) fn mean(bandwidth: f64, periodic: bool, quadratic: bool) -> Self {
+        Self {
+            bandwidth,
+            periodic,
+            quadratic,
+            robust: None,
+        }
+    }
+}
+
+/// Re-weighting rounds of [`robust_average`].
+const ROBUST_ROUNDS: usize = 10;
+
 /// Fraction of a cycle over which a take's weight ramps in from its first sample and out to
 /// its last, so a clipped take enters and leaves the mean without a step.
 const END_RAMP: f64 = 0.03;
 
 impl MeanPath {
-    /// Fits the mean path of `takes` with a Gaussian kernel of standard deviation `bandwidth`
-    /// (progress units). Each take is first regressed on its own; at every grid point the takes
-    /// present there are averaged by their weights, so a take that lingers at a phase (a pause,
-    /// a hover) counts once, as every other take. `periodic`: progress is taken modulo 1 and
-    /// the path closes on itself; otherwise progress is clamped to `[0, 1]`. `quadratic`: each
-    /// take's regression is a local parabola, else a local line.
-    pub(crate) fn fit(
-        takes: &[TakeSamples<'_>],
-        dof: usize,
-        bandwidth: f64,
-        periodic: bool,
-        quadratic: bool,
-    ) -> Result<Self> {
+    /// Fits the mean path of `takes` as `how` says. Each take is first regressed on its own;
+    /// at every grid point the takes present there are averaged by their weights (and, when
+    /// `how.robust`, re-weighted by how far each lies from the others), so a take that lingers
+    /// at a phase (a pause, a hover) counts once, as every other take.
+    pub(crate) fn fit(takes: &[TakeSamples<'_>], dof: usize, how: &PathFit) -> Result<Self> {
+        let PathFit {
+            bandwidth,
+            periodic,
+            quadratic,
+            robust,
+        } = *how;
         if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < 0.25) {
             return Err(LearnError::InvalidOption(format!(
                 "mean-path bandwidth {bandwidth} cycles must be in (0, 0.25)"
@@ -72,9 +102,8 @@ impl MeanPath {
         } else {
             1.0 / (GRID - 1) as f64
         };
-        // Weighted sums over takes of (presence · x̄_j) and presence.
-        let mut num = vec![0.0; GRID * dof];
-        let mut den = vec![0.0; GRID];
+        // Every take's own regression on the grid: weight · presence (0 where absent) and x̄_j.
+        let mut own: Vec<(Vec<f64>, Vec<f64>)> = Vec::with_capacity(takes.len());
         let mut xj = vec![0.0; dof];
         // The kernel sums of `x`, `z·x` and `z²·x` per DOF, reused at every grid point.
         let mut sums = vec![0.0; 3 * dof];
@@ -82,45 +111,13 @@ impl MeanPath {
             if !(take.w > 0.0 && take.w.is_finite()) {
                 continue;
             }
-            let (first, last) = match (take.u.first(), take.u.last()) {
-                (Some(&a), Some(&b)) if a.is_finite() && b.is_finite() => (a, b),
-                _ => continue,
-            };
-            // (wrapped progress, position, weight), sorted by progress. A sample's weight is
-            // the progress it stands for (half the distance to its neighbours), so samples where
-            // the take lingers share the little progress they cover, times the end ramp.
-            let n = take.u.len().min(take.x.len() / dof);
-            let mut pts: Vec<(f64, &[f64], f64)> = Vec::with_capacity(n);
-            for i in 0..n {
-                let u = take.u[i];
-                let x = &take.x[i * dof..(i + 1) * dof];
-                if !(u.is_finite() && x.iter().all(|v| v.is_finite())) {
-                    continue;
-                }
-                let before = take.u[i.saturating_sub(1)];
-                let after = take.u[(i + 1).min(n - 1)];
-                let span = if n > 1 {
-                    ((after - before) / ((i + 1).min(n - 1) - i.saturating_sub(1)) as f64).abs()
-                } else {
-                    bandwidth
-                };
-                if !(span.is_finite() && span > 0.0) {
-                    continue;
-                }
-                let inside = ((u - first).min(last - u) / END_RAMP).clamp(0.0, 1.0);
-                let ramp = (inside * inside * (3.0 - 2.0 * inside)).max(1e-3);
-                let u = if periodic {
-                    u.rem_euclid(1.0)
-                } else {
-                    u.clamp(0.0, 1.0)
-                };
-                pts.push((u, x, ramp * span.min(0.25)));
-            }
+            let pts = take_points(take, dof, bandwidth, periodic, true);
             if pts.is_empty() {
                 continue;
             }
-            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
             let us: Vec<f64> = pts.iter().map(|p| p.0).collect();
+            let mut wp = vec![0.0; GRID];
+            let mut x = vec![0.0; GRID * dof];
             for g in 0..GRID {
                 let ug = g as f64 * du;
                 let Some(presence) = local_poly(
@@ -128,22 +125,27 @@ impl MeanPath {
                 ) else {
                     continue;
                 };
-                let wp = take.w * presence;
-                den[g] += wp;
-                for c in 0..dof {
-                    num[g * dof + c] += wp * xj[c];
+                if xj.iter().all(|v| v.is_finite()) {
+                    wp[g] = take.w * presence;
+                    x[g * dof..(g + 1) * dof].copy_from_slice(&xj);
                 }
             }
+            own.push((wp, x));
         }
         let mut value = vec![0.0; GRID * dof];
         let mut valid = vec![false; GRID];
         for g in 0..GRID {
-            if den[g] > 1e-9 {
+            let den: f64 = own.iter().map(|(w, _)| w[g]).sum();
+            if den > 1e-9 {
                 for c in 0..dof {
-                    value[g * dof + c] = num[g * dof + c] / den[g];
+                    value[g * dof + c] =
+                        own.iter().map(|(w, x)| w[g] * x[g * dof + c]).sum::<f64>() / den;
                 }
                 valid[g] = (0..dof).all(|c| value[g * dof + c].is_finite());
             }
+        }
+        if let Some(factor) = robust {
+            robust_average(&own, &mut value, &valid, dof, factor);
         }
         fill_gaps(&mut value, &valid, dof, periodic)?;
         // Derivatives along the grid: cubic Savitzky–Golay over about ±1 bandwidth.
@@ -204,6 +206,189 @@ impl MeanPath {
         };
         (lerp(&self.value), lerp(&self.d1), lerp(&self.d2))
     }
+}
+
+/// Replaces the takes' mean in `value` (per grid point, `dof` values; only where `valid`) by a
+/// robust average: per DOF, `ε` is `factor` times the median over grid points of the takes'
+/// weighted mean absolute deviation from their mean (the typical spread between takes, so the
+/// scale is in the takes' own units), and at each grid point [`ROBUST_ROUNDS`] rounds re-weight
+/// every take by `ε / √(r² + ε²)` of its distance `r` from the current estimate (a smooth
+/// approximation to the median: a take that lies apart, a shallower dip or a wandering hand,
+/// pulls the path by about `ε` rather than by its whole distance). `own[j]`: take `j`'s weight
+/// times presence per grid point and its regression, as in [`MeanPath::fit`].
+fn robust_average(
+    own: &[(Vec<f64>, Vec<f64>)],
+    value: &mut [f64],
+    valid: &[bool],
+    dof: usize,
+    factor: f64,
+) {
+    let n = valid.len();
+    for c in 0..dof {
+        let mut spread: Vec<f64> = (0..n)
+            .filter(|&g| valid[g] && own.iter().filter(|(w, _)| w[g] > 0.0).count() >= 2)
+            .map(|g| {
+                let den: f64 = own.iter().map(|(w, _)| w[g]).sum();
+                own.iter()
+                    .map(|(w, x)| w[g] * (x[g * dof + c] - value[g * dof + c]).abs())
+                    .sum::<f64>()
+                    / den
+            })
+            .collect();
+        spread.sort_by(f64::total_cmp);
+        let eps = factor * spread.get(spread.len() / 2).copied().unwrap_or(0.0);
+        if !(eps > 0.0 && eps.is_finite()) {
+            continue;
+        }
+        for g in (0..n).filter(|&g| valid[g]) {
+            let mut m = value[g * dof + c];
+            for _ in 0..ROBUST_ROUNDS {
+                let (mut num, mut den) = (0.0, 0.0);
+                for (w, x) in own.iter().filter(|(w, _)| w[g] > 0.0) {
+                    let xv = x[g * dof + c];
+                    let k = w[g] * eps / ((xv - m).powi(2) + eps * eps).sqrt();
+                    num += k * xv;
+                    den += k;
+                }
+                if den > 0.0 {
+                    m = num / den;
+                }
+            }
+            value[g * dof + c] = m;
+        }
+    }
+}
+
+/// One take's own path at even phases ([`take_rows`]): progress in `[0, 1)` (rhythmic) or
+/// `[0, 1]`, positions row-major, and each row's weight.
+pub(crate) struct TakeRows {
+    pub u: Vec<f64>,
+    pub x: Vec<f64>,
+    pub weight: Vec<f64>,
+}
+
+/// Presence below which a take is left out at a phase of [`take_rows`]: there its local
+/// polynomial extrapolates from the edge of what it covers.
+const MIN_PRESENCE: f64 = 0.05;
+
+/// Every take's own local-polynomial path (the regression [`MeanPath::fit`] averages, without
+/// its end ramp) at `rows` even phases over the cycle (rhythmic) or the movement, where the
+/// take is present. A row weighs the take's weight times how fully the take is present there,
+/// divided by the sum of that over the takes at the same phase, so every phase weighs the same
+/// in a model fitted to the rows: rows sampled in time crowd where a take moves slowly or
+/// pauses and thin out on its fast movements, which is where the forcing term changes fastest.
+pub(crate) fn take_rows(
+    takes: &[TakeSamples<'_>],
+    dof: usize,
+    how: &PathFit,
+    rows: usize,
+) -> Vec<TakeRows> {
+    let PathFit {
+        bandwidth,
+        periodic,
+        quadratic,
+        ..
+    } = *how;
+    let rows = rows.max(2);
+    let step = if periodic {
+        1.0 / rows as f64
+    } else {
+        1.0 / (rows - 1) as f64
+    };
+    let mut sums = vec![0.0; 3 * dof];
+    let mut xj = vec![0.0; dof];
+    let mut total = vec![0.0; rows];
+    let mut at: Vec<Vec<usize>> = Vec::with_capacity(takes.len());
+    let mut out: Vec<TakeRows> = takes
+        .iter()
+        .map(|take| {
+            let mut t = TakeRows {
+                u: Vec::new(),
+                x: Vec::new(),
+                weight: Vec::new(),
+            };
+            let mut idx = Vec::new();
+            let pts = take_points(take, dof, bandwidth, periodic, false);
+            if pts.is_empty() || !(take.w > 0.0 && take.w.is_finite()) {
+                at.push(idx);
+                return t;
+            }
+            let us: Vec<f64> = pts.iter().map(|p| p.0).collect();
+            for (g, tot) in total.iter_mut().enumerate() {
+                let ug = g as f64 * step;
+                match local_poly(
+                    &pts, &us, ug, bandwidth, periodic, quadratic, &mut sums, &mut xj,
+                ) {
+                    Some(p) if p >= MIN_PRESENCE && xj.iter().all(|v| v.is_finite()) => {
+                        t.u.push(ug);
+                        t.x.extend_from_slice(&xj);
+                        t.weight.push(take.w * p);
+                        *tot += take.w * p;
+                        idx.push(g);
+                    }
+                    _ => {}
+                }
+            }
+            at.push(idx);
+            t
+        })
+        .collect();
+    for (t, idx) in out.iter_mut().zip(&at) {
+        for (w, &g) in t.weight.iter_mut().zip(idx) {
+            *w /= total[g];
+        }
+    }
+    out
+}
+
+/// One take's samples as `(progress, position, weight)`, sorted by progress (wrapped into
+/// `[0, 1)` when `periodic`, else clamped to `[0, 1]`), non-finite samples left out. A sample's
+/// weight is the progress it stands for (half the distance to its neighbours), so samples where
+/// the take lingers share the little progress they cover, times the end ramp when `ramp`.
+fn take_points<'a>(
+    take: &TakeSamples<'a>,
+    dof: usize,
+    bandwidth: f64,
+    periodic: bool,
+    ramp: bool,
+) -> Vec<(f64, &'a [f64], f64)> {
+    let (first, last) = match (take.u.first(), take.u.last()) {
+        (Some(&a), Some(&b)) if a.is_finite() && b.is_finite() => (a, b),
+        _ => return Vec::new(),
+    };
+    let n = take.u.len().min(take.x.len() / dof.max(1));
+    let mut pts: Vec<(f64, &'a [f64], f64)> = Vec::with_capacity(n);
+    for i in 0..n {
+        let u = take.u[i];
+        let x = &take.x[i * dof..(i + 1) * dof];
+        if !(u.is_finite() && x.iter().all(|v| v.is_finite())) {
+            continue;
+        }
+        let before = take.u[i.saturating_sub(1)];
+        let after = take.u[(i + 1).min(n - 1)];
+        let span = if n > 1 {
+            ((after - before) / ((i + 1).min(n - 1) - i.saturating_sub(1)) as f64).abs()
+        } else {
+            bandwidth
+        };
+        if !(span.is_finite() && span > 0.0) {
+            continue;
+        }
+        let inside = ((u - first).min(last - u) / END_RAMP).clamp(0.0, 1.0);
+        let ramp = if ramp {
+            (inside * inside * (3.0 - 2.0 * inside)).max(1e-3)
+        } else {
+            1.0
+        };
+        let u = if periodic {
+            u.rem_euclid(1.0)
+        } else {
+            u.clamp(0.0, 1.0)
+        };
+        pts.push((u, x, ramp * span.min(0.25)));
+    }
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pts
 }
 
 /// Local-polynomial Gaussian-kernel estimate at `ug` from `pts` (sorted by progress `us`) into
@@ -336,6 +521,10 @@ mod tests {
     use super::*;
     use std::f64::consts::TAU;
 
+    fn take<'a>(u: &'a [f64], x: &'a [f64], w: f64) -> TakeSamples<'a> {
+        TakeSamples { u, x, w }
+    }
+
     #[test]
     fn a_sampled_cycle_gives_back_its_path_and_derivatives() {
         // x(u) = sin(2πu) sampled by three "takes" at shifted points, one of them lingering
@@ -357,7 +546,7 @@ mod tests {
             .iter()
             .map(|(u, x)| TakeSamples { u, x, w: 1.0 })
             .collect();
-        let mp = MeanPath::fit(&takes, 1, 0.004, true, false).unwrap();
+        let mp = MeanPath::fit(&takes, 1, &PathFit::mean(0.004, true, false)).unwrap();
         for k in 0..50 {
             let u = k as f64 / 50.0 + 0.003;
             let (x, d1, d2) = mp.at(u, 0);
@@ -382,19 +571,8 @@ mod tests {
         // The clipped take samples its range four times as densely.
         let u1: Vec<f64> = (0..640).map(|i| 0.2 + 0.4 * i as f64 / 640.0).collect();
         let x1 = vec![1.0; 640];
-        let takes = [
-            TakeSamples {
-                u: &u0,
-                x: &x0,
-                w: 1.0,
-            },
-            TakeSamples {
-                u: &u1,
-                x: &x1,
-                w: 3.0,
-            },
-        ];
-        let mp = MeanPath::fit(&takes, 1, 0.002, true, false).unwrap();
+        let takes = [take(&u0, &x0, 1.0), take(&u1, &x1, 3.0)];
+        let mp = MeanPath::fit(&takes, 1, &PathFit::mean(0.002, true, false)).unwrap();
         let (x, _, _) = mp.at(0.4, 0);
         assert!((x - 0.75).abs() < 1e-3, "{x}");
         let (x, _, _) = mp.at(0.8, 0);
@@ -404,8 +582,113 @@ mod tests {
             .map(|k| mp.at(0.15 + k as f64 * 1e-4, 0).1.abs())
             .fold(0.0, f64::max);
         assert!(worst < 3.0 * 0.75 / END_RAMP, "slope {worst}");
-        assert!(MeanPath::fit(&takes[..0], 1, 0.002, true, false).is_err());
-        assert!(MeanPath::fit(&takes, 1, 0.0, true, false).is_err());
+        assert!(MeanPath::fit(&takes[..0], 1, &PathFit::mean(0.002, true, false)).is_err());
+        assert!(MeanPath::fit(&takes, 1, &PathFit::mean(0.0, true, false)).is_err());
+    }
+
+    /// Five takes of `x = offset` with offsets a few hundredths apart; take 4 dips to −1 over
+    /// `u` in [0.4, 0.5] where the others do not.
+    fn four_alike_and_one_apart() -> Vec<(Vec<f64>, Vec<f64>)> {
+        (0..5)
+            .map(|j| {
+                let u: Vec<f64> = (0..1000).map(|i| i as f64 / 1000.0).collect();
+                let offset = 0.01 * j as f64;
+                let x = u
+                    .iter()
+                    .map(|&u| {
+                        if j == 4 && (0.4..0.5).contains(&u) {
+                            -1.0
+                        } else {
+                            offset
+                        }
+                    })
+                    .collect();
+                (u, x)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_robust_average_is_pulled_little_by_one_take_that_lies_apart() {
+        let data = four_alike_and_one_apart();
+        let takes: Vec<TakeSamples<'_>> = data
+            .iter()
+            .map(|(u, x)| TakeSamples { u, x, w: 1.0 })
+            .collect();
+        let mean = MeanPath::fit(&takes, 1, &PathFit::mean(0.002, true, true)).unwrap();
+        let robust = MeanPath::fit(
+            &takes,
+            1,
+            &PathFit {
+                robust: Some(0.5),
+                ..PathFit::mean(0.002, true, true)
+            },
+        )
+        .unwrap();
+        // Where take 4 lies apart, the mean moves by a fifth of its distance; the robust
+        // average stays with the other four (0 to 0.03).
+        let (m, _, _) = mean.at(0.45, 0);
+        let (r, _, _) = robust.at(0.45, 0);
+        assert!((m - (0.06 - 1.0) / 5.0).abs() < 1e-3, "mean {m}");
+        assert!((-0.01..0.04).contains(&r), "robust {r}");
+        // Elsewhere both are the takes' middle, 0.02.
+        for u in [0.1, 0.7] {
+            let (m, _, _) = mean.at(u, 0);
+            let (r, _, _) = robust.at(u, 0);
+            assert!(
+                (m - 0.02).abs() < 1e-9 && (r - 0.02).abs() < 1e-3,
+                "{u}: {m} {r}"
+            );
+        }
+        // A single take has no spread to scale by: its path is its own.
+        let one = MeanPath::fit(
+            &takes[..1],
+            1,
+            &PathFit {
+                robust: Some(0.5),
+                ..PathFit::mean(0.002, true, true)
+            },
+        )
+        .unwrap();
+        assert!(one.at(0.45, 0).0.abs() < 1e-9);
+    }
+
+    #[test]
+    fn rows_even_in_phase_give_every_phase_the_same_weight() {
+        // Take 0 covers the cycle and pauses at u = 0.3 for 300 samples; take 1 covers
+        // [0.2, 0.6] only, with weight 2.
+        let mut u0: Vec<f64> = (0..1000).map(|i| i as f64 / 1000.0).collect();
+        u0.splice(300..300, std::iter::repeat_n(0.3, 300));
+        let x0: Vec<f64> = u0.iter().map(|&u| (TAU * u).sin()).collect();
+        let u1: Vec<f64> = (0..400).map(|i| 0.2 + 0.4 * i as f64 / 400.0).collect();
+        let x1: Vec<f64> = u1.iter().map(|&u| (TAU * u).sin() + 0.1).collect();
+        let takes = [take(&u0, &x0, 1.0), take(&u1, &x1, 2.0)];
+        let rows = take_rows(&takes, 1, &PathFit::mean(0.004, true, true), 200);
+        // Take 0 has a row at each of the 200 phases, the pause counting as one; take 1 only
+        // where it is.
+        assert_eq!(rows[0].u.len(), 200);
+        assert!(rows[1].u.iter().all(|&u| (0.19..0.61).contains(&u)));
+        assert!(
+            rows[1].u.len() > 75 && rows[1].u.len() < 90,
+            "{}",
+            rows[1].u.len()
+        );
+        // Every phase's rows weigh 1 together; inside both takes, take 1 weighs twice take 0.
+        let mut total = vec![0.0; 200];
+        for t in &rows {
+            for (&u, &w) in t.u.iter().zip(&t.weight) {
+                total[(u * 200.0).round() as usize % 200] += w;
+            }
+        }
+        assert!(total.iter().all(|w| (w - 1.0).abs() < 1e-12), "{total:?}");
+        let at = |t: &TakeRows, u: f64| {
+            let i = t.u.iter().position(|&v| (v - u).abs() < 1e-9).unwrap();
+            (t.x[i], t.weight[i])
+        };
+        let ((x0, w0), (x1, w1)) = (at(&rows[0], 0.4), at(&rows[1], 0.4));
+        assert!((w1 - 2.0 * w0).abs() < 1e-9, "{w0} {w1}");
+        // Each row's position is its take's own path.
+        assert!((x0 - (TAU * 0.4).sin()).abs() < 1e-3 && (x1 - x0 - 0.1).abs() < 1e-3);
     }
 
     #[test]
@@ -423,7 +706,7 @@ mod tests {
             w: 1.0,
         }];
         let bottom = |quadratic| {
-            let mp = MeanPath::fit(&takes, 1, 0.004, true, quadratic).unwrap();
+            let mp = MeanPath::fit(&takes, 1, &PathFit::mean(0.004, true, quadratic)).unwrap();
             mp.at(0.5, 0).0
         };
         let (line, parabola) = (bottom(false) + 1.0, bottom(true) + 1.0);
@@ -446,7 +729,7 @@ mod tests {
             x: &x,
             w: 1.0,
         }];
-        let mp = MeanPath::fit(&takes, dof, 0.01, false, false).unwrap();
+        let mp = MeanPath::fit(&takes, dof, &PathFit::mean(0.01, false, false)).unwrap();
         for c in 0..dof {
             let (v, d1, _) = mp.at(0.5, c);
             assert!((v - 0.5 * c as f64).abs() < 1e-6, "DOF {c}: {v}");

@@ -125,6 +125,28 @@ pub enum ForcingTargets {
         /// existed read back as `false`, what they were learned with.
         #[serde(default)]
         local_quadratic: bool,
+        /// Encode the forcing term from every take's own path at even phases of the cycle
+        /// (`true`) rather than at the take's samples: samples even in time crowd where a take
+        /// pauses and thin out on its fast movements, where the forcing term changes fastest
+        /// (docs/method.md, "Rows even in phase"). Settings recorded before this field existed
+        /// read back as `false`, what they were learned with.
+        #[serde(default)]
+        even_phase_rows: bool,
+        /// After the model is fitted, refit its regression of the forcing term on the phase
+        /// to the mean path's forcing term by least squares (`true`): maximum likelihood leaves
+        /// a short movement's forcing peak attenuated (docs/method.md, "Fitting the regression
+        /// to the mean path"). Settings recorded before this field existed read back as
+        /// `false`, what they were learned with.
+        #[serde(default)]
+        least_squares_forcing: bool,
+        /// `Some(c)`: the path is the takes' robust average rather than their mean, a
+        /// pseudo-Huber estimate whose scale is `c` times the takes' typical spread about
+        /// their mean, so one take that lies apart (a shallower dip, a hand that wandered)
+        /// pulls the path by about that scale rather than by its share of its whole distance
+        /// (docs/method.md, "A robust average of the takes"); in (0, 10]. Settings recorded
+        /// before this field existed read back as `None`, the mean.
+        #[serde(default)]
+        robust_scale: Option<f64>,
     },
 }
 
@@ -142,6 +164,9 @@ impl ForcingTargets {
         bandwidth_s: 0.03,
         component_spacing_s: 0.1,
         local_quadratic: true,
+        even_phase_rows: true,
+        least_squares_forcing: true,
+        robust_scale: Some(ROBUST_SCALE),
     };
 
     /// Components of the model that encodes a mean path's forcing term for a reference period
@@ -226,6 +251,10 @@ impl Default for LearnOptions {
 /// Our [`LearnOptions::realign_max_speed`]: a take may run up to 4× as fast as the reference
 /// in the realignment (phase-EM keeps 3×).
 pub const REALIGN_MAX_SPEED: f64 = 4.0;
+
+/// Our robust scale of the mean path ([`ForcingTargets::MeanPath`]'s `robust_scale`): half
+/// the takes' typical spread about their mean.
+pub const ROBUST_SCALE: f64 = 0.5;
 
 /// Our [`PhaseEmOptions::path_smooth`] for rhythmic skills, samples (±0.1 s at 50 Hz).
 pub const RHYTHMIC_PATH_SMOOTH: usize = 5;
@@ -354,6 +383,7 @@ impl LearnOptions {
         if let ForcingTargets::MeanPath {
             bandwidth_s,
             component_spacing_s,
+            robust_scale,
             ..
         } = self.forcing
         {
@@ -366,6 +396,11 @@ impl LearnOptions {
                 return bad(format!(
                     "mean-path component spacing {component_spacing_s} s must be in [0.01, 10]"
                 ));
+            }
+            if let Some(c) = robust_scale {
+                if !(c > 0.0 && c <= 10.0) {
+                    return bad(format!("mean-path robust scale {c} must be in (0, 10]"));
+                }
             }
         }
         if let Some((j, w)) = self

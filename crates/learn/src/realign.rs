@@ -163,7 +163,7 @@ pub(crate) fn realign(
 #[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
-    use crate::mean_path::TakeSamples;
+    use crate::mean_path::{PathFit, TakeSamples};
     use std::f64::consts::TAU;
 
     /// A 2-D cycle with a short, deep dip in `y` around `u = 0.4`.
@@ -204,9 +204,7 @@ mod tests {
                 w: 1.0,
             }],
             2,
-            0.002,
-            true,
-            true,
+            &PathFit::mean(0.002, true, true),
         )
         .unwrap();
         let template = Template::new(&path, 2, 1024, period, v0);

@@ -244,11 +244,39 @@ fn rhythmic_skills_encode_the_mean_path_and_the_paper_refuses_it() {
             bandwidth_s: 0.0,
             component_spacing_s: 0.1,
             local_quadratic: true,
+            even_phase_rows: true,
+            least_squares_forcing: true,
+            robust_scale: None,
         },
         ..LearnOptions::default()
     };
     let e = refusal(&opts);
     assert!(e.contains("mean-path bandwidth"), "{e}");
+    for c in [0.0, -1.0, 11.0, f64::NAN] {
+        let mut opts = LearnOptions::default();
+        if let ForcingTargets::MeanPath { robust_scale, .. } = &mut opts.forcing {
+            *robust_scale = Some(c);
+        }
+        let e = refusal(&opts);
+        assert!(e.contains("robust scale"), "{c}: {e}");
+    }
+    // Settings recorded before the robust average, the least-squares regression and the rows
+    // even in phase read back as what they were learned with.
+    let old: ForcingTargets = serde_json::from_str(
+        r#"{"MeanPath":{"bandwidth_s":0.03,"component_spacing_s":0.1,"local_quadratic":true}}"#,
+    )
+    .unwrap();
+    assert_eq!(
+        old,
+        ForcingTargets::MeanPath {
+            bandwidth_s: 0.03,
+            component_spacing_s: 0.1,
+            local_quadratic: true,
+            even_phase_rows: false,
+            least_squares_forcing: false,
+            robust_scale: None,
+        }
+    );
 }
 
 #[test]
