@@ -3,8 +3,8 @@
 use anyhow::Context;
 use clap::ValueEnum;
 use reprise_learn::{
-    learn, read_demonstrations, ComponentChoice, EmProgress, Format, LearnOptions, Method,
-    SkillKind, Stage,
+    learn, read_demonstrations, ComponentChoice, EmProgress, ForcingTargets, Format, LearnOptions,
+    Method, SkillKind, Stage,
 };
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -216,15 +216,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.out.display()
         );
         println!("reference period {:.3} s", skill.reference_period_s);
+        // What sized the encoding when it is not the alignment's model.
+        let encoding = match opts.forcing {
+            ForcingTargets::MeanPath {
+                component_spacing_s,
+                ..
+            } => format!(
+                "one per {component_spacing_s} s of the cycle for the mean path's forcing term"
+            ),
+            ForcingTargets::EachTake => "the encoding's".to_string(),
+        };
         for (g, its) in report.iterations.iter().enumerate() {
             let last = its.last();
-            let bic = if report.bic[g].is_empty() {
-                "fixed".to_string()
-            } else {
-                format!(
-                    "chosen by BIC from {:?}",
-                    report.bic[g].iter().map(|(k, _)| *k).collect::<Vec<_>>()
-                )
+            let candidates: Vec<usize> = report.bic[g].iter().map(|(k, _)| *k).collect();
+            let best = report.bic[g]
+                .iter()
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .map(|(k, _)| *k);
+            let bic = match best {
+                None => "fixed".to_string(),
+                Some(k) if k == report.components[g] => {
+                    format!("chosen by BIC from {candidates:?}")
+                }
+                Some(k) => format!(
+                    "{encoding}; the alignment's K = {k}, chosen by BIC from {candidates:?}"
+                ),
             };
             println!(
                 "model {}: K = {} ({bic}), {} iterations{}, log-likelihood {:.1}",
