@@ -93,6 +93,18 @@ fn dist(a: &[f64], b: &[f64]) -> f64 {
         .sqrt()
 }
 
+/// RMS distance of a rollout to the clean reference, sample by sample over their common length.
+fn rms_from(x: &[Vec<f64>], clean: &[[f64; 2]]) -> f64 {
+    let n = x.len().min(clean.len());
+    (x[..n]
+        .iter()
+        .zip(clean)
+        .map(|(x, c)| dist(x, c).powi(2))
+        .sum::<f64>()
+        / n as f64)
+        .sqrt()
+}
+
 #[test]
 fn from_twenty_random_starts_and_goals_a_discrete_skill_ends_within_a_tenth_of_a_millimetre() {
     let (skill, _) = learned(4, 7);
@@ -153,14 +165,7 @@ fn from_the_references_start_the_rollout_starts_at_s_1_and_follows_the_reference
             .rollout(start.as_deref(), RolloutLength::Cycles(1.0), 100.0)
             .unwrap();
         assert_eq!(traj.phase[0], 1.0);
-        let n = traj.x.len().min(clean.len());
-        let rms = (traj.x[..n]
-            .iter()
-            .zip(&clean)
-            .map(|(x, c)| dist(x, c).powi(2))
-            .sum::<f64>()
-            / n as f64)
-            .sqrt();
+        let rms = rms_from(&traj.x, &clean);
         // Measured 0.135 mm: the model averages four takes whose starts differ by up to 2 mm
         // and whose timing differs; the bound is four standard deviations of the sensor noise.
         assert!(
@@ -273,4 +278,25 @@ fn a_rhythmic_skills_goal_moves_the_centre_of_its_cycle() {
     for (b, m) in base.x.iter().zip(&moved.x) {
         assert!((m[0] - (b[0] + 0.03)).abs() < 1e-12, "{} vs {}", m[0], b[0]);
     }
+}
+
+/// A discrete skill may encode the takes' mean path (not the default for strokes,
+/// docs/method.md, "Mean-path forcing terms"): the rows even in the movement's progress, the
+/// least-squares regression and the robust average work on the open interval as on the cycle,
+/// and the attractor still ends at the goal.
+#[test]
+fn a_discrete_skill_on_the_mean_path_follows_the_reference_and_ends_at_its_goal() {
+    use reprise_learn::ForcingTargets;
+    let (demos, clean) = handwriting(4, 3);
+    let mut opts = LearnOptions::new(SkillKind::Discrete);
+    opts.forcing = ForcingTargets::MEAN_PATH;
+    let skill = learn(&demos, &opts, &mut |_| {}).unwrap().skill;
+    let traj = skill
+        .rollout(None, RolloutLength::Cycles(1.5), 100.0)
+        .unwrap();
+    let rms = rms_from(&traj.x, &clean);
+    let end = dist(traj.x.last().unwrap(), &skill.dmp.goal);
+    println!("rms {rms} m from the reference, {end} m from the goal at 1.5 T");
+    assert!(rms < 0.0005, "rms {rms} m from the reference");
+    assert!(end < 1e-4, "final error {end} m");
 }
