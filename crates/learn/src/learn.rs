@@ -17,7 +17,7 @@ use crate::canonical::SkillKind;
 use crate::demo::Demonstration;
 use crate::error::{LearnError, Result};
 use crate::gmm::fit_from_weighted;
-use crate::mean_path::{take_rows, MeanPath, PathFit, TakeSamples};
+use crate::mean_path::{even_phases, take_rows, MeanPath, PathFit, TakeSamples};
 use crate::options::{ForcingTargets, LearnOptions, Method};
 use crate::phase_em::{
     assemble, fit_fresh, phase_em_weighted, spans_of, AlignOn, ComponentChoice, EmProgress,
@@ -103,9 +103,10 @@ fn retimed_rows(
 /// path ([`crate::mean_path`]) and the take's own position, their progress, and a weight per
 /// row (empty: every row weighs its take's weight). `even_phase_rows`: at
 /// [`crate::mean_path::take_rows`]'s even phases (as many per cycle as the reference has
-/// samples), the position the take's own local polynomial, the row weighing how fully the take
-/// is present there; else at every sample's estimated progress, with the sample's own position.
-/// `bandwidth` is the kernel's standard deviation in cycles.
+/// samples), the position the take's own local polynomial, every phase weighing the same; else
+/// at every sample's estimated progress, with the sample's own position.
+/// `least_squares_forcing`: also the mean path's forcing term at those even phases, the targets
+/// of [`fit_regression`]. `bandwidth` is the kernel's standard deviation in cycles.
 fn mean_path_rows(
     prep: &Prepared,
     opts: &LearnOptions,
@@ -148,12 +149,7 @@ fn mean_path_rows(
         .max(2);
     // The mean path's forcing term at even phases, for the least-squares regression.
     let targets = least_squares_forcing.then(|| {
-        let step = if periodic {
-            1.0 / per_cycle as f64
-        } else {
-            1.0 / (per_cycle - 1) as f64
-        };
-        let u: Vec<f64> = (0..per_cycle).map(|g| g as f64 * step).collect();
+        let u = even_phases(per_cycle, periodic);
         let mut f = Vec::with_capacity(per_cycle * nd);
         for &ug in &u {
             push_forcing(&mut f, ug);
@@ -258,19 +254,16 @@ fn take_samples<'a>(
         .collect()
 }
 
-/// How `opts` fits the mean path, with a kernel of `bandwidth` cycles. Takes of unequal
-/// weights (a re-learn that favours a correction) are averaged by their weights even where
-/// `opts` asks for a robust average: a robust average sides with the heavier take as soon as
-/// it outweighs the others, so the path would step where a correction's weight ramps in, not
-/// blend (docs/method.md, "A robust average of the takes").
+/// How `opts` fits the mean path, with a kernel of `bandwidth` cycles (the robust average only
+/// for takes of equal weight, [`PathFit::robust`]; docs/method.md, "A robust average of the
+/// takes").
 fn path_fit(opts: &LearnOptions, bandwidth: f64) -> PathFit {
-    let equal_weights = opts.take_weights.windows(2).all(|w| w[0] == w[1]);
     let (quadratic, robust) = match opts.forcing {
         ForcingTargets::MeanPath {
             local_quadratic,
             robust_scale,
             ..
-        } => (local_quadratic, robust_scale.filter(|_| equal_weights)),
+        } => (local_quadratic, robust_scale),
         ForcingTargets::EachTake => (false, None),
     };
     PathFit {
@@ -328,12 +321,12 @@ fn realign_on_mean_path(
         max_cycles: 8,
         smooth_half: opts.em.path_smooth,
     };
+    let positions = take_positions(prep, dofs);
     for pass in 0..opts.realign_passes {
         // The first pass aligns on a mean path that favours the reference: phase-EM's
         // alignment can squeeze every other take's short movement onto a fraction of the
         // reference's span of it, and a mean path of squeezed takes would keep them squeezed.
         let favour = (pass == 0).then_some(prep.reference);
-        let positions = take_positions(prep, dofs);
         let takes = take_samples(opts, &positions, progress, dofs.len(), favour);
         // The template is the takes' mean even where the skill's path is their robust
         // average: aligned on a robust template, more takes' dips strayed from the

@@ -53,7 +53,7 @@ pub(crate) struct PathFit {
     pub quadratic: bool,
     /// `Some(c)`: at every grid point and per DOF, the takes' robust average (a pseudo-Huber
     /// M-estimate of location with scale `c` times the takes' typical spread about their mean,
-    /// [`robust_average`]) instead of their mean.
+    /// [`robust_average`]) instead of their mean, when every take weighs the same.
     pub robust: Option<f64>,
 }
 
@@ -89,6 +89,12 @@ impl MeanPath {
             quadratic,
             robust,
         } = *how;
+        // Takes of unequal weight (a re-learn that favours a correction) are averaged by their
+        // weights: a robust average sides with the heavier take as soon as it outweighs the
+        // others, so the path would step where that take's weight ramps in, not blend.
+        let mut weights = takes.iter().map(|t| t.w).filter(|w| *w > 0.0);
+        let first_weight = weights.next();
+        let robust = robust.filter(|_| weights.all(|w| Some(w) == first_weight));
         if !(bandwidth.is_finite() && bandwidth > 0.0 && bandwidth < 0.25) {
             return Err(LearnError::InvalidOption(format!(
                 "mean-path bandwidth {bandwidth} cycles must be in (0, 0.25)"
@@ -289,15 +295,10 @@ pub(crate) fn take_rows(
         quadratic,
         ..
     } = *how;
-    let rows = rows.max(2);
-    let step = if periodic {
-        1.0 / rows as f64
-    } else {
-        1.0 / (rows - 1) as f64
-    };
+    let phases = even_phases(rows, periodic);
     let mut sums = vec![0.0; 3 * dof];
     let mut xj = vec![0.0; dof];
-    let mut total = vec![0.0; rows];
+    let mut total = vec![0.0; phases.len()];
     let mut at: Vec<Vec<usize>> = Vec::with_capacity(takes.len());
     let mut out: Vec<TakeRows> = takes
         .iter()
@@ -308,14 +309,17 @@ pub(crate) fn take_rows(
                 weight: Vec::new(),
             };
             let mut idx = Vec::new();
-            let pts = take_points(take, dof, bandwidth, periodic, false);
-            if pts.is_empty() || !(take.w > 0.0 && take.w.is_finite()) {
+            let pts = if take.w > 0.0 && take.w.is_finite() {
+                take_points(take, dof, bandwidth, periodic, false)
+            } else {
+                Vec::new()
+            };
+            if pts.is_empty() {
                 at.push(idx);
                 return t;
             }
             let us: Vec<f64> = pts.iter().map(|p| p.0).collect();
-            for (g, tot) in total.iter_mut().enumerate() {
-                let ug = g as f64 * step;
+            for (g, (tot, &ug)) in total.iter_mut().zip(&phases).enumerate() {
                 match local_poly(
                     &pts, &us, ug, bandwidth, periodic, quadratic, &mut sums, &mut xj,
                 ) {
@@ -339,6 +343,18 @@ pub(crate) fn take_rows(
         }
     }
     out
+}
+
+/// `rows` (at least 2) even progress values over the cycle, `[0, 1)` when `periodic`, else over
+/// the movement, `[0, 1]` with both ends.
+pub(crate) fn even_phases(rows: usize, periodic: bool) -> Vec<f64> {
+    let rows = rows.max(2);
+    let step = if periodic {
+        1.0 / rows as f64
+    } else {
+        1.0 / (rows - 1) as f64
+    };
+    (0..rows).map(|g| g as f64 * step).collect()
 }
 
 /// One take's samples as `(progress, position, weight)`, sorted by progress (wrapped into
@@ -640,6 +656,24 @@ mod tests {
                 "{u}: {m} {r}"
             );
         }
+        // Takes of unequal weight are averaged by their weights: here the plain mean of four
+        // takes at 1 and take 4 at 2.
+        let weighted: Vec<TakeSamples<'_>> = data
+            .iter()
+            .enumerate()
+            .map(|(j, (u, x))| take(u, x, if j == 4 { 2.0 } else { 1.0 }))
+            .collect();
+        let (m, _, _) = MeanPath::fit(
+            &weighted,
+            1,
+            &PathFit {
+                robust: Some(0.5),
+                ..PathFit::mean(0.002, true, true)
+            },
+        )
+        .unwrap()
+        .at(0.45, 0);
+        assert!((m - (0.06 - 2.0) / 6.0).abs() < 1e-3, "weighted {m}");
         // A single take has no spread to scale by: its path is its own.
         let one = MeanPath::fit(
             &takes[..1],

@@ -143,8 +143,10 @@ pub enum ForcingTargets {
         /// pseudo-Huber estimate whose scale is `c` times the takes' typical spread about
         /// their mean, so one take that lies apart (a shallower dip, a hand that wandered)
         /// pulls the path by about that scale rather than by its share of its whole distance
-        /// (docs/method.md, "A robust average of the takes"); in (0, 10]. Settings recorded
-        /// before this field existed read back as `None`, the mean.
+        /// (docs/method.md, "A robust average of the takes"); in (0, 10]. Only the skill's path
+        /// and only for takes of equal weight: the realignment's template and a re-learn that
+        /// weighs a correction more are the weighted mean. Settings recorded before this field
+        /// existed read back as `None`, the mean.
         #[serde(default)]
         robust_scale: Option<f64>,
     },

@@ -77,12 +77,13 @@ pub(crate) fn fit_regression(
     let mut m = vec![0.0; n_unk * n_unk];
     let mut rhs = vec![0.0; n_unk * no];
     let mut logit = vec![0.0; k];
+    let mut delta = vec![0.0; k];
     let mut support: Vec<(usize, f64, f64)> = Vec::with_capacity(k);
     for (i, &s) in phases.iter().enumerate() {
         let mut best = f64::NEG_INFINITY;
         for c in 0..k {
-            let dl = gmm.diff(phase_dim, s, gmm.mean(c)[phase_dim]);
-            logit[c] = log_w[c] - 0.5 * dl * dl / var[c];
+            delta[c] = gmm.diff(phase_dim, s, gmm.mean(c)[phase_dim]);
+            logit[c] = log_w[c] - 0.5 * delta[c] * delta[c] / var[c];
             best = best.max(logit[c]);
         }
         if !best.is_finite() {
@@ -90,10 +91,10 @@ pub(crate) fn fit_regression(
         }
         support.clear();
         let mut total = 0.0;
-        for (c, &l) in logit.iter().enumerate() {
+        for (c, (&l, &dl)) in logit.iter().zip(&delta).enumerate() {
             let h = (l - best).exp();
             if h >= MIN_RESPONSIBILITY {
-                support.push((c, h, gmm.diff(phase_dim, s, gmm.mean(c)[phase_dim])));
+                support.push((c, h, dl));
                 total += h;
             }
         }
